@@ -1,0 +1,1 @@
+//! awr1843 (being built).

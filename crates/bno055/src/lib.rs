@@ -1,0 +1,1 @@
+//! bno055 (being built).

@@ -1,0 +1,37 @@
+//! `radarmap`: the indoor radar mapping daemon and its tools.
+//!
+//! This binary is thin: it parses arguments and hands each subcommand to its module.
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+mod inspect;
+
+/// Indoor mapping with a TI AWR1843 radar, a BNO055 IMU and two servos.
+#[derive(Debug, Parser)]
+#[command(name = "radarmap", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Decode a raw capture of the radar's data port (a TI visualizer `.dat` file) and summarise it.
+    Inspect(inspect::InspectArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Inspect(args) => inspect::run(&args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("radarmap: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

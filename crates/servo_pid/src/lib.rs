@@ -1,0 +1,1 @@
+//! servo_pid (being built).
