@@ -1,0 +1,890 @@
+//! The 2D pose filter: an extended Kalman filter over pose, body velocity, yaw rate and gyro bias.
+//!
+//! State (map frame for the pose, body frame for the velocities), index order of [`Ekf::state_vector`]:
+//!
+//! | i | name | unit |
+//! |---|---|---|
+//! | 0 | x | m |
+//! | 1 | y | m |
+//! | 2 | yaw, wrapped to (-π, π] | rad |
+//! | 3 | v_forward (body x) | m/s |
+//! | 4 | v_lateral (body y) | m/s |
+//! | 5 | yaw_rate | rad/s |
+//! | 6 | gyro_bias (gyro reads yaw_rate + gyro_bias) | rad/s |
+//!
+//! **Motion model**: constant body velocity and yaw rate over a step, integrated exactly along the arc:
+//! with ψm = ψ + ω·dt/2 and k = sinc(ω·dt/2), `x += k·(v_f cos ψm - v_l sin ψm)·dt`,
+//! `y += k·(v_f sin ψm + v_l cos ψm)·dt`, `ψ += ω·dt`. The covariance step is `P = F P Fᵀ + Q·dt` with a
+//! diagonal Q (continuous white noise densities, like robot_localization). Steps longer than
+//! `max_predict_step_s` are split.
+//!
+//! **Updates**: body velocity (2D, from the radar), absolute yaw (the first one defines the map frame, see
+//! [`Ekf::update_yaw`]), gyro yaw rate (measures yaw_rate + gyro_bias). Each is gated on its Mahalanobis
+//! distance against a chi-square threshold (on by default; rejections are counted); a source rejected without a
+//! break for `gate_lockout_s` is force-accepted once, so a filter that has drifted cannot lock itself out.
+//! The covariance update is the Joseph form followed by symmetrisation, which keeps P symmetric positive
+//! semi-definite for any gain.
+//!
+//! **Out-of-order measurements** (buffer and re-run): every call is kept in a short history together with the
+//! state before it. A measurement stamped earlier than the filter time but within `out_of_order_window_ns` is
+//! inserted at its place, the state is restored to just before it and every later call is re-run, so the result
+//! equals what in-order arrival would have given. Older ones are refused ([`EkfError::TooOld`]). A
+//! `predict_to` earlier than the filter time is a no-op (counted). The filter never reads a clock; the same call
+//! sequence gives the same state bit for bit.
+
+use std::collections::VecDeque;
+
+use nalgebra::{SMatrix, SVector};
+use serde::{Deserialize, Serialize};
+
+use crate::frames::{Pose2, wrap_angle_rad};
+
+/// Number of states.
+pub const STATE_DIM: usize = 7;
+/// Index of x in the state vector.
+pub const IX: usize = 0;
+/// Index of y.
+pub const IY: usize = 1;
+/// Index of yaw.
+pub const IYAW: usize = 2;
+/// Index of the forward velocity.
+pub const IVF: usize = 3;
+/// Index of the lateral velocity.
+pub const IVL: usize = 4;
+/// Index of the yaw rate.
+pub const IWZ: usize = 5;
+/// Index of the gyro bias.
+pub const IBG: usize = 6;
+
+type Vec7 = SVector<f64, STATE_DIM>;
+type Mat7 = SMatrix<f64, STATE_DIM, STATE_DIM>;
+
+/// All parameters of the filter. Units are in the names; variances of densities are per second.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EkfConfig {
+    /// Process noise density on x and y (unmodelled slip), m²/s. Default 1e-4.
+    pub position_noise_m2ps: f64,
+    /// Process noise density on yaw, rad²/s. Default 1e-5.
+    pub yaw_noise_rad2ps: f64,
+    /// Process noise density on the forward velocity (acceleration noise), (m/s)²/s. Default 0.1.
+    pub forward_velocity_noise_m2ps3: f64,
+    /// Process noise density on the lateral velocity, (m/s)²/s. Default 0.01 (a differential drive barely
+    /// slides sideways).
+    pub lateral_velocity_noise_m2ps3: f64,
+    /// Process noise density on the yaw rate (angular acceleration noise), (rad/s)²/s. Default 0.5.
+    pub yaw_rate_noise_rad2ps3: f64,
+    /// Process noise density on the gyro bias (bias random walk), (rad/s)²/s. Default 1e-8. Set it and
+    /// `initial_gyro_bias_var_rad2ps2` to 0 to switch the bias state off.
+    pub gyro_bias_noise_rad2ps3: f64,
+    /// Initial variance of x and y, m². Default 1e-6 (the map origin is the start position by definition).
+    pub initial_position_var_m2: f64,
+    /// Initial variance of yaw, rad². Default 1e-4 (replaced by the first absolute yaw's variance).
+    pub initial_yaw_var_rad2: f64,
+    /// Initial variance of both velocities, (m/s)². Default 0.01.
+    pub initial_velocity_var_m2ps2: f64,
+    /// Initial variance of the yaw rate, (rad/s)². Default 0.01.
+    pub initial_yaw_rate_var_rad2ps2: f64,
+    /// Initial variance of the gyro bias, (rad/s)². Default 1e-4 (σ 0.01 rad/s ≈ 0.6 °/s).
+    pub initial_gyro_bias_var_rad2ps2: f64,
+    /// Chi-square gate (2 DOF) of body-velocity updates; `None` disables the gate. Default 13.82 (99.9 %).
+    pub body_velocity_gate_chi2: Option<f64>,
+    /// Chi-square gate (1 DOF) of yaw updates; `None` disables. Default 10.83 (99.9 %).
+    pub yaw_gate_chi2: Option<f64>,
+    /// Chi-square gate (1 DOF) of yaw-rate updates; `None` disables. Default 10.83 (99.9 %).
+    pub yaw_rate_gate_chi2: Option<f64>,
+    /// A source gated out without a break for this long is force-accepted once, seconds; `None` never forces.
+    /// Default 1.0.
+    pub gate_lockout_s: Option<f64>,
+    /// Measurements up to this much older than the filter time are applied in time order by re-running the
+    /// history, nanoseconds; 0 refuses every late measurement. Default 200 000 000 (200 ms: a radar frame's
+    /// processing and UART transfer latency plus margin).
+    pub out_of_order_window_ns: u64,
+    /// Most calls kept in the re-run history (bounds memory and the cost of one re-run). Default 512
+    /// (200 ms at 100 Hz IMU with predict + yaw + yaw rate plus 15 Hz radar is about 65).
+    pub history_capacity: usize,
+    /// Measurement variances below this are raised to it (robot_localization uses 1e-9). Default 1e-9.
+    pub min_variance: f64,
+    /// Longest single prediction step, seconds; longer gaps are split into equal steps. Default 0.02.
+    pub max_predict_step_s: f64,
+}
+
+impl Default for EkfConfig {
+    fn default() -> Self {
+        Self {
+            position_noise_m2ps: 1e-4,
+            yaw_noise_rad2ps: 1e-5,
+            forward_velocity_noise_m2ps3: 0.1,
+            lateral_velocity_noise_m2ps3: 0.01,
+            yaw_rate_noise_rad2ps3: 0.5,
+            gyro_bias_noise_rad2ps3: 1e-8,
+            initial_position_var_m2: 1e-6,
+            initial_yaw_var_rad2: 1e-4,
+            initial_velocity_var_m2ps2: 0.01,
+            initial_yaw_rate_var_rad2ps2: 0.01,
+            initial_gyro_bias_var_rad2ps2: 1e-4,
+            body_velocity_gate_chi2: Some(13.82),
+            yaw_gate_chi2: Some(10.83),
+            yaw_rate_gate_chi2: Some(10.83),
+            gate_lockout_s: Some(1.0),
+            out_of_order_window_ns: 200_000_000,
+            history_capacity: 512,
+            min_variance: 1e-9,
+            max_predict_step_s: 0.02,
+        }
+    }
+}
+
+impl EkfConfig {
+    /// robot_localization's `ekf_localization_node` in `two_d_mode` with its default parameters, as the thesis
+    /// ran it (spec mapping.md §3, §6): process noise diag x 0.05, y 0.05, yaw 0.06, vx 0.025, vy 0.025,
+    /// vyaw 0.02 (scaled by dt); initial P 1e-9; no Mahalanobis gating (thresholds default to off); no lagged
+    /// data smoothing (`history_length` 0, so late data are refused here, where robot_localization would apply
+    /// them correct-only); no gyro bias state; measurement variances floored at 1e-9 (the thesis published its
+    /// radar twist with an all-zero covariance, which becomes 1e-9). Differences that remain: robot_localization
+    /// runs a constant-acceleration model with acceleration states; the thesis fused no acceleration, so its
+    /// accelerations stayed near zero and the constant-velocity model here is the same to first order.
+    pub fn thesis() -> Self {
+        Self {
+            position_noise_m2ps: 0.05,
+            yaw_noise_rad2ps: 0.06,
+            forward_velocity_noise_m2ps3: 0.025,
+            lateral_velocity_noise_m2ps3: 0.025,
+            yaw_rate_noise_rad2ps3: 0.02,
+            gyro_bias_noise_rad2ps3: 0.0,
+            initial_position_var_m2: 1e-9,
+            initial_yaw_var_rad2: 1e-9,
+            initial_velocity_var_m2ps2: 1e-9,
+            initial_yaw_rate_var_rad2ps2: 1e-9,
+            initial_gyro_bias_var_rad2ps2: 0.0,
+            body_velocity_gate_chi2: None,
+            yaw_gate_chi2: None,
+            yaw_rate_gate_chi2: None,
+            gate_lockout_s: None,
+            out_of_order_window_ns: 0,
+            history_capacity: 512,
+            min_variance: 1e-9,
+            max_predict_step_s: 0.02,
+        }
+    }
+
+    /// Check every field; the error names the first bad one.
+    pub fn validate(&self) -> Result<(), EkfError> {
+        let non_negative = [
+            ("position_noise_m2ps", self.position_noise_m2ps),
+            ("yaw_noise_rad2ps", self.yaw_noise_rad2ps),
+            ("forward_velocity_noise_m2ps3", self.forward_velocity_noise_m2ps3),
+            ("lateral_velocity_noise_m2ps3", self.lateral_velocity_noise_m2ps3),
+            ("yaw_rate_noise_rad2ps3", self.yaw_rate_noise_rad2ps3),
+            ("gyro_bias_noise_rad2ps3", self.gyro_bias_noise_rad2ps3),
+            ("initial_position_var_m2", self.initial_position_var_m2),
+            ("initial_yaw_var_rad2", self.initial_yaw_var_rad2),
+            ("initial_velocity_var_m2ps2", self.initial_velocity_var_m2ps2),
+            ("initial_yaw_rate_var_rad2ps2", self.initial_yaw_rate_var_rad2ps2),
+            (
+                "initial_gyro_bias_var_rad2ps2",
+                self.initial_gyro_bias_var_rad2ps2,
+            ),
+        ];
+        for (field, v) in non_negative {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(EkfError::InvalidConfig {
+                    field,
+                    reason: "must be finite and >= 0",
+                });
+            }
+        }
+        let gates = [
+            ("body_velocity_gate_chi2", self.body_velocity_gate_chi2),
+            ("yaw_gate_chi2", self.yaw_gate_chi2),
+            ("yaw_rate_gate_chi2", self.yaw_rate_gate_chi2),
+            ("gate_lockout_s", self.gate_lockout_s),
+        ];
+        for (field, v) in gates {
+            if let Some(v) = v
+                && !(v.is_finite() && v > 0.0)
+            {
+                return Err(EkfError::InvalidConfig {
+                    field,
+                    reason: "must be finite and > 0 when set",
+                });
+            }
+        }
+        if !(self.min_variance.is_finite() && self.min_variance > 0.0) {
+            return Err(EkfError::InvalidConfig {
+                field: "min_variance",
+                reason: "must be finite and > 0",
+            });
+        }
+        if !(self.max_predict_step_s.is_finite() && self.max_predict_step_s > 0.0) {
+            return Err(EkfError::InvalidConfig {
+                field: "max_predict_step_s",
+                reason: "must be finite and > 0",
+            });
+        }
+        if self.history_capacity == 0 {
+            return Err(EkfError::InvalidConfig {
+                field: "history_capacity",
+                reason: "must be >= 1",
+            });
+        }
+        Ok(())
+    }
+
+    fn process_noise(&self) -> [f64; STATE_DIM] {
+        [
+            self.position_noise_m2ps,
+            self.position_noise_m2ps,
+            self.yaw_noise_rad2ps,
+            self.forward_velocity_noise_m2ps3,
+            self.lateral_velocity_noise_m2ps3,
+            self.yaw_rate_noise_rad2ps3,
+            self.gyro_bias_noise_rad2ps3,
+        ]
+    }
+}
+
+/// Errors of the filter. A refused measurement leaves the filter unchanged.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EkfError {
+    /// A configuration field is out of range.
+    #[error("ekf config: `{field}` {reason}")]
+    InvalidConfig {
+        /// The field.
+        field: &'static str,
+        /// What is wrong.
+        reason: &'static str,
+    },
+    /// A measurement value or variance is not finite, or a covariance is not symmetric positive definite.
+    #[error("ekf {update}: `{field}` is invalid ({reason})")]
+    InvalidMeasurement {
+        /// The update (`body_velocity`, `yaw`, `yaw_rate`).
+        update: &'static str,
+        /// The argument.
+        field: &'static str,
+        /// What is wrong.
+        reason: &'static str,
+    },
+    /// The measurement is older than the out-of-order window allows.
+    #[error(
+        "ekf {update}: stamp {stamp_ns} ns is {late_ns} ns behind the filter time, window {window_ns} ns"
+    )]
+    TooOld {
+        /// The update.
+        update: &'static str,
+        /// Its stamp.
+        stamp_ns: u64,
+        /// How far behind the filter time it is.
+        late_ns: u64,
+        /// The configured window.
+        window_ns: u64,
+    },
+}
+
+/// What an update did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum UpdateOutcome {
+    /// Fused. `mahalanobis_sq` is yᵀS⁻¹y before the update.
+    Applied {
+        /// Squared Mahalanobis distance of the innovation.
+        mahalanobis_sq: f64,
+    },
+    /// Fused although the gate rejected it, because the source had been gated out for `gate_lockout_s`.
+    Forced {
+        /// Squared Mahalanobis distance of the innovation.
+        mahalanobis_sq: f64,
+    },
+    /// Rejected by the chi-square gate.
+    Rejected {
+        /// Squared Mahalanobis distance of the innovation.
+        mahalanobis_sq: f64,
+    },
+    /// The first absolute yaw: it defined the map frame (offset = yaw − state yaw) and set the yaw variance.
+    FrameDefined {
+        /// The offset between the IMU's yaw and the map yaw, radians.
+        yaw_offset_rad: f64,
+    },
+}
+
+/// Counters of one measurement source.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+pub struct SourceStats {
+    /// Fused normally.
+    pub applied: u64,
+    /// Rejected by the gate.
+    pub rejected: u64,
+    /// Force-accepted after a lockout.
+    pub forced: u64,
+}
+
+/// Filter counters (for diagnostics and the log). Counters of calls that a re-run repeats count once.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+pub struct EkfStats {
+    /// Prediction calls that moved the filter forward.
+    pub predictions: u64,
+    /// Body-velocity updates.
+    pub body_velocity: SourceStats,
+    /// Absolute yaw updates (the frame-defining first one is not counted here).
+    pub yaw: SourceStats,
+    /// Yaw-rate updates.
+    pub yaw_rate: SourceStats,
+    /// Late measurements applied by re-running the history.
+    pub out_of_order: u64,
+    /// Measurements refused as older than the window.
+    pub too_old: u64,
+    /// `predict_to` calls earlier than the filter time (ignored).
+    pub late_predictions: u64,
+}
+
+/// The filter state, named.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct EkfState {
+    /// Map x, m.
+    pub x_m: f64,
+    /// Map y, m.
+    pub y_m: f64,
+    /// Map yaw, rad, wrapped to (-π, π].
+    pub yaw_rad: f64,
+    /// Body forward velocity, m/s.
+    pub v_forward_mps: f64,
+    /// Body lateral (left) velocity, m/s.
+    pub v_lateral_mps: f64,
+    /// Yaw rate, rad/s, counter-clockwise positive.
+    pub yaw_rate_rps: f64,
+    /// Gyro bias, rad/s (gyro reading = yaw rate + bias).
+    pub gyro_bias_rps: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Event {
+    Predict,
+    BodyVelocity { v_mps: [f64; 2], cov: [[f64; 2]; 2] },
+    Yaw { yaw_rad: f64, var: f64 },
+    YawRate { rate_rps: f64, var: f64 },
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct Counters {
+    predictions: u64,
+    body_velocity: SourceStats,
+    yaw: SourceStats,
+    yaw_rate: SourceStats,
+}
+
+/// Everything a re-run must restore.
+#[derive(Debug, Clone, Copy)]
+struct Snapshot {
+    x: Vec7,
+    p: Mat7,
+    time_ns: Option<u64>,
+    yaw_offset_rad: Option<f64>,
+    counters: Counters,
+    /// Start of the current run of gate rejections per source (body velocity, yaw, yaw rate).
+    reject_since_ns: [Option<u64>; 3],
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Entry {
+    stamp_ns: u64,
+    event: Event,
+    before: Snapshot,
+}
+
+/// The 2D EKF. See the module docs for the model.
+#[derive(Debug, Clone)]
+pub struct Ekf {
+    cfg: EkfConfig,
+    q: [f64; STATE_DIM],
+    s: Snapshot,
+    history: VecDeque<Entry>,
+    out_of_order: u64,
+    too_old: u64,
+    late_predictions: u64,
+}
+
+const SRC_BODY: usize = 0;
+const SRC_YAW: usize = 1;
+const SRC_RATE: usize = 2;
+
+impl Ekf {
+    /// A filter at the map origin, at rest, with the initial covariance of `cfg`. Its time starts at the first
+    /// call's stamp.
+    pub fn new(cfg: EkfConfig) -> Result<Self, EkfError> {
+        cfg.validate()?;
+        let p = Mat7::from_diagonal(&Vec7::from([
+            cfg.initial_position_var_m2,
+            cfg.initial_position_var_m2,
+            cfg.initial_yaw_var_rad2,
+            cfg.initial_velocity_var_m2ps2,
+            cfg.initial_velocity_var_m2ps2,
+            cfg.initial_yaw_rate_var_rad2ps2,
+            cfg.initial_gyro_bias_var_rad2ps2,
+        ]));
+        let history = VecDeque::with_capacity(cfg.history_capacity.min(4096));
+        Ok(Self {
+            q: cfg.process_noise(),
+            cfg,
+            s: Snapshot {
+                x: Vec7::zeros(),
+                p,
+                time_ns: None,
+                yaw_offset_rad: None,
+                counters: Counters::default(),
+                reject_since_ns: [None; 3],
+            },
+            history,
+            out_of_order: 0,
+            too_old: 0,
+            late_predictions: 0,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &EkfConfig {
+        &self.cfg
+    }
+
+    /// Time of the state, ns (`None` before the first call).
+    pub fn time_ns(&self) -> Option<u64> {
+        self.s.time_ns
+    }
+
+    /// IMU yaw minus map yaw, radians (`None` before the first absolute yaw).
+    pub fn yaw_offset_rad(&self) -> Option<f64> {
+        self.s.yaw_offset_rad
+    }
+
+    /// The pose in the map frame.
+    pub fn pose(&self) -> Pose2 {
+        Pose2 {
+            x_m: self.s.x[IX],
+            y_m: self.s.x[IY],
+            yaw_rad: self.s.x[IYAW],
+        }
+    }
+
+    /// The full state, named.
+    pub fn state(&self) -> EkfState {
+        let x = &self.s.x;
+        EkfState {
+            x_m: x[IX],
+            y_m: x[IY],
+            yaw_rad: x[IYAW],
+            v_forward_mps: x[IVF],
+            v_lateral_mps: x[IVL],
+            yaw_rate_rps: x[IWZ],
+            gyro_bias_rps: x[IBG],
+        }
+    }
+
+    /// The state vector in the order of the module docs.
+    pub fn state_vector(&self) -> [f64; STATE_DIM] {
+        self.s.x.into()
+    }
+
+    /// The covariance, row-major, in the order of the module docs.
+    pub fn covariance(&self) -> [[f64; STATE_DIM]; STATE_DIM] {
+        let mut out = [[0.0; STATE_DIM]; STATE_DIM];
+        for (i, row) in out.iter_mut().enumerate() {
+            for (j, v) in row.iter_mut().enumerate() {
+                *v = self.s.p[(i, j)];
+            }
+        }
+        out
+    }
+
+    /// The counters.
+    pub fn stats(&self) -> EkfStats {
+        let c = &self.s.counters;
+        EkfStats {
+            predictions: c.predictions,
+            body_velocity: c.body_velocity,
+            yaw: c.yaw,
+            yaw_rate: c.yaw_rate,
+            out_of_order: self.out_of_order,
+            too_old: self.too_old,
+            late_predictions: self.late_predictions,
+        }
+    }
+
+    /// Predict the state forward to `stamp_ns` (call it at the IMU rate). A stamp at or before the filter time
+    /// is a no-op; the very first call only sets the filter time.
+    pub fn predict_to(&mut self, stamp_ns: u64) {
+        match self.s.time_ns {
+            Some(t) if stamp_ns < t => self.late_predictions += 1,
+            Some(t) if stamp_ns == t => {}
+            _ => {
+                // In order: cannot fail.
+                let _ = self.submit("predict", stamp_ns, Event::Predict);
+            }
+        }
+    }
+
+    /// Fuse a body-frame velocity `[forward, left]` (m/s) with its 2x2 covariance ((m/s)², symmetric positive
+    /// definite), e.g. from [`crate::EgoVelocity::to_body`].
+    pub fn update_body_velocity(
+        &mut self,
+        stamp_ns: u64,
+        velocity_body_mps: [f64; 2],
+        covariance_m2ps2: [[f64; 2]; 2],
+    ) -> Result<UpdateOutcome, EkfError> {
+        const U: &str = "body_velocity";
+        if !velocity_body_mps.iter().all(|v| v.is_finite()) {
+            return Err(EkfError::InvalidMeasurement {
+                update: U,
+                field: "velocity_body_mps",
+                reason: "not finite",
+            });
+        }
+        let c = covariance_m2ps2;
+        let floor = self.cfg.min_variance;
+        if !c.iter().flatten().all(|v| v.is_finite()) {
+            return Err(EkfError::InvalidMeasurement {
+                update: U,
+                field: "covariance_m2ps2",
+                reason: "not finite",
+            });
+        }
+        if (c[0][1] - c[1][0]).abs() > 1e-9 * (c[0][0].abs() + c[1][1].abs()).max(1e-12) {
+            return Err(EkfError::InvalidMeasurement {
+                update: U,
+                field: "covariance_m2ps2",
+                reason: "not symmetric",
+            });
+        }
+        // Negative variances are taken by absolute value (as robot_localization does), then floored.
+        let a = c[0][0].abs().max(floor);
+        let d = c[1][1].abs().max(floor);
+        let b = c[0][1];
+        if a * d - b * b <= 0.0 {
+            return Err(EkfError::InvalidMeasurement {
+                update: U,
+                field: "covariance_m2ps2",
+                reason: "not positive definite",
+            });
+        }
+        self.submit(
+            U,
+            stamp_ns,
+            Event::BodyVelocity {
+                v_mps: velocity_body_mps,
+                cov: [[a, b], [b, d]],
+            },
+        )
+    }
+
+    /// Fuse an absolute yaw from the IMU (any frame, radians, wrapped or not) with its variance (rad²).
+    ///
+    /// The first one defines the map frame: the offset `yaw_rad - state yaw` is stored, the state's yaw is kept
+    /// and its variance becomes `var_rad2` (the map frame is then exact up to that measurement's noise); it
+    /// returns [`UpdateOutcome::FrameDefined`]. Later ones are fused as `wrap(yaw_rad - offset)` with the
+    /// innovation wrapped across ±π.
+    pub fn update_yaw(
+        &mut self,
+        stamp_ns: u64,
+        yaw_rad: f64,
+        var_rad2: f64,
+    ) -> Result<UpdateOutcome, EkfError> {
+        const U: &str = "yaw";
+        if !yaw_rad.is_finite() {
+            return Err(EkfError::InvalidMeasurement {
+                update: U,
+                field: "yaw_rad",
+                reason: "not finite",
+            });
+        }
+        if !var_rad2.is_finite() {
+            return Err(EkfError::InvalidMeasurement {
+                update: U,
+                field: "var_rad2",
+                reason: "not finite",
+            });
+        }
+        let var = var_rad2.abs().max(self.cfg.min_variance);
+        self.submit(U, stamp_ns, Event::Yaw { yaw_rad, var })
+    }
+
+    /// Fuse a gyro yaw rate (rad/s, counter-clockwise positive, body z) with its variance ((rad/s)²). It
+    /// measures yaw rate + gyro bias.
+    pub fn update_yaw_rate(
+        &mut self,
+        stamp_ns: u64,
+        yaw_rate_rps: f64,
+        var_rad2ps2: f64,
+    ) -> Result<UpdateOutcome, EkfError> {
+        const U: &str = "yaw_rate";
+        if !yaw_rate_rps.is_finite() {
+            return Err(EkfError::InvalidMeasurement {
+                update: U,
+                field: "yaw_rate_rps",
+                reason: "not finite",
+            });
+        }
+        if !var_rad2ps2.is_finite() {
+            return Err(EkfError::InvalidMeasurement {
+                update: U,
+                field: "var_rad2ps2",
+                reason: "not finite",
+            });
+        }
+        let var = var_rad2ps2.abs().max(self.cfg.min_variance);
+        self.submit(
+            U,
+            stamp_ns,
+            Event::YawRate {
+                rate_rps: yaw_rate_rps,
+                var,
+            },
+        )
+    }
+
+    /// Apply an event in time order, re-running the history for a late one.
+    fn submit(
+        &mut self,
+        update: &'static str,
+        stamp_ns: u64,
+        event: Event,
+    ) -> Result<UpdateOutcome, EkfError> {
+        let in_order = self.s.time_ns.is_none_or(|t| stamp_ns >= t);
+        if in_order {
+            let before = self.s;
+            let outcome = self.apply(stamp_ns, event);
+            self.push_history(Entry {
+                stamp_ns,
+                event,
+                before,
+            });
+            return Ok(outcome);
+        }
+        let now = self.s.time_ns.unwrap_or(stamp_ns);
+        let late_ns = now - stamp_ns;
+        let too_old = EkfError::TooOld {
+            update,
+            stamp_ns,
+            late_ns,
+            window_ns: self.cfg.out_of_order_window_ns,
+        };
+        if late_ns > self.cfg.out_of_order_window_ns {
+            self.too_old += 1;
+            return Err(too_old);
+        }
+        // First entry strictly after the stamp: the new event goes before it (after equal stamps).
+        let k = self.history.partition_point(|e| e.stamp_ns <= stamp_ns);
+        let Some(restore) = self.history.get(k).map(|e| e.before) else {
+            // Cannot happen (the stamp is before the filter time, so some entry is after it); refuse safely.
+            self.too_old += 1;
+            return Err(too_old);
+        };
+        if restore.time_ns.is_some_and(|t| t > stamp_ns) {
+            // The history no longer reaches back that far.
+            self.too_old += 1;
+            return Err(too_old);
+        }
+        self.s = restore;
+        let before = self.s;
+        let outcome = self.apply(stamp_ns, event);
+        self.history.insert(
+            k,
+            Entry {
+                stamp_ns,
+                event,
+                before,
+            },
+        );
+        for i in (k + 1)..self.history.len() {
+            if let Some(e) = self.history.get(i).copied() {
+                let before = self.s;
+                self.apply(e.stamp_ns, e.event);
+                if let Some(slot) = self.history.get_mut(i) {
+                    slot.before = before;
+                }
+            }
+        }
+        self.out_of_order += 1;
+        self.trim_history();
+        Ok(outcome)
+    }
+
+    fn push_history(&mut self, entry: Entry) {
+        if self.cfg.out_of_order_window_ns == 0 {
+            return;
+        }
+        self.history.push_back(entry);
+        self.trim_history();
+    }
+
+    fn trim_history(&mut self) {
+        while self.history.len() > self.cfg.history_capacity {
+            self.history.pop_front();
+        }
+        let Some(now) = self.s.time_ns else { return };
+        let horizon = now.saturating_sub(self.cfg.out_of_order_window_ns);
+        // Keep the first entry after the horizon's predecessor: an entry is needed while its successor's
+        // `before` (the state a late measurement would restore) could be at or before the horizon.
+        while self.history.len() >= 2 && self.history.get(1).is_some_and(|e| e.stamp_ns < horizon) {
+            self.history.pop_front();
+        }
+    }
+
+    /// Predict to the stamp and apply the event. Never fails: inputs were validated.
+    fn apply(&mut self, stamp_ns: u64, event: Event) -> UpdateOutcome {
+        self.predict_internal(stamp_ns);
+        match event {
+            Event::Predict => UpdateOutcome::Applied { mahalanobis_sq: 0.0 },
+            Event::BodyVelocity { v_mps, cov } => {
+                let mut h = SMatrix::<f64, 2, STATE_DIM>::zeros();
+                h[(0, IVF)] = 1.0;
+                h[(1, IVL)] = 1.0;
+                let y = SVector::<f64, 2>::new(v_mps[0] - self.s.x[IVF], v_mps[1] - self.s.x[IVL]);
+                let r = SMatrix::<f64, 2, 2>::new(cov[0][0], cov[0][1], cov[1][0], cov[1][1]);
+                self.gated_update(SRC_BODY, stamp_ns, &h, &y, &r, self.cfg.body_velocity_gate_chi2)
+            }
+            Event::Yaw { yaw_rad, var } => {
+                let Some(offset) = self.s.yaw_offset_rad else {
+                    let offset = wrap_angle_rad(yaw_rad - self.s.x[IYAW]);
+                    self.s.yaw_offset_rad = Some(offset);
+                    for i in 0..STATE_DIM {
+                        self.s.p[(IYAW, i)] = 0.0;
+                        self.s.p[(i, IYAW)] = 0.0;
+                    }
+                    self.s.p[(IYAW, IYAW)] = var;
+                    return UpdateOutcome::FrameDefined {
+                        yaw_offset_rad: offset,
+                    };
+                };
+                let z_map = wrap_angle_rad(yaw_rad - offset);
+                let mut h = SMatrix::<f64, 1, STATE_DIM>::zeros();
+                h[(0, IYAW)] = 1.0;
+                let y = SVector::<f64, 1>::new(wrap_angle_rad(z_map - self.s.x[IYAW]));
+                let r = SMatrix::<f64, 1, 1>::new(var);
+                self.gated_update(SRC_YAW, stamp_ns, &h, &y, &r, self.cfg.yaw_gate_chi2)
+            }
+            Event::YawRate { rate_rps, var } => {
+                let mut h = SMatrix::<f64, 1, STATE_DIM>::zeros();
+                h[(0, IWZ)] = 1.0;
+                h[(0, IBG)] = 1.0;
+                let y = SVector::<f64, 1>::new(rate_rps - self.s.x[IWZ] - self.s.x[IBG]);
+                let r = SMatrix::<f64, 1, 1>::new(var);
+                self.gated_update(SRC_RATE, stamp_ns, &h, &y, &r, self.cfg.yaw_rate_gate_chi2)
+            }
+        }
+    }
+
+    fn predict_internal(&mut self, stamp_ns: u64) {
+        let Some(t0) = self.s.time_ns else {
+            self.s.time_ns = Some(stamp_ns);
+            return;
+        };
+        if stamp_ns <= t0 {
+            return;
+        }
+        let dt_total = (stamp_ns - t0) as f64 * 1e-9;
+        let steps = (dt_total / self.cfg.max_predict_step_s).ceil().clamp(1.0, 1e6) as u32;
+        let dt = dt_total / f64::from(steps);
+        for _ in 0..steps {
+            self.predict_step(dt);
+        }
+        self.s.time_ns = Some(stamp_ns);
+        self.s.counters.predictions += 1;
+    }
+
+    fn predict_step(&mut self, dt: f64) {
+        let x = &mut self.s.x;
+        let (yaw, vf, vl, wz) = (x[IYAW], x[IVF], x[IVL], x[IWZ]);
+        let half = 0.5 * wz * dt;
+        let k = if half.abs() < 1e-6 {
+            1.0 - half * half / 6.0
+        } else {
+            half.sin() / half
+        };
+        let (s, c) = (yaw + half).sin_cos();
+        let dx = k * (vf * c - vl * s) * dt;
+        let dy = k * (vf * s + vl * c) * dt;
+        x[IX] += dx;
+        x[IY] += dy;
+        x[IYAW] = wrap_angle_rad(yaw + wz * dt);
+
+        let mut f = Mat7::identity();
+        // d/dyaw
+        f[(IX, IYAW)] = -dy;
+        f[(IY, IYAW)] = dx;
+        f[(IX, IVF)] = k * c * dt;
+        f[(IX, IVL)] = -k * s * dt;
+        f[(IY, IVF)] = k * s * dt;
+        f[(IY, IVL)] = k * c * dt;
+        // d/dwz through the midpoint heading (the sinc factor's derivative is O(dt³) and left out).
+        f[(IX, IWZ)] = -dy * 0.5 * dt;
+        f[(IY, IWZ)] = dx * 0.5 * dt;
+        f[(IYAW, IWZ)] = dt;
+        let mut p = f * self.s.p * f.transpose();
+        for (i, q) in self.q.iter().enumerate() {
+            p[(i, i)] += q * dt;
+        }
+        self.s.p = 0.5 * (p + p.transpose());
+    }
+
+    fn gated_update<const M: usize>(
+        &mut self,
+        source: usize,
+        stamp_ns: u64,
+        h: &SMatrix<f64, M, STATE_DIM>,
+        y: &SVector<f64, M>,
+        r: &SMatrix<f64, M, M>,
+        gate_chi2: Option<f64>,
+    ) -> UpdateOutcome {
+        let p = self.s.p;
+        let ph_t = p * h.transpose();
+        let s_mat = h * ph_t + r;
+        let Some(s_inv) = s_mat.try_inverse() else {
+            // S = HPHᵀ + R with R floored positive is invertible; treat failure as a rejection.
+            return self.reject(source, stamp_ns, f64::INFINITY);
+        };
+        let d2 = (y.transpose() * s_inv * y)[(0, 0)];
+        let mut forced = false;
+        if let Some(g) = gate_chi2
+            && !(d2 <= g)
+        {
+            let since = self.s.reject_since_ns.get(source).copied().flatten();
+            let lockout_ns = self.cfg.gate_lockout_s.map(|s| (s * 1e9) as u64);
+            match (since, lockout_ns) {
+                (Some(t), Some(l)) if stamp_ns.saturating_sub(t) >= l => forced = true,
+                _ => return self.reject(source, stamp_ns, d2),
+            }
+        }
+        if let Some(slot) = self.s.reject_since_ns.get_mut(source) {
+            *slot = None;
+        }
+        let k = ph_t * s_inv;
+        self.s.x += k * y;
+        self.s.x[IYAW] = wrap_angle_rad(self.s.x[IYAW]);
+        let i_kh = Mat7::identity() - k * h;
+        let p_new = i_kh * p * i_kh.transpose() + k * r * k.transpose();
+        self.s.p = 0.5 * (p_new + p_new.transpose());
+        let stats = self.source_stats(source);
+        if forced {
+            stats.forced += 1;
+            UpdateOutcome::Forced { mahalanobis_sq: d2 }
+        } else {
+            stats.applied += 1;
+            UpdateOutcome::Applied { mahalanobis_sq: d2 }
+        }
+    }
+
+    fn reject(&mut self, source: usize, stamp_ns: u64, d2: f64) -> UpdateOutcome {
+        if let Some(slot) = self.s.reject_since_ns.get_mut(source)
+            && slot.is_none()
+        {
+            *slot = Some(stamp_ns);
+        }
+        self.source_stats(source).rejected += 1;
+        UpdateOutcome::Rejected { mahalanobis_sq: d2 }
+    }
+
+    fn source_stats(&mut self, source: usize) -> &mut SourceStats {
+        match source {
+            SRC_BODY => &mut self.s.counters.body_velocity,
+            SRC_YAW => &mut self.s.counters.yaw,
+            _ => &mut self.s.counters.yaw_rate,
+        }
+    }
+}
