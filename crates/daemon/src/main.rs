@@ -7,6 +7,8 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod inspect;
+mod listen;
+mod maps;
 
 /// Indoor mapping with a TI AWR1843 radar, a BNO055 IMU and two servos.
 #[derive(Debug, Parser)]
@@ -20,12 +22,15 @@ struct Cli {
 enum Command {
     /// Decode a raw capture of the radar's data port (a TI visualizer `.dat` file) and summarise it.
     Inspect(inspect::InspectArgs),
+    /// Subscribe to the live map and pose over shared memory, print them and save the latest map.
+    Listen(listen::ListenArgs),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Inspect(args) => inspect::run(&args),
+        Command::Inspect(args) => inspect::run(&args).map_err(|e| e.to_string()),
+        Command::Listen(args) => listen::run(&args).map_err(|e| e.to_string()),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,7 @@
+//! The `radarmap` daemon as a library: the pieces the binary composes, and the ones that other programs on
+//! the robot reuse (the shared-memory service definitions in [`share`]).
+//!
+//! The binary (`src/main.rs`) is thin: it parses arguments and calls into these modules.
+
+pub mod clock;
+pub mod share;
