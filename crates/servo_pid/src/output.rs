@@ -52,13 +52,14 @@ pub struct PulseCommand {
 pub enum OutputError {
     /// rppal cannot identify a Raspberry Pi.
     #[error(
-        "{what}: not a Raspberry Pi / PWM overlay missing (rppal: unknown model). On a Pi, add \
-         dtoverlay=pwm-2chan to /boot/firmware/config.txt (config.txt) and reboot; on any other machine use \
-         output kind \"sim\" or \"none\""
+        "{what}: not a Raspberry Pi{hint} (rppal cannot identify the board); on any other machine use output \
+         kind \"sim\" or \"none\""
     )]
     NotRaspberryPi {
         /// The output being opened.
         what: &'static str,
+        /// What to do on a Pi.
+        hint: &'static str,
     },
     /// `/sys/class/pwm/pwmchipN` (or its channel) does not exist.
     #[error(
@@ -268,7 +269,11 @@ impl DriveOutput for SimOutput {
 
 fn map_pwm_error(channel: u8, op: &'static str, source: rppal::pwm::Error) -> OutputError {
     match source {
-        rppal::pwm::Error::UnknownModel => OutputError::NotRaspberryPi { what: "hardware PWM" },
+        rppal::pwm::Error::UnknownModel => OutputError::NotRaspberryPi {
+            what: "hardware PWM",
+            hint: " / PWM overlay missing: on a Pi add dtoverlay=pwm-2chan to /boot/firmware/config.txt \
+                   (config.txt) and reboot",
+        },
         rppal::pwm::Error::InvalidChannel => OutputError::InvalidChannel { channel },
         rppal::pwm::Error::Io(e) if e.kind() == std::io::ErrorKind::NotFound => {
             OutputError::PwmOverlayMissing {
@@ -290,6 +295,7 @@ fn map_gpio_error(pin: u8, op: &'static str, source: rppal::gpio::Error) -> Outp
     match source {
         rppal::gpio::Error::UnknownModel => OutputError::NotRaspberryPi {
             what: "software PWM (GPIO)",
+            hint: " (software PWM needs a Pi's /dev/gpiomem or /dev/gpiochip0)",
         },
         rppal::gpio::Error::PermissionDenied(detail) => OutputError::PermissionDenied {
             what: "GPIO (/dev/gpiomem)".into(),
@@ -567,10 +573,11 @@ impl<O: DriveOutput> DriveGuard<O> {
     pub fn apply(&mut self, action: OutputAction) -> Result<(), OutputError> {
         self.shut_down = false;
         let result = self.output.apply(action);
-        if result.is_err() && matches!(action, OutputAction::Pulses { .. }) {
-            if let Err(e) = self.output.stop() {
-                eprintln!("servo_pid: stop after a failed pulse command also failed: {e}");
-            }
+        if result.is_err()
+            && matches!(action, OutputAction::Pulses { .. })
+            && let Err(e) = self.output.stop()
+        {
+            eprintln!("servo_pid: stop after a failed pulse command also failed: {e}");
         }
         result
     }

@@ -17,6 +17,8 @@ pub struct Robot {
     pub lag_s: f64,
     /// Multiplicative error of the right wheel (1 = matched servos).
     pub right_gain: f64,
+    /// The robot is held: wheels spin (with the lag) but the body does not move.
+    pub stuck: bool,
     /// Commanded normalised wheel speeds (None = PWM off: the wheel coasts to a halt with the lag).
     pub command: WheelSpeeds,
     /// Actual normalised wheel speeds.
@@ -38,6 +40,7 @@ impl Robot {
             track_m: 0.2,
             lag_s: 0.1,
             right_gain: 1.0,
+            stuck: false,
             command: WheelSpeeds::default(),
             wheels: WheelSpeeds::default(),
             x_m: 0.0,
@@ -64,6 +67,10 @@ impl Robot {
             let a = h / (self.lag_s + h);
             self.wheels.left += a * (self.command.left - self.wheels.left);
             self.wheels.right += a * (self.command.right - self.wheels.right);
+            if self.stuck {
+                self.yaw_rate_rps = 0.0;
+                continue;
+            }
             let vl = self.wheels.left * self.full_speed_mps;
             let vr = self.wheels.right * self.full_speed_mps * self.right_gain;
             let v = 0.5 * (vl + vr);
