@@ -205,33 +205,112 @@ pub struct CfarCfg {
 pub enum Command {
     SensorStop,
     FlushCfg,
-    SensorStart { do_reconfig: Option<u32> },
-    DfeDataOutputMode { mode: u32 },
-    ChannelCfg { rx_channel_en: u32, tx_channel_en: u32, cascading: u32 },
-    AdcCfg { num_adc_bits: u32, adc_output_fmt: u32 },
-    AdcbufCfg { subframe_idx: i32, adc_output_fmt: u32, sample_swap: u32, chan_interleave: u32, chirp_threshold: u32 },
+    SensorStart {
+        do_reconfig: Option<u32>,
+    },
+    DfeDataOutputMode {
+        mode: u32,
+    },
+    ChannelCfg {
+        rx_channel_en: u32,
+        tx_channel_en: u32,
+        cascading: u32,
+    },
+    AdcCfg {
+        num_adc_bits: u32,
+        adc_output_fmt: u32,
+    },
+    AdcbufCfg {
+        subframe_idx: i32,
+        adc_output_fmt: u32,
+        sample_swap: u32,
+        chan_interleave: u32,
+        chirp_threshold: u32,
+    },
     ProfileCfg(ProfileCfg),
     ChirpCfg(ChirpCfg),
     FrameCfg(FrameCfg),
-    LowPower { reserved: u32, lp_adc_mode: u32 },
+    LowPower {
+        reserved: u32,
+        lp_adc_mode: u32,
+    },
     GuiMonitor(GuiMonitor),
     CfarCfg(CfarCfg),
-    MultiObjBeamForming { subframe_idx: i32, enabled: u32, threshold: f64 },
-    CalibDcRangeSig { subframe_idx: i32, enabled: u32, negative_bin_idx: i32, positive_bin_idx: i32, num_avg_frames: u32 },
-    ClutterRemoval { subframe_idx: i32, enabled: u32 },
+    MultiObjBeamForming {
+        subframe_idx: i32,
+        enabled: u32,
+        threshold: f64,
+    },
+    CalibDcRangeSig {
+        subframe_idx: i32,
+        enabled: u32,
+        negative_bin_idx: i32,
+        positive_bin_idx: i32,
+        num_avg_frames: u32,
+    },
+    ClutterRemoval {
+        subframe_idx: i32,
+        enabled: u32,
+    },
     /// Range bias (m) and (re, im) phase compensation per virtual antenna.
-    CompRangeBiasAndRxChanPhase { range_bias_m: f64, phase: Vec<(f64, f64)> },
-    MeasureRangeBiasAndRxChanPhase { enabled: u32, target_distance_m: f64, search_win_m: f64 },
-    AoaFovCfg { subframe_idx: i32, min_azimuth_deg: f64, max_azimuth_deg: f64, min_elevation_deg: f64, max_elevation_deg: f64 },
+    CompRangeBiasAndRxChanPhase {
+        range_bias_m: f64,
+        phase: Vec<(f64, f64)>,
+    },
+    MeasureRangeBiasAndRxChanPhase {
+        enabled: u32,
+        target_distance_m: f64,
+        search_win_m: f64,
+    },
+    AoaFovCfg {
+        subframe_idx: i32,
+        min_azimuth_deg: f64,
+        max_azimuth_deg: f64,
+        min_elevation_deg: f64,
+        max_elevation_deg: f64,
+    },
     /// Range (m, direction 0) or Doppler (m/s, direction 1) gate.
-    CfarFovCfg { subframe_idx: i32, proc_direction: u32, min: f64, max: f64 },
-    ExtendedMaxVelocity { subframe_idx: i32, enabled: u32 },
-    CqRxSatMonitor { profile: u32, sat_mon_sel: u32, pri_slice_duration: u32, num_slices: u32, rx_chan_mask: u32 },
-    CqSigImgMonitor { profile: u32, num_slices: u32, num_sample_per_slice: u32 },
-    AnalogMonitor { rx_saturation: u32, sig_img_band: u32 },
-    LvdsStreamCfg { subframe_idx: i32, enable_header: u32, data_fmt: u32, enable_sw: u32 },
-    CalibData { save: u32, restore: u32, flash_offset: u32 },
-    ConfigDataPort { baudrate: u32, ack_ping: u32 },
+    CfarFovCfg {
+        subframe_idx: i32,
+        proc_direction: u32,
+        min: f64,
+        max: f64,
+    },
+    ExtendedMaxVelocity {
+        subframe_idx: i32,
+        enabled: u32,
+    },
+    CqRxSatMonitor {
+        profile: u32,
+        sat_mon_sel: u32,
+        pri_slice_duration: u32,
+        num_slices: u32,
+        rx_chan_mask: u32,
+    },
+    CqSigImgMonitor {
+        profile: u32,
+        num_slices: u32,
+        num_sample_per_slice: u32,
+    },
+    AnalogMonitor {
+        rx_saturation: u32,
+        sig_img_band: u32,
+    },
+    LvdsStreamCfg {
+        subframe_idx: i32,
+        enable_header: u32,
+        data_fmt: u32,
+        enable_sw: u32,
+    },
+    CalibData {
+        save: u32,
+        restore: u32,
+        flash_offset: u32,
+    },
+    ConfigDataPort {
+        baudrate: u32,
+        ack_ping: u32,
+    },
 }
 
 impl Command {
@@ -315,7 +394,13 @@ impl<'a> Args<'a> {
         t
     }
     fn err(&self, field: &'static str, value: &str, kind: &'static str) -> CfgError {
-        CfgError::Field { line: self.line, command: self.command, field, value: value.to_string(), kind }
+        CfgError::Field {
+            line: self.line,
+            command: self.command,
+            field,
+            value: value.to_string(),
+            kind,
+        }
     }
     fn u(&mut self, field: &'static str) -> Result<u32, CfgError> {
         let t = self.next();
@@ -350,13 +435,30 @@ pub fn parse_line(line_no: usize, text: &str) -> Result<Option<Command>, CfgErro
         None => return Ok(None),
     };
     let Some(&command) = COMMAND_NAMES.iter().find(|&&c| c == word) else {
-        return Err(CfgError::UnknownCommand { line: line_no, command: word.to_string() });
+        return Err(CfgError::UnknownCommand {
+            line: line_no,
+            command: word.to_string(),
+        });
     };
     let count = |expected: &'static str, ok: bool| {
-        if ok { Ok(()) } else { Err(CfgError::ArgCount { line: line_no, command, expected, got: rest.len() }) }
+        if ok {
+            Ok(())
+        } else {
+            Err(CfgError::ArgCount {
+                line: line_no,
+                command,
+                expected,
+                got: rest.len(),
+            })
+        }
     };
     let n = rest.len();
-    let mut a = Args { line: line_no, command, toks: rest, i: 0 };
+    let mut a = Args {
+        line: line_no,
+        command,
+        toks: rest,
+        i: 0,
+    };
     let cmd = match command {
         "sensorStop" => {
             count("0", n == 0)?;
@@ -368,11 +470,15 @@ pub fn parse_line(line_no: usize, text: &str) -> Result<Option<Command>, CfgErro
         }
         "sensorStart" => {
             count("0 or 1", n <= 1)?;
-            Command::SensorStart { do_reconfig: if n == 1 { Some(a.u("doReconfig")?) } else { None } }
+            Command::SensorStart {
+                do_reconfig: if n == 1 { Some(a.u("doReconfig")?) } else { None },
+            }
         }
         "dfeDataOutputMode" => {
             count("1", n == 1)?;
-            Command::DfeDataOutputMode { mode: a.u("modeType")? }
+            Command::DfeDataOutputMode {
+                mode: a.u("modeType")?,
+            }
         }
         "channelCfg" => {
             count("3", n == 3)?;
@@ -384,7 +490,10 @@ pub fn parse_line(line_no: usize, text: &str) -> Result<Option<Command>, CfgErro
         }
         "adcCfg" => {
             count("2", n == 2)?;
-            Command::AdcCfg { num_adc_bits: a.u("numADCBits")?, adc_output_fmt: a.u("adcOutputFmt")? }
+            Command::AdcCfg {
+                num_adc_bits: a.u("numADCBits")?,
+                adc_output_fmt: a.u("adcOutputFmt")?,
+            }
         }
         "adcbufCfg" => {
             count("5", n == 5)?;
@@ -442,7 +551,10 @@ pub fn parse_line(line_no: usize, text: &str) -> Result<Option<Command>, CfgErro
         }
         "lowPower" => {
             count("2", n == 2)?;
-            Command::LowPower { reserved: a.u("reserved")?, lp_adc_mode: a.u("lpAdcMode")? }
+            Command::LowPower {
+                reserved: a.u("reserved")?,
+                lp_adc_mode: a.u("lpAdcMode")?,
+            }
         }
         "guiMonitor" => {
             count("7", n == 7)?;
@@ -490,7 +602,10 @@ pub fn parse_line(line_no: usize, text: &str) -> Result<Option<Command>, CfgErro
         }
         "clutterRemoval" => {
             count("2", n == 2)?;
-            Command::ClutterRemoval { subframe_idx: a.i("subFrameIdx")?, enabled: a.u("enabled")? }
+            Command::ClutterRemoval {
+                subframe_idx: a.i("subFrameIdx")?,
+                enabled: a.u("enabled")?,
+            }
         }
         "compRangeBiasAndRxChanPhase" => {
             count("1 + 2*n (n = 1..12 re/im pairs)", n >= 3 && n % 2 == 1 && n <= 25)?;
@@ -530,7 +645,10 @@ pub fn parse_line(line_no: usize, text: &str) -> Result<Option<Command>, CfgErro
         }
         "extendedMaxVelocity" => {
             count("2", n == 2)?;
-            Command::ExtendedMaxVelocity { subframe_idx: a.i("subFrameIdx")?, enabled: a.u("enabled")? }
+            Command::ExtendedMaxVelocity {
+                subframe_idx: a.i("subFrameIdx")?,
+                enabled: a.u("enabled")?,
+            }
         }
         "CQRxSatMonitor" => {
             count("5", n == 5)?;
@@ -552,7 +670,10 @@ pub fn parse_line(line_no: usize, text: &str) -> Result<Option<Command>, CfgErro
         }
         "analogMonitor" => {
             count("2", n == 2)?;
-            Command::AnalogMonitor { rx_saturation: a.u("rxSaturation")?, sig_img_band: a.u("sigImgBand")? }
+            Command::AnalogMonitor {
+                rx_saturation: a.u("rxSaturation")?,
+                sig_img_band: a.u("sigImgBand")?,
+            }
         }
         "lvdsStreamCfg" => {
             count("4", n == 4)?;
@@ -565,13 +686,25 @@ pub fn parse_line(line_no: usize, text: &str) -> Result<Option<Command>, CfgErro
         }
         "calibData" => {
             count("3", n == 3)?;
-            Command::CalibData { save: a.u("save")?, restore: a.u("restore")?, flash_offset: a.u("flashOffset")? }
+            Command::CalibData {
+                save: a.u("save")?,
+                restore: a.u("restore")?,
+                flash_offset: a.u("flashOffset")?,
+            }
         }
         "configDataPort" => {
             count("2", n == 2)?;
-            Command::ConfigDataPort { baudrate: a.u("baudrate")?, ack_ping: a.u("ackPing")? }
+            Command::ConfigDataPort {
+                baudrate: a.u("baudrate")?,
+                ack_ping: a.u("ackPing")?,
+            }
         }
-        _ => return Err(CfgError::UnknownCommand { line: line_no, command: word.to_string() }),
+        _ => {
+            return Err(CfgError::UnknownCommand {
+                line: line_no,
+                command: word.to_string(),
+            });
+        }
     };
     Ok(Some(cmd))
 }
@@ -599,7 +732,11 @@ pub fn parse(text: &str) -> Result<Config, CfgError> {
     let mut lines = Vec::new();
     for (i, raw) in text.lines().enumerate() {
         if let Some(command) = parse_line(i + 1, raw)? {
-            lines.push(ConfigLine { line: i + 1, text: raw.trim().to_string(), command });
+            lines.push(ConfigLine {
+                line: i + 1,
+                text: raw.trim().to_string(),
+                command,
+            });
         }
     }
     Ok(Config { lines })
@@ -684,10 +821,18 @@ impl RadarParams {
     /// Derives the parameters. Needs `channelCfg`, `profileCfg`, the `chirpCfg`s of the frame, `frameCfg`.
     pub fn from_config(cfg: &Config) -> Result<RadarParams, CfgError> {
         let missing = |command, needed_for| CfgError::Missing { command, needed_for };
-        let invalid = |command, field, reason: &str| CfgError::Invalid { command, field, reason: reason.to_string() };
+        let invalid = |command, field, reason: &str| CfgError::Invalid {
+            command,
+            field,
+            reason: reason.to_string(),
+        };
         let (rx_en, _tx_en) = cfg
             .last(|c| match c {
-                Command::ChannelCfg { rx_channel_en, tx_channel_en, .. } => Some((*rx_channel_en, *tx_channel_en)),
+                Command::ChannelCfg {
+                    rx_channel_en,
+                    tx_channel_en,
+                    ..
+                } => Some((*rx_channel_en, *tx_channel_en)),
                 _ => None,
             })
             .ok_or(missing("channelCfg", "the antenna count"))?;
@@ -708,19 +853,30 @@ impl RadarParams {
         }
         // TX mask per chirp index of the frame (later chirpCfg lines override earlier ones).
         let mut tx_mask = 0u32;
-        for idx in frame.chirp_start_idx..=frame.chirp_end_idx.min(frame.chirp_start_idx.saturating_add(511)) {
+        for idx in frame.chirp_start_idx..=frame.chirp_end_idx.min(frame.chirp_start_idx.saturating_add(511))
+        {
             let m = cfg.last(|c| match c {
                 Command::ChirpCfg(ch) if ch.start_idx <= idx && idx <= ch.end_idx => Some(ch.tx_enable),
                 _ => None,
             });
             match m {
                 Some(m) => tx_mask |= m,
-                None => return Err(invalid("chirpCfg", "startIdx", &format!("no chirpCfg covers chirp {idx} of frameCfg"))),
+                None => {
+                    return Err(invalid(
+                        "chirpCfg",
+                        "startIdx",
+                        &format!("no chirpCfg covers chirp {idx} of frameCfg"),
+                    ));
+                }
             }
         }
         let num_tx = tx_mask.count_ones();
         if num_tx == 0 {
-            return Err(invalid("chirpCfg", "txEnable", "no TX antenna enabled in the frame's chirps"));
+            return Err(invalid(
+                "chirpCfg",
+                "txEnable",
+                "no TX antenna enabled in the frame's chirps",
+            ));
         }
         let num_tx_azimuth = (tx_mask & 0b101).count_ones();
         let num_rx = (rx_en & 0xF).count_ones();
@@ -738,21 +894,31 @@ impl RadarParams {
         }
         let chirp_time_s = (profile.idle_time_us + profile.ramp_end_time_us) * 1e-6;
         if chirp_time_s <= 0.0 {
-            return Err(invalid("profileCfg", "rampEndTime", "idle + ramp end time must be > 0"));
+            return Err(invalid(
+                "profileCfg",
+                "rampEndTime",
+                "idle + ramp end time must be > 0",
+            ));
         }
         if frame.num_loops == 0 {
             return Err(invalid("frameCfg", "numLoops", "is 0"));
         }
         let c = SPEED_OF_LIGHT_MPS;
-        let num_chirps_per_frame = (frame.chirp_end_idx - frame.chirp_start_idx + 1).saturating_mul(frame.num_loops);
+        let num_chirps_per_frame =
+            (frame.chirp_end_idx - frame.chirp_start_idx + 1).saturating_mul(frame.num_loops);
         let chirps_per_tx = num_chirps_per_frame / num_tx;
-        let num_doppler_bins = if chirps_per_tx <= 4 { 8 } else { pow2roundup(chirps_per_tx) };
+        let num_doppler_bins = if chirps_per_tx <= 4 {
+            8
+        } else {
+            pow2roundup(chirps_per_tx)
+        };
         let num_range_bins = pow2roundup(profile.num_adc_samples);
         let fs = f64::from(profile.dig_out_sample_rate_ksps) * 1e3;
         let slope = profile.freq_slope_mhz_per_us * 1e12;
         let n = f64::from(profile.num_adc_samples);
         let bandwidth_hz = slope * n / fs;
-        let carrier_freq_hz = profile.start_freq_ghz * 1e9 + bandwidth_hz / 2.0 + profile.adc_start_time_us * 1e-6 * slope;
+        let carrier_freq_hz =
+            profile.start_freq_ghz * 1e9 + bandwidth_hz / 2.0 + profile.adc_start_time_us * 1e-6 * slope;
         let num_virtual_azimuth = num_tx_azimuth * num_rx;
         let azimuth_resolution_rad = if num_virtual_azimuth >= 2 {
             (2.0 / f64::from(num_virtual_azimuth)).asin()
@@ -795,7 +961,11 @@ impl RadarParams {
 
 impl fmt::Display for RadarParams {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        writeln!(f, "TX {} (azimuth {}, elevation {}), RX {}, virtual {}", self.num_tx, self.num_tx_azimuth, self.has_elevation, self.num_rx, self.num_virtual_antennas)?;
+        writeln!(
+            f,
+            "TX {} (azimuth {}, elevation {}), RX {}, virtual {}",
+            self.num_tx, self.num_tx_azimuth, self.has_elevation, self.num_rx, self.num_virtual_antennas
+        )?;
         writeln!(
             f,
             "range: {} bins, resolution {:.4} m, max {:.2} m",
@@ -806,7 +976,11 @@ impl fmt::Display for RadarParams {
             "Doppler: {} bins, resolution {:.3} m/s, max ±{:.2} m/s",
             self.num_doppler_bins, self.velocity_resolution_mps, self.max_velocity_mps
         )?;
-        writeln!(f, "azimuth resolution {:.1} deg", self.azimuth_resolution_rad.to_degrees())?;
+        writeln!(
+            f,
+            "azimuth resolution {:.1} deg",
+            self.azimuth_resolution_rad.to_degrees()
+        )?;
         write!(f, "frame period {:.3} ms", self.frame_period_s * 1e3)
     }
 }
@@ -837,9 +1011,17 @@ mod tests {
             "15 5 0",
         );
         assert_eq!((p.num_tx, p.num_range_bins, p.num_doppler_bins), (2, 512, 32));
-        assert!(close(p.range_resolution_m, 0.039, 0.0005), "{}", p.range_resolution_m);
+        assert!(
+            close(p.range_resolution_m, 0.039, 0.0005),
+            "{}",
+            p.range_resolution_m
+        );
         assert!(close(p.max_range_m, 16.0, 0.05), "{}", p.max_range_m);
-        assert!(close(p.velocity_resolution_mps, 0.143, 0.0005), "{}", p.velocity_resolution_mps);
+        assert!(
+            close(p.velocity_resolution_mps, 0.143, 0.0005),
+            "{}",
+            p.velocity_resolution_mps
+        );
         assert!(close(p.max_velocity_mps, 2.29, 0.005), "{}", p.max_velocity_mps);
         assert!(close(p.frame_period_s, 0.066667, 1e-6));
         assert!(close(p.azimuth_resolution_rad.to_degrees(), 14.5, 0.05));
@@ -855,9 +1037,17 @@ mod tests {
             "15 5 0",
         );
         assert_eq!((p.num_tx, p.num_range_bins, p.num_doppler_bins), (2, 256, 16));
-        assert!(close(p.range_resolution_m, 0.0436, 0.00005), "{}", p.range_resolution_m);
+        assert!(
+            close(p.range_resolution_m, 0.0436, 0.00005),
+            "{}",
+            p.range_resolution_m
+        );
         assert!(close(p.max_range_m, 8.93, 0.005), "{}", p.max_range_m);
-        assert!(close(p.velocity_resolution_mps, 0.122, 0.0005), "{}", p.velocity_resolution_mps);
+        assert!(
+            close(p.velocity_resolution_mps, 0.122, 0.0005),
+            "{}",
+            p.velocity_resolution_mps
+        );
         assert!(close(p.max_velocity_mps, 0.97, 0.005), "{}", p.max_velocity_mps);
         assert!(close(p.frame_period_s, 0.1, 1e-9));
     }
@@ -871,9 +1061,17 @@ mod tests {
             "15 7 0",
         );
         assert_eq!((p.num_tx, p.num_range_bins, p.num_doppler_bins), (3, 256, 32));
-        assert!(close(p.range_resolution_m, 0.042, 0.0005), "{}", p.range_resolution_m);
+        assert!(
+            close(p.range_resolution_m, 0.042, 0.0005),
+            "{}",
+            p.range_resolution_m
+        );
         assert!(close(p.max_range_m, 8.64, 0.005), "{}", p.max_range_m);
-        assert!(close(p.velocity_resolution_mps, 0.43, 0.005), "{}", p.velocity_resolution_mps);
+        assert!(
+            close(p.velocity_resolution_mps, 0.43, 0.005),
+            "{}",
+            p.velocity_resolution_mps
+        );
         assert!(close(p.max_velocity_mps, 6.9, 0.05), "{}", p.max_velocity_mps);
         assert!(p.has_elevation);
         assert_eq!(p.num_virtual_azimuth, 8);
@@ -881,7 +1079,8 @@ mod tests {
 
     #[test]
     fn errors_name_line_and_field() {
-        let e = parse("% c\nchannelCfg 15 5 0\nprofileCfg 0 77 7 7 2x0 0 0 20 1 512 2666 0 0 30\n").unwrap_err();
+        let e =
+            parse("% c\nchannelCfg 15 5 0\nprofileCfg 0 77 7 7 2x0 0 0 20 1 512 2666 0 0 30\n").unwrap_err();
         assert_eq!(
             e,
             CfgError::Field {
@@ -894,17 +1093,38 @@ mod tests {
         );
         assert!(e.to_string().contains("line 3"));
         let e = parse("\nframeCfg 0 1 32 0 66.667 1\n").unwrap_err();
-        assert!(matches!(e, CfgError::ArgCount { line: 2, command: "frameCfg", got: 6, .. }));
+        assert!(matches!(
+            e,
+            CfgError::ArgCount {
+                line: 2,
+                command: "frameCfg",
+                got: 6,
+                ..
+            }
+        ));
         let e = parse("frobnicate 1 2\n").unwrap_err();
         assert!(matches!(e, CfgError::UnknownCommand { line: 1, .. }));
         let e = parse("channelCfg 15 5 0\n").unwrap().params().unwrap_err();
-        assert!(matches!(e, CfgError::Missing { command: "frameCfg", .. }));
+        assert!(matches!(
+            e,
+            CfgError::Missing {
+                command: "frameCfg",
+                ..
+            }
+        ));
     }
 
     #[test]
     fn crlf_lines_and_hex_offsets_parse() {
         let c = parse("sensorStop\r\ncalibData 0 0 0x1F0000\r\n").unwrap();
-        assert_eq!(c.lines[1].command, Command::CalibData { save: 0, restore: 0, flash_offset: 0x1F0000 });
+        assert_eq!(
+            c.lines[1].command,
+            Command::CalibData {
+                save: 0,
+                restore: 0,
+                flash_offset: 0x1F0000
+            }
+        );
         assert_eq!(c.lines[1].line, 2);
     }
 }

@@ -26,8 +26,8 @@
 //! decoder resynchronises on the next magic word. The buffer never holds more than
 //! `max_packet_len` bytes, and accepted frames are borrowed from it: no allocation per frame.
 
-use crate::frame::{walk_tlvs, FrameView, TlvSpan};
-use crate::wire::{self, field, find_magic, Header, HeaderRepr, WireError, MAGIC};
+use crate::frame::{FrameView, TlvSpan, walk_tlvs};
+use crate::wire::{self, Header, HeaderRepr, MAGIC, WireError, field, find_magic};
 
 /// Decoder settings.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -42,7 +42,9 @@ pub const DEFAULT_MAX_PACKET_LEN: usize = 64 * 1024;
 
 impl Default for DecoderConfig {
     fn default() -> Self {
-        DecoderConfig { max_packet_len: DEFAULT_MAX_PACKET_LEN }
+        DecoderConfig {
+            max_packet_len: DEFAULT_MAX_PACKET_LEN,
+        }
     }
 }
 
@@ -258,10 +260,18 @@ impl FrameDecoder {
             self.stats.frames_rejected.cut += 1;
             self.skip(got);
             self.scan_from = 0;
-            return Some(Err(DecodeError::Cut { offset, expected: header.total_packet_len, got }));
+            return Some(Err(DecodeError::Cut {
+                offset,
+                expected: header.total_packet_len,
+                got,
+            }));
         }
         if avail.len() < total {
-            self.scan_from = self.buf.len().saturating_sub(MAGIC.len() - 1).max(self.start + MAGIC.len());
+            self.scan_from = self
+                .buf
+                .len()
+                .saturating_sub(MAGIC.len() - 1)
+                .max(self.start + MAGIC.len());
             return None;
         }
         self.scan_from = 0;

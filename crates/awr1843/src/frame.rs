@@ -2,7 +2,7 @@
 //! kept raw) and its byte-exact encoder, and the [`Detection`] type the rest of radarmap consumes.
 
 use crate::wire::{
-    self, field, Header, HeaderRepr, Tlv, TlvType, WireError, PACKET_ALIGN, POINT_LEN, SIDE_INFO_LEN,
+    self, Header, HeaderRepr, PACKET_ALIGN, POINT_LEN, SIDE_INFO_LEN, Tlv, TlvType, WireError, field,
 };
 
 /// One detected point, merged with its side info.
@@ -38,7 +38,12 @@ pub struct Detection {
 impl Detection {
     /// Builds a detection from the TLV 1 values and, if present, the TLV 7 values.
     pub fn new(point: Point, side: Option<SideInfo>) -> Detection {
-        let Point { x_m, y_m, z_m, doppler_mps } = point;
+        let Point {
+            x_m,
+            y_m,
+            z_m,
+            doppler_mps,
+        } = point;
         let (snr_db, noise_db) = side.map_or((0.0, 0.0), |s| (s.snr_db(), s.noise_db()));
         let horizontal = x_m.hypot(y_m);
         Detection {
@@ -181,13 +186,24 @@ fn le_f32(b: &[u8], i: usize) -> f32 {
 }
 
 fn point_at(chunk: &[u8]) -> Point {
-    Point { x_m: le_f32(chunk, 0), y_m: le_f32(chunk, 4), z_m: le_f32(chunk, 8), doppler_mps: le_f32(chunk, 12) }
+    Point {
+        x_m: le_f32(chunk, 0),
+        y_m: le_f32(chunk, 4),
+        z_m: le_f32(chunk, 8),
+        doppler_mps: le_f32(chunk, 12),
+    }
 }
 fn side_at(chunk: &[u8]) -> SideInfo {
-    SideInfo { snr_centi_db: le_i16(chunk, 0), noise_centi_db: le_i16(chunk, 2) }
+    SideInfo {
+        snr_centi_db: le_i16(chunk, 0),
+        noise_centi_db: le_i16(chunk, 2),
+    }
 }
 fn complex_at(chunk: &[u8]) -> Complex16 {
-    Complex16 { imag: le_i16(chunk, 0), real: le_i16(chunk, 2) }
+    Complex16 {
+        imag: le_i16(chunk, 0),
+        real: le_i16(chunk, 2),
+    }
 }
 
 impl TlvRepr {
@@ -214,7 +230,9 @@ impl TlvRepr {
         let u16s = || payload.chunks_exact(2).map(|c| le_u16(c, 0)).collect::<Vec<_>>();
         let cplx = || payload.chunks_exact(4).map(complex_at).collect::<Vec<_>>();
         match tlv_type {
-            TlvType::DetectedPoints => TlvRepr::DetectedPoints(payload.chunks_exact(POINT_LEN).map(point_at).collect()),
+            TlvType::DetectedPoints => {
+                TlvRepr::DetectedPoints(payload.chunks_exact(POINT_LEN).map(point_at).collect())
+            }
             TlvType::RangeProfile => TlvRepr::RangeProfile(u16s()),
             TlvType::NoiseProfile => TlvRepr::NoiseProfile(u16s()),
             TlvType::AzimuthStaticHeatMap => TlvRepr::AzimuthStaticHeatMap(cplx()),
@@ -242,7 +260,10 @@ impl TlvRepr {
                     dig_c: [t(8), t(9)],
                 })
             }
-            TlvType::Unknown(v) => TlvRepr::Unknown { tlv_type: v, payload: payload.to_vec() },
+            TlvType::Unknown(v) => TlvRepr::Unknown {
+                tlv_type: v,
+                payload: payload.to_vec(),
+            },
         }
     }
 
@@ -250,7 +271,9 @@ impl TlvRepr {
     pub fn payload_len(&self) -> usize {
         match self {
             TlvRepr::DetectedPoints(v) => POINT_LEN * v.len(),
-            TlvRepr::RangeProfile(v) | TlvRepr::NoiseProfile(v) | TlvRepr::RangeDopplerHeatMap(v) => 2 * v.len(),
+            TlvRepr::RangeProfile(v) | TlvRepr::NoiseProfile(v) | TlvRepr::RangeDopplerHeatMap(v) => {
+                2 * v.len()
+            }
             TlvRepr::AzimuthStaticHeatMap(v) | TlvRepr::AzimuthElevationStaticHeatMap(v) => 4 * v.len(),
             TlvRepr::Stats(_) => wire::STATS_LEN,
             TlvRepr::SideInfo(v) => SIDE_INFO_LEN * v.len(),
@@ -301,7 +324,13 @@ impl TlvRepr {
             TlvRepr::Temperature(t) => {
                 out.extend_from_slice(&t.report_valid.to_le_bytes());
                 out.extend_from_slice(&t.time_ms.to_le_bytes());
-                for x in t.rx_c.iter().chain(&t.tx_c).chain(std::iter::once(&t.pm_c)).chain(&t.dig_c) {
+                for x in t
+                    .rx_c
+                    .iter()
+                    .chain(&t.tx_c)
+                    .chain(std::iter::once(&t.pm_c))
+                    .chain(&t.dig_c)
+                {
                     out.extend_from_slice(&x.to_le_bytes());
                 }
             }
@@ -337,13 +366,26 @@ pub(crate) fn walk_tlvs(
         let rest = body.get(at..).unwrap_or(&[]);
         let tlv = Tlv::new_unchecked(rest);
         if rest.len() < field::TLV_HEADER_LEN {
-            return Err(WireError::TlvOverrun { index, tlv_type: tlv.raw_type(), length: tlv.length() });
+            return Err(WireError::TlvOverrun {
+                index,
+                tlv_type: tlv.raw_type(),
+                length: tlv.length(),
+            });
         }
         if tlv.check_len().is_err() {
-            return Err(WireError::TlvOverrun { index, tlv_type: tlv.raw_type(), length: tlv.length() });
+            return Err(WireError::TlvOverrun {
+                index,
+                tlv_type: tlv.raw_type(),
+                length: tlv.length(),
+            });
         }
-        tlv.tlv_type().check_length(index, tlv.length(), header.num_detected_obj)?;
-        *span = TlvSpan { raw_type: tlv.raw_type(), offset: (at + field::TLV_HEADER_LEN) as u32, length: tlv.length() };
+        tlv.tlv_type()
+            .check_length(index, tlv.length(), header.num_detected_obj)?;
+        *span = TlvSpan {
+            raw_type: tlv.raw_type(),
+            offset: (at + field::TLV_HEADER_LEN) as u32,
+            length: tlv.length(),
+        };
         at += tlv.total_len();
     }
     if total != round_up_32(at) {
@@ -374,7 +416,12 @@ impl<'a> FrameView<'a> {
         let mut spans = [TlvSpan::default(); wire::MAX_TLVS as usize];
         let num_spans = walk_tlvs(packet, &header, &mut spans)?;
         let packet = packet.get(..header.total_packet_len as usize).unwrap_or(packet);
-        Ok(FrameView { packet, header, spans, num_spans })
+        Ok(FrameView {
+            packet,
+            header,
+            spans,
+            num_spans,
+        })
     }
 
     pub(crate) fn from_parts(
@@ -383,7 +430,12 @@ impl<'a> FrameView<'a> {
         spans: [TlvSpan; wire::MAX_TLVS as usize],
         num_spans: usize,
     ) -> FrameView<'a> {
-        FrameView { packet, header, spans, num_spans }
+        FrameView {
+            packet,
+            header,
+            spans,
+            num_spans,
+        }
     }
 
     /// The header.
@@ -412,7 +464,10 @@ impl<'a> FrameView<'a> {
         let packet = self.packet;
         self.spans().iter().map(move |s| {
             let start = s.offset as usize;
-            (TlvType::from(s.raw_type), packet.get(start..start + s.length as usize).unwrap_or(&[]))
+            (
+                TlvType::from(s.raw_type),
+                packet.get(start..start + s.length as usize).unwrap_or(&[]),
+            )
         })
     }
 
@@ -428,7 +483,8 @@ impl<'a> FrameView<'a> {
 
     /// Number of points in TLV 1 (0 when it is absent or empty).
     pub fn num_points(&self) -> usize {
-        self.tlv(TlvType::DetectedPoints).map_or(0, |p| p.len() / POINT_LEN)
+        self.tlv(TlvType::DetectedPoints)
+            .map_or(0, |p| p.len() / POINT_LEN)
     }
 
     /// Does the frame carry TLV 7 (SNR and noise per point)? A frame without points has none.
@@ -441,14 +497,19 @@ impl<'a> FrameView<'a> {
         let points = self.tlv(TlvType::DetectedPoints).unwrap_or(&[]);
         let side = self.tlv(TlvType::DetectedPointsSideInfo);
         points.chunks_exact(POINT_LEN).enumerate().map(move |(i, c)| {
-            let s = side.and_then(|s| s.get(i * SIDE_INFO_LEN..(i + 1) * SIDE_INFO_LEN)).map(side_at);
+            let s = side
+                .and_then(|s| s.get(i * SIDE_INFO_LEN..(i + 1) * SIDE_INFO_LEN))
+                .map(side_at);
             Detection::new(point_at(c), s)
         })
     }
 
     /// Range profile (TLV 2), raw Q9 values.
     pub fn range_profile(&self) -> impl Iterator<Item = u16> + 'a {
-        self.tlv(TlvType::RangeProfile).unwrap_or(&[]).chunks_exact(2).map(|c| le_u16(c, 0))
+        self.tlv(TlvType::RangeProfile)
+            .unwrap_or(&[])
+            .chunks_exact(2)
+            .map(|c| le_u16(c, 0))
     }
 
     /// Statistics (TLV 6), if present.
@@ -546,7 +607,14 @@ impl Frame {
 
     /// Packet length once emitted (header, TLVs, padding to 32).
     pub fn packet_len(&self) -> usize {
-        round_up_32(field::HEADER_LEN + self.tlvs.iter().map(|t| field::TLV_HEADER_LEN + t.payload_len()).sum::<usize>())
+        round_up_32(
+            field::HEADER_LEN
+                + self
+                    .tlvs
+                    .iter()
+                    .map(|t| field::TLV_HEADER_LEN + t.payload_len())
+                    .sum::<usize>(),
+        )
     }
 
     /// The header this frame is emitted with.
@@ -569,7 +637,8 @@ impl Frame {
     pub fn emit(&self, out: &mut Vec<u8>, padding: Padding) {
         let start = out.len();
         let mut header = [0u8; field::HEADER_LEN];
-        self.header_repr().emit(&mut Header::new_unchecked(&mut header[..]));
+        self.header_repr()
+            .emit(&mut Header::new_unchecked(&mut header[..]));
         out.extend_from_slice(&header);
         for tlv in &self.tlvs {
             out.extend_from_slice(&u32::from(tlv.tlv_type()).to_le_bytes());
@@ -631,20 +700,46 @@ mod tests {
 
     #[test]
     fn detection_conventions_azimuth_positive_right_elevation_positive_up() {
-        let d = Detection::new(Point { x_m: 1.0, y_m: 1.0, z_m: 0.0, doppler_mps: 0.5 }, None);
+        let d = Detection::new(
+            Point {
+                x_m: 1.0,
+                y_m: 1.0,
+                z_m: 0.0,
+                doppler_mps: 0.5,
+            },
+            None,
+        );
         assert!((d.azimuth_rad - std::f32::consts::FRAC_PI_4).abs() < 1e-6);
         assert!((d.range_m - 2f32.sqrt()).abs() < 1e-6);
         assert_eq!(d.snr_db, 0.0);
-        let up = Detection::new(Point { x_m: 0.0, y_m: 1.0, z_m: 1.0, doppler_mps: 0.0 }, None);
+        let up = Detection::new(
+            Point {
+                x_m: 0.0,
+                y_m: 1.0,
+                z_m: 1.0,
+                doppler_mps: 0.0,
+            },
+            None,
+        );
         assert!((up.elevation_rad - std::f32::consts::FRAC_PI_4).abs() < 1e-6);
         assert_eq!(up.azimuth_rad, 0.0);
     }
 
     #[test]
     fn emitted_frame_is_padded_to_32_and_parses_back() {
-        let f = Frame::from_detections(5, &[Point { x_m: 0.5, y_m: 2.0, z_m: 0.1, doppler_mps: -0.2 }], &[
-            SideInfo { snr_centi_db: 242, noise_centi_db: 893 },
-        ]);
+        let f = Frame::from_detections(
+            5,
+            &[Point {
+                x_m: 0.5,
+                y_m: 2.0,
+                z_m: 0.1,
+                doppler_mps: -0.2,
+            }],
+            &[SideInfo {
+                snr_centi_db: 242,
+                noise_centi_db: 893,
+            }],
+        );
         let mut bytes = Vec::new();
         f.emit(&mut bytes, Padding::Garbage(7));
         assert_eq!(bytes.len() % 32, 0);

@@ -36,11 +36,19 @@
 //! Nothing here panics on any input bytes or `.cfg` text.
 
 pub mod cfg;
+pub mod cli;
 pub mod decoder;
+pub mod emulator;
 pub mod frame;
+pub mod port;
 pub mod wire;
 
-pub use decoder::{DecodeError, DecoderConfig, DecoderStats, FrameDecoder, RejectCounts};
-pub use frame::{Complex16, Detection, Frame, FrameView, Padding, Point, SideInfo, Stats, Temperature, TlvRepr};
-pub use wire::{HeaderRepr, TlvType, WireError};
 pub use cfg::{CfgError, Config, RadarParams};
+pub use cli::{CliError, CliSession, Exchange};
+pub use decoder::{DecodeError, DecoderConfig, DecoderStats, FrameDecoder, RejectCounts};
+pub use emulator::CliEmulator;
+pub use frame::{
+    Complex16, Detection, Frame, FrameView, Padding, Point, SideInfo, Stats, Temperature, TlvRepr,
+};
+pub use port::{open_cli_port, open_data_port};
+pub use wire::{HeaderRepr, TlvType, WireError};

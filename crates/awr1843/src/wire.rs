@@ -69,7 +69,7 @@ pub mod platform {
     }
     /// Is `p` the platform value of any TI mmWave part (used to recognise other labs' headers)?
     pub fn looks_like_platform(p: u32) -> bool {
-        is_known(p) || p == XWR14XX || (p & 0xFFF0_0FFF) == 0x000A_0843
+        is_known(p) || p == XWR14XX || (p & 0xFFFF_0FFF) == 0x000A_0843
     }
 }
 
@@ -201,7 +201,11 @@ impl<T: AsRef<[u8]>> Header<T> {
     pub fn check_len(&self) -> Result<(), WireError> {
         let have = self.buffer.as_ref().len();
         if have < field::HEADER_LEN {
-            return Err(WireError::Truncated { what: "frame header", need: field::HEADER_LEN, have });
+            return Err(WireError::Truncated {
+                what: "frame header",
+                need: field::HEADER_LEN,
+                have,
+            });
         }
         Ok(())
     }
@@ -324,7 +328,9 @@ impl HeaderRepr {
         // Other labs put the platform at offset 12 where the mmw demo has totalPacketLen
         // (people counting: version, platform, timestamp, packetLength, ... 52 bytes with checksum).
         if platform::looks_like_platform(h.total_packet_len()) {
-            return Err(WireError::PeopleCounting { platform: h.total_packet_len() });
+            return Err(WireError::PeopleCounting {
+                platform: h.total_packet_len(),
+            });
         }
         let major = version >> 24;
         if major < 3 {
@@ -342,7 +348,10 @@ impl HeaderRepr {
             && (len as usize).is_multiple_of(PACKET_ALIGN)
             && (len as usize) <= max_packet_len;
         if !len_ok {
-            return Err(WireError::PacketLength { len, max: max_packet_len });
+            return Err(WireError::PacketLength {
+                len,
+                max: max_packet_len,
+            });
         }
         let num_tlvs = h.num_tlvs();
         if num_tlvs > MAX_TLVS {
@@ -463,7 +472,12 @@ impl TlvType {
         if ok {
             Ok(())
         } else {
-            Err(WireError::TlvLength { index, tlv_type: self.into(), length, expected })
+            Err(WireError::TlvLength {
+                index,
+                tlv_type: self.into(),
+                length,
+                expected,
+            })
         }
     }
 }
@@ -491,11 +505,19 @@ impl<T: AsRef<[u8]>> Tlv<T> {
     pub fn check_len(&self) -> Result<(), WireError> {
         let have = self.buffer.as_ref().len();
         if have < field::TLV_HEADER_LEN {
-            return Err(WireError::Truncated { what: "TLV header", need: field::TLV_HEADER_LEN, have });
+            return Err(WireError::Truncated {
+                what: "TLV header",
+                need: field::TLV_HEADER_LEN,
+                have,
+            });
         }
         let need = field::TLV_HEADER_LEN.saturating_add(self.length() as usize);
         if have < need {
-            return Err(WireError::Truncated { what: "TLV payload", need, have });
+            return Err(WireError::Truncated {
+                what: "TLV payload",
+                need,
+                have,
+            });
         }
         Ok(())
     }
@@ -519,7 +541,10 @@ impl<T: AsRef<[u8]>> Tlv<T> {
     /// The payload (empty if the buffer is shorter than `length` says; use `new_checked`).
     pub fn payload(&self) -> &[u8] {
         let end = self.total_len();
-        self.buffer.as_ref().get(field::TLV_HEADER_LEN..end).unwrap_or(&[])
+        self.buffer
+            .as_ref()
+            .get(field::TLV_HEADER_LEN..end)
+            .unwrap_or(&[])
     }
 }
 
@@ -535,7 +560,10 @@ impl<T: AsRef<[u8]> + AsMut<[u8]>> Tlv<T> {
     /// The payload, mutable.
     pub fn payload_mut(&mut self) -> &mut [u8] {
         let end = self.total_len();
-        self.buffer.as_mut().get_mut(field::TLV_HEADER_LEN..end).unwrap_or(&mut [])
+        self.buffer
+            .as_mut()
+            .get_mut(field::TLV_HEADER_LEN..end)
+            .unwrap_or(&mut [])
     }
 }
 
@@ -577,7 +605,10 @@ mod tests {
 
     #[test]
     fn short_buffers_are_errors_not_panics() {
-        assert!(matches!(Header::new_checked(&[0u8; 39][..]), Err(WireError::Truncated { .. })));
+        assert!(matches!(
+            Header::new_checked(&[0u8; 39][..]),
+            Err(WireError::Truncated { .. })
+        ));
         let t = Tlv::new_unchecked(&[1u8, 0, 0, 0, 0xFF, 0xFF, 0xFF, 0xFF][..]);
         assert!(t.check_len().is_err());
         assert!(t.payload().is_empty());
@@ -590,6 +621,19 @@ mod tests {
         v.extend_from_slice(&MAGIC);
         assert_eq!(find_magic(&v), Some(4));
         assert_eq!(find_magic(&MAGIC[..7]), None);
+    }
+
+    #[test]
+    fn people_counting_header_with_platform_at_offset_12_is_named() {
+        for p in [platform::XWR18XX, platform::XWR68XX, 0xA6443] {
+            let mut buf = [0u8; 52];
+            buf[..8].copy_from_slice(&MAGIC);
+            buf[8..12].copy_from_slice(&0x0305_0004u32.to_le_bytes());
+            buf[12..16].copy_from_slice(&p.to_le_bytes());
+            buf[20..24].copy_from_slice(&64u32.to_le_bytes());
+            let e = HeaderRepr::parse(&Header::new_unchecked(&buf[..]), 4096).unwrap_err();
+            assert_eq!(e, WireError::PeopleCounting { platform: p });
+        }
     }
 
     #[test]

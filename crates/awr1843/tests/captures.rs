@@ -58,9 +58,17 @@ fn decode_file(path: &Path, chunk: usize) -> (Summary, awr1843::DecoderStats) {
 
 /// (file, complete frames, truncated at the end)
 const CAPTURES: &[(&str, usize, bool)] = &[
-    ("xwr18xx_processed_stream_2023_03_07T13_00_32_465_officeTest.dat", 30, true),
+    (
+        "xwr18xx_processed_stream_2023_03_07T13_00_32_465_officeTest.dat",
+        30,
+        true,
+    ),
     ("AWR1843_captured.dat", 196, false),
-    ("BROKEN_xwr18xx_processed_stream_2023_03_07T12_33_18_296_DirectWalk15m.dat", 440, true),
+    (
+        "BROKEN_xwr18xx_processed_stream_2023_03_07T12_33_18_296_DirectWalk15m.dat",
+        440,
+        true,
+    ),
     ("dynmer1.dat", 199, true),
     ("xwr18xx_processed_stream_2023_01_28T22_42_35_216.dat", 100, false),
     ("xwr16xx_processed_stream_2020_06_26T15_06_28_775.dat", 101, false),
@@ -74,7 +82,11 @@ fn every_real_capture_decodes_with_the_documented_frame_count_in_any_chunking() 
             let (s, st) = decode_file(&dir.join("awr1843").join(name), chunk);
             assert_eq!(s.frames, frames, "{name} chunk {chunk}");
             assert!(s.errors.is_empty(), "{name}: {:?}", s.errors);
-            assert_eq!(st.frames_rejected.total() - st.frames_rejected.truncated_at_end, 0, "{name}");
+            assert_eq!(
+                st.frames_rejected.total() - st.frames_rejected.truncated_at_end,
+                0,
+                "{name}"
+            );
             assert!(st.frames_rejected.truncated_at_end <= 1, "{name}");
             assert_eq!(st.frame_gaps, 0, "{name}");
             assert_eq!(st.frames_accepted as usize, frames);
@@ -90,7 +102,10 @@ fn office_capture_has_frames_143_to_172_with_tlvs_1_7_2_6_9() {
     assert_eq!(s.frame_numbers.last(), Some(&172));
     assert!(s.max_points <= 3);
     assert!(s.tlv_orders.contains(&vec![1, 7, 2, 6, 9]));
-    assert_eq!(st.frames_rejected.truncated_at_end, 1, "the 31st frame is cut at the end of the file");
+    assert_eq!(
+        st.frames_rejected.truncated_at_end, 1,
+        "the 31st frame is cut at the end of the file"
+    );
 }
 
 #[test]
@@ -101,7 +116,11 @@ fn zero_object_frames_carry_a_zero_length_tlv1_and_no_tlv7() {
     assert_eq!(s.zero_len_tlv1_no_tlv7, 196);
     let (s, _) = decode_file(&dir.join("awr1843").join(CAPTURES[4].0), 4096);
     assert_eq!(s.zero_len_tlv1_no_tlv7, 33);
-    assert!(s.tlv_orders.iter().all(|o| o.iter().all(|t| [1, 7, 2].contains(t))));
+    assert!(
+        s.tlv_orders
+            .iter()
+            .all(|o| o.iter().all(|t| [1, 7, 2].contains(t)))
+    );
 }
 
 #[test]
@@ -112,7 +131,11 @@ fn capture_starting_mid_frame_skips_the_partial_frame() {
     assert_eq!(awr1843::wire::find_magic(&bytes), Some(888));
     assert_eq!(st.bytes_skipped, 888);
     let (s, _) = decode_file(&dir.join("awr1843").join("AWR1843_captured.dat"), 4096);
-    assert!(s.tlv_orders.contains(&vec![1, 7, 2, 3, 6, 9]), "the noise-profile capture: {:?}", s.tlv_orders);
+    assert!(
+        s.tlv_orders.contains(&vec![1, 7, 2, 3, 6, 9]),
+        "the noise-profile capture: {:?}",
+        s.tlv_orders
+    );
     let (s, _) = decode_file(&dir.join("awr1843").join("dynmer1.dat"), 4096);
     assert_eq!(s.max_points, 178);
 }
@@ -139,7 +162,15 @@ fn xwr16xx_capture_matches_the_repository_csv_field_by_field() {
         }
         let f: Vec<&str> = line.split(',').map(str::trim).collect();
         let num = |i: usize| f[i].parse::<f64>().unwrap();
-        want.push((f[0].parse::<u32>().unwrap(), num(2), num(3), num(4), num(5), num(6), num(7)));
+        want.push((
+            f[0].parse::<u32>().unwrap(),
+            num(2),
+            num(3),
+            num(4),
+            num(5),
+            num(6),
+            num(7),
+        ));
     }
     assert_eq!(want.len(), 397);
     let bytes = std::fs::read(dir.join("awr1843").join(CAPTURES[5].0)).unwrap();
@@ -156,10 +187,21 @@ fn xwr16xx_capture_matches_the_repository_csv_field_by_field() {
     for (i, ((fnum, x, y, z, v, snr, noise), (gnum, d))) in want.iter().zip(&got).enumerate() {
         assert_eq!(fnum, gnum, "point {i}");
         // The CSV prints 5 decimals.
-        for (a, b, name) in [(*x, d.x_m, "x"), (*y, d.y_m, "y"), (*z, d.z_m, "z"), (*v, d.doppler_mps, "v")] {
-            assert!((a - f64::from(b)).abs() <= 0.5e-5 + 1e-7, "point {i} {name}: {a} vs {b}");
+        for (a, b, name) in [
+            (*x, d.x_m, "x"),
+            (*y, d.y_m, "y"),
+            (*z, d.z_m, "z"),
+            (*v, d.doppler_mps, "v"),
+        ] {
+            assert!(
+                (a - f64::from(b)).abs() <= 0.5e-5 + 1e-7,
+                "point {i} {name}: {a} vs {b}"
+            );
         }
         assert!((snr / 10.0 - f64::from(d.snr_db)).abs() < 1e-4, "point {i} snr");
-        assert!((noise / 10.0 - f64::from(d.noise_db)).abs() < 1e-4, "point {i} noise");
+        assert!(
+            (noise / 10.0 - f64::from(d.noise_db)).abs() < 1e-4,
+            "point {i} noise"
+        );
     }
 }

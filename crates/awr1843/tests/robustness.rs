@@ -3,20 +3,35 @@
 
 use awr1843::frame::Padding;
 use awr1843::wire::platform;
-use awr1843::{
-    Complex16, DecoderConfig, Frame, FrameDecoder, Point, SideInfo, Stats, Temperature, TlvRepr,
-};
+use awr1843::{Complex16, DecoderConfig, Frame, FrameDecoder, Point, SideInfo, Stats, Temperature, TlvRepr};
 use proptest::prelude::*;
 
 fn frame(n: u32, points: usize) -> Frame {
     let p: Vec<Point> = (0..points)
-        .map(|i| Point { x_m: i as f32 * 0.1, y_m: 1.0 + i as f32, z_m: 0.05, doppler_mps: -0.25 })
+        .map(|i| Point {
+            x_m: i as f32 * 0.1,
+            y_m: 1.0 + i as f32,
+            z_m: 0.05,
+            doppler_mps: -0.25,
+        })
         .collect();
-    let s: Vec<SideInfo> = (0..points).map(|i| SideInfo { snr_centi_db: 100 + i as i16, noise_centi_db: 600 }).collect();
+    let s: Vec<SideInfo> = (0..points)
+        .map(|i| SideInfo {
+            snr_centi_db: 100 + i as i16,
+            noise_centi_db: 600,
+        })
+        .collect();
     Frame::from_detections(n, &p, &s)
         .with_tlv(TlvRepr::RangeProfile(vec![1000; 64]))
-        .with_tlv(TlvRepr::Stats(Stats { inter_frame_processing_time_us: 400, ..Stats::default() }))
-        .with_tlv(TlvRepr::Temperature(Temperature { time_ms: n, rx_c: [40; 4], ..Temperature::default() }))
+        .with_tlv(TlvRepr::Stats(Stats {
+            inter_frame_processing_time_us: 400,
+            ..Stats::default()
+        }))
+        .with_tlv(TlvRepr::Temperature(Temperature {
+            time_ms: n,
+            rx_c: [40; 4],
+            ..Temperature::default()
+        }))
 }
 
 fn bytes(f: &Frame) -> Vec<u8> {
@@ -61,7 +76,12 @@ fn a_frame_cut_at_every_byte_offset_is_rejected_and_the_next_frame_decodes() {
         assert_eq!(frames, vec![next.clone()], "cut at {cut}");
         assert_eq!(st.bytes_skipped as usize, cut, "cut at {cut}");
         assert!(st.frames_rejected.total() <= 1, "cut at {cut}");
-        assert_eq!(st.frames_rejected.total() == 1, cut >= 8, "cut at {cut}: {:?}", st.frames_rejected);
+        assert_eq!(
+            st.frames_rejected.total() == 1,
+            cut >= 8,
+            "cut at {cut}: {:?}",
+            st.frames_rejected
+        );
     }
 }
 
@@ -82,9 +102,15 @@ fn flipped_bits_in_header_and_tlv_lengths_never_panic_and_the_next_frame_decodes
             let first_ok = frames.len() == 2;
             // Either the damaged frame was rejected (and counted), or the flip hit a field the format
             // cannot check (frame number, cycles, subframe, version minor) and it decoded.
-            assert!(first_ok || st.frames_rejected.total() >= 1, "byte {byte} bit {bit}");
+            assert!(
+                first_ok || st.frames_rejected.total() >= 1,
+                "byte {byte} bit {bit}"
+            );
             if !first_ok {
-                assert!(st.bytes_skipped >= first.len() as u64 - 8, "byte {byte} bit {bit}: {st:?}");
+                assert!(
+                    st.bytes_skipped >= first.len() as u64 - 8,
+                    "byte {byte} bit {bit}: {st:?}"
+                );
             }
         }
     }
@@ -115,7 +141,10 @@ fn a_length_longer_than_the_stream_resyncs_on_the_next_magic_word() {
     s[12..16].copy_from_slice(&len.to_le_bytes());
     s.extend(bytes(&frame(41, 1)));
     let (frames, st) = decode(&s);
-    assert_eq!(frames.iter().map(|f| f.frame_number).collect::<Vec<_>>(), vec![41]);
+    assert_eq!(
+        frames.iter().map(|f| f.frame_number).collect::<Vec<_>>(),
+        vec![41]
+    );
     assert_eq!(st.frames_rejected.cut, 1);
 }
 
@@ -125,7 +154,9 @@ fn sdk2_packets_are_rejected_as_legacy() {
     f.version = 0x0201_0004;
     let mut dec = FrameDecoder::new(DecoderConfig::default());
     let mut errors = Vec::new();
-    dec.decode_all(&f.to_bytes(), |r| errors.push(r.map(|_| ()).unwrap_err().to_string()));
+    dec.decode_all(&f.to_bytes(), |r| {
+        errors.push(r.map(|_| ()).unwrap_err().to_string())
+    });
     assert!(errors[0].contains("SDK 2.x"), "{errors:?}");
     assert_eq!(dec.stats().frames_rejected.legacy_sdk, 1);
 }
@@ -147,7 +178,12 @@ fn tlv1_absent_and_tlv7_absent_are_valid() {
     let (frames, _) = decode(&f.to_bytes());
     assert_eq!(frames, vec![f.clone()]);
     assert!(!frames[0].has_side_info());
-    assert!(frames[0].detections().iter().all(|d| d.snr_db == 0.0 && d.noise_db == 0.0));
+    assert!(
+        frames[0]
+            .detections()
+            .iter()
+            .all(|d| d.snr_db == 0.0 && d.noise_db == 0.0)
+    );
     // guiMonitor detectedObjects = 0: no TLV 1 but numDetectedObj still set.
     f.tlvs.retain(|t| !matches!(t, TlvRepr::DetectedPoints(_)));
     let (frames, _) = decode(&f.to_bytes());
@@ -156,7 +192,10 @@ fn tlv1_absent_and_tlv7_absent_are_valid() {
 
 #[test]
 fn unknown_tlv_types_pass_through_raw() {
-    let f = frame(70, 1).with_tlv(TlvRepr::Unknown { tlv_type: 1020, payload: vec![1, 2, 3, 4, 5] });
+    let f = frame(70, 1).with_tlv(TlvRepr::Unknown {
+        tlv_type: 1020,
+        payload: vec![1, 2, 3, 4, 5],
+    });
     let (frames, _) = decode(&f.to_bytes());
     assert_eq!(frames, vec![f]);
 }
@@ -190,52 +229,67 @@ fn arb_tlv() -> impl Strategy<Value = TlvRepr> {
             active_frame_cpu_load_pct: a[4],
             inter_frame_cpu_load_pct: a[5],
         })),
-        (any::<i32>(), any::<u32>(), any::<[i16; 10]>()).prop_map(|(v, t, a)| TlvRepr::Temperature(Temperature {
-            report_valid: v,
-            time_ms: t,
-            rx_c: [a[0], a[1], a[2], a[3]],
-            tx_c: [a[4], a[5], a[6]],
-            pm_c: a[7],
-            dig_c: [a[8], a[9]],
-        })),
+        (any::<i32>(), any::<u32>(), any::<[i16; 10]>()).prop_map(|(v, t, a)| TlvRepr::Temperature(
+            Temperature {
+                report_valid: v,
+                time_ms: t,
+                rx_c: [a[0], a[1], a[2], a[3]],
+                tx_c: [a[4], a[5], a[6]],
+                pm_c: a[7],
+                dig_c: [a[8], a[9]],
+            }
+        )),
         (10u32..5000, proptest::collection::vec(any::<u8>(), 0..40))
             .prop_map(|(tlv_type, payload)| TlvRepr::Unknown { tlv_type, payload }),
     ]
 }
 
 fn arb_frame() -> impl Strategy<Value = Frame> {
-    let point = (finite(), finite(), finite(), finite())
-        .prop_map(|(x_m, y_m, z_m, doppler_mps)| Point { x_m, y_m, z_m, doppler_mps });
-    let side = (any::<i16>(), any::<i16>()).prop_map(|(snr_centi_db, noise_centi_db)| SideInfo { snr_centi_db, noise_centi_db });
+    let point = (finite(), finite(), finite(), finite()).prop_map(|(x_m, y_m, z_m, doppler_mps)| Point {
+        x_m,
+        y_m,
+        z_m,
+        doppler_mps,
+    });
+    let side = (any::<i16>(), any::<i16>()).prop_map(|(snr_centi_db, noise_centi_db)| SideInfo {
+        snr_centi_db,
+        noise_centi_db,
+    });
     (
         proptest::collection::vec((point, side), 0..20),
         any::<bool>(),
         any::<bool>(),
         proptest::collection::vec(arb_tlv(), 0..7),
         any::<(u32, u32, u32)>(),
-        prop_oneof![Just(platform::XWR18XX), Just(platform::XWR68XX), Just(platform::XWR16XX)],
+        prop_oneof![
+            Just(platform::XWR18XX),
+            Just(platform::XWR68XX),
+            Just(platform::XWR16XX)
+        ],
         0x0300_0000u32..0x0400_0000,
     )
-        .prop_map(|(ps, with_points, with_side, extra, (frame_number, cycles, subframe), platform, version)| {
-            let (points, sides): (Vec<Point>, Vec<SideInfo>) = ps.into_iter().unzip();
-            let mut tlvs = Vec::new();
-            if with_points {
-                tlvs.push(TlvRepr::DetectedPoints(points.clone()));
-            }
-            if with_side {
-                tlvs.push(TlvRepr::SideInfo(sides));
-            }
-            tlvs.extend(extra);
-            Frame {
-                version,
-                platform,
-                frame_number,
-                time_cpu_cycles: cycles,
-                num_detected_obj: points.len() as u32,
-                subframe_number: subframe,
-                tlvs,
-            }
-        })
+        .prop_map(
+            |(ps, with_points, with_side, extra, (frame_number, cycles, subframe), platform, version)| {
+                let (points, sides): (Vec<Point>, Vec<SideInfo>) = ps.into_iter().unzip();
+                let mut tlvs = Vec::new();
+                if with_points {
+                    tlvs.push(TlvRepr::DetectedPoints(points.clone()));
+                }
+                if with_side {
+                    tlvs.push(TlvRepr::SideInfo(sides));
+                }
+                tlvs.extend(extra);
+                Frame {
+                    version,
+                    platform,
+                    frame_number,
+                    time_cpu_cycles: cycles,
+                    num_detected_obj: points.len() as u32,
+                    subframe_number: subframe,
+                    tlvs,
+                }
+            },
+        )
 }
 
 proptest! {
