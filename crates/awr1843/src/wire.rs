@@ -625,7 +625,7 @@ mod tests {
 
     #[test]
     fn people_counting_header_with_platform_at_offset_12_is_named() {
-        for p in [platform::XWR18XX, platform::XWR68XX, 0xA6443] {
+        for p in [platform::XWR18XX, platform::XWR68XX, platform::XWR14XX] {
             let mut buf = [0u8; 52];
             buf[..8].copy_from_slice(&MAGIC);
             buf[8..12].copy_from_slice(&0x0305_0004u32.to_le_bytes());
