@@ -1,1 +1,4 @@
-//! sim (being built).
+//! sim: the simulated world radarmap maps (see module docs).
+
+pub mod radar;
+pub mod world;
