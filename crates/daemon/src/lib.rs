@@ -4,4 +4,7 @@
 //! The binary (`src/main.rs`) is thin: it parses arguments and calls into these modules.
 
 pub mod clock;
+pub mod config;
+pub mod core;
+pub mod record;
 pub mod share;

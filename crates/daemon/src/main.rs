@@ -9,6 +9,7 @@ use clap::{Parser, Subcommand};
 mod inspect;
 mod listen;
 mod maps;
+mod replay;
 
 /// Indoor mapping with a TI AWR1843 radar, a BNO055 IMU and two servos.
 #[derive(Debug, Parser)]
@@ -24,6 +25,8 @@ enum Command {
     Inspect(inspect::InspectArgs),
     /// Subscribe to the live map and pose over shared memory, print them and save the latest map.
     Listen(listen::ListenArgs),
+    /// Re-map recorded MCAP logs with the same core as the live daemon and write the map.
+    Replay(replay::ReplayArgs),
 }
 
 fn main() -> ExitCode {
@@ -31,6 +34,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Inspect(args) => inspect::run(&args).map_err(|e| e.to_string()),
         Command::Listen(args) => listen::run(&args).map_err(|e| e.to_string()),
+        Command::Replay(args) => replay::run(&args).map_err(|e| e.to_string()),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

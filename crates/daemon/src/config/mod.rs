@@ -1,0 +1,575 @@
+//! The daemon's configuration: one TOML file (`config/radarmap.toml` documents every key), two presets.
+//!
+//! Loading is strict: an unknown key, a wrong type or an out-of-range value is an error that names the file,
+//! the key and the line. Keys left out take the value of the chosen preset:
+//!
+//! * `default`: the best radarmap can do (RANSAC ego-velocity over all static detections, gated EKF, radar
+//!   inverse sensor model, 5 cm cells);
+//! * `thesis`: the 2019 pipeline as a baseline (mean Doppler within ±0.1 rad of boresight, forward speed only,
+//!   robot_localization-like EKF without gating, OctoMap's laser model with a 1 m max range, every detection
+//!   mapped, 5 cm cells).
+//!
+//! The preset is chosen by the `preset` key (or `--preset`); the file's keys are then laid over it.
+
+pub mod locate;
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::core::{CoreConfig, ImuFusionConfig, MappingConfig, MountConfig};
+
+/// The two pipelines.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Preset {
+    /// The best radarmap can do.
+    #[default]
+    Default,
+    /// The thesis's pipeline, as a baseline.
+    Thesis,
+}
+
+impl std::fmt::Display for Preset {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Preset::Default => "default",
+            Preset::Thesis => "thesis",
+        })
+    }
+}
+
+/// `[radar]`: the AWR1843BOOST.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RadarSection {
+    /// The CLI (configuration) port. Default `/dev/radar-cli` (udev rule in `config/99-radarmap.rules`).
+    pub cli_port: PathBuf,
+    /// The data port. Default `/dev/radar-data`.
+    pub data_port: PathBuf,
+    /// CLI baud rate. Default 115200 (fixed by the demo firmware).
+    pub cli_baud: u32,
+    /// Data baud rate. Default 921600.
+    pub data_baud: u32,
+    /// The TI `.cfg` sent at start, relative to this config file's directory. Default `radar.cfg`.
+    pub cfg_file: PathBuf,
+    /// Time from a frame's measurement to the last byte of its packet, ms. Default 40.
+    pub latency_ms: f64,
+    /// Largest packet accepted, bytes. Default 32768.
+    pub max_packet_len: usize,
+    /// How long to wait for the board's answer to one CLI line, ms. Default 2000.
+    pub command_timeout_ms: u64,
+    /// First retry delay after a port vanishes, ms; doubles up to `reconnect_max_ms`. Default 250.
+    pub reconnect_initial_ms: u64,
+    /// Longest retry delay, ms. Default 4000.
+    pub reconnect_max_ms: u64,
+    /// With no frame for this long the radar counts as lost and is reconfigured, ms. Default 2000.
+    pub frame_timeout_ms: u64,
+    /// The radar on the robot body.
+    pub mount: MountConfig,
+}
+
+impl Default for RadarSection {
+    fn default() -> Self {
+        Self {
+            cli_port: "/dev/radar-cli".into(),
+            data_port: "/dev/radar-data".into(),
+            cli_baud: 115_200,
+            data_baud: 921_600,
+            cfg_file: "radar.cfg".into(),
+            latency_ms: 40.0,
+            max_packet_len: 32_768,
+            command_timeout_ms: 2000,
+            reconnect_initial_ms: 250,
+            reconnect_max_ms: 4000,
+            frame_timeout_ms: 2000,
+            mount: MountConfig::default(),
+        }
+    }
+}
+
+/// `[imu]`: the BNO055 on a UART.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ImuSection {
+    /// Serial port. Default `/dev/serial0` (the Pi's full UART with `dtoverlay=disable-bt`).
+    pub port: PathBuf,
+    /// Baud rate. Default 115200 (the BNO055's only UART rate).
+    pub baud: u32,
+    /// Samples per second. Default 100.
+    pub rate_hz: f64,
+    /// Consecutive failed samples before the chip is brought up again. Default 10.
+    pub reinit_after_failures: u32,
+    /// The chip: axis placement, crystal, calibration file, fusion mode.
+    pub chip: bno055::Config,
+}
+
+impl Default for ImuSection {
+    fn default() -> Self {
+        Self {
+            port: "/dev/serial0".into(),
+            baud: 115_200,
+            rate_hz: 100.0,
+            reinit_after_failures: 10,
+            chip: bno055::Config {
+                calibration_file: Some("/var/lib/radarmap/bno055.cal".into()),
+                external_crystal: true,
+                ..bno055::Config::default()
+            },
+        }
+    }
+}
+
+/// The drive outputs `--drive` selects.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum DriveKind {
+    /// rppal hardware PWM (channels 0 and 1).
+    Rppal,
+    /// rppal software PWM on GPIO 12 and 13.
+    Soft,
+    /// The simulated robot's output.
+    Sim,
+    /// No wheels.
+    None,
+}
+
+impl DriveKind {
+    /// As the servo crate's output selection.
+    pub fn to_output(self) -> servo_pid::OutputConfig {
+        match self {
+            DriveKind::Rppal => servo_pid::OutputConfig::RppalPwm { left_channel: 0, right_channel: 1 },
+            DriveKind::Soft => servo_pid::OutputConfig::RppalSoftPwm { left_pin: 12, right_pin: 13 },
+            DriveKind::Sim => servo_pid::OutputConfig::Sim,
+            DriveKind::None => servo_pid::OutputConfig::None,
+        }
+    }
+}
+
+/// `[drive]`: wheels.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DriveSection {
+    /// Output: `{ kind = "rppal_pwm" }` (default), `"rppal_soft_pwm"`, `"sim"` or `"none"`.
+    pub output: servo_pid::OutputConfig,
+    /// Control loop rate, Hz. Default 50 (the servos' PWM period).
+    pub rate_hz: f64,
+}
+
+impl Default for DriveSection {
+    fn default() -> Self {
+        Self { output: servo_pid::OutputConfig::default(), rate_hz: 50.0 }
+    }
+}
+
+/// `[log]`: MCAP recording.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LogSection {
+    /// Record at all. Default true.
+    pub enabled: bool,
+    /// Directory of the segments. Default `/var/log/radarmap`.
+    pub dir: PathBuf,
+    /// A new segment starts past this size, MB. Default 256.
+    pub segment_max_mb: u64,
+    /// A new segment starts past this age, s. Default 600.
+    pub segment_max_s: u64,
+    /// Oldest segments are deleted while the directory holds more than this, MB (0 = no quota). Default 4096.
+    pub quota_mb: u64,
+    /// The open chunk is closed and flushed this often, ms: a crash loses at most about this much. Default 1000.
+    pub flush_interval_ms: u64,
+    /// The grid is logged at this rate, Hz. Default 1.
+    pub grid_rate_hz: f64,
+}
+
+impl Default for LogSection {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            dir: "/var/log/radarmap".into(),
+            segment_max_mb: 256,
+            segment_max_s: 600,
+            quota_mb: 4096,
+            flush_interval_ms: 1000,
+            grid_rate_hz: 1.0,
+        }
+    }
+}
+
+/// `[share]`: iceoryx2 outputs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ShareSection {
+    /// Publish at all. Default true.
+    pub enabled: bool,
+    /// Highest map publication rate, Hz (maps go out only when they changed). Default 2.
+    pub map_rate_hz: f64,
+    /// iceoryx2 config file; absent = iceoryx2's lookup (`./config/iceoryx2.toml` first).
+    pub iceoryx2_config: Option<PathBuf>,
+    /// Overrides iceoryx2's root path.
+    pub root_path: Option<PathBuf>,
+    /// Overrides iceoryx2's shared-memory prefix.
+    pub prefix: Option<String>,
+}
+
+impl Default for ShareSection {
+    fn default() -> Self {
+        Self { enabled: true, map_rate_hz: 2.0, iceoryx2_config: None, root_path: None, prefix: None }
+    }
+}
+
+/// `[health]`: systemd integration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct HealthSection {
+    /// STATUS= line period, s. Default 5.
+    pub status_interval_s: f64,
+}
+
+impl Default for HealthSection {
+    fn default() -> Self {
+        Self { status_interval_s: 5.0 }
+    }
+}
+
+/// The whole configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Config {
+    /// `default` or `thesis`.
+    pub preset: Preset,
+    /// The radar.
+    pub radar: RadarSection,
+    /// The IMU.
+    pub imu: ImuSection,
+    /// How the IMU enters the filter.
+    pub fusion: ImuFusionConfig,
+    /// Radar ego-velocity.
+    pub ego_velocity: ekf::EgoVelocityConfig,
+    /// The 2D EKF.
+    pub ekf: ekf::EkfConfig,
+    /// The occupancy grid and sensor model.
+    pub mapping: MappingConfig,
+    /// Heading control: PID, servo calibration, safety timeouts.
+    pub control: servo_pid::ControllerConfig,
+    /// The motion plan.
+    pub plan: servo_pid::Plan,
+    /// The wheel output.
+    pub drive: DriveSection,
+    /// Recording.
+    pub log: LogSection,
+    /// Shared memory.
+    pub share: ShareSection,
+    /// systemd.
+    pub health: HealthSection,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self::preset(Preset::Default)
+    }
+}
+
+impl Config {
+    /// The configuration a preset stands for.
+    pub fn preset(preset: Preset) -> Self {
+        let mut c = Config {
+            preset,
+            radar: RadarSection::default(),
+            imu: ImuSection::default(),
+            fusion: ImuFusionConfig::default(),
+            ego_velocity: ekf::EgoVelocityConfig::default(),
+            ekf: ekf::EkfConfig::default(),
+            mapping: MappingConfig::default(),
+            control: servo_pid::ControllerConfig::default(),
+            plan: servo_pid::Plan { mode: servo_pid::PlanMode::Manual, steps: Vec::new() },
+            drive: DriveSection::default(),
+            log: LogSection::default(),
+            share: ShareSection::default(),
+            health: HealthSection::default(),
+        };
+        if preset == Preset::Thesis {
+            // Spec mapping.md §6: what the thesis code did.
+            c.ego_velocity = ekf::EgoVelocityConfig::thesis();
+            c.ekf = ekf::EkfConfig::thesis();
+            c.mapping.sensor_model = ogm::SensorModel::Octomap;
+            c.mapping.grid = ogm::GridConfig::with_resolution(0.05);
+            c.mapping.octomap_max_range_m = 1.0;
+            c.mapping.only_static = false;
+            c.mapping.map_without_velocity = true;
+            c.mapping.min_snr_db = 0.0;
+            c.mapping.min_z_m = f32::MIN;
+            c.mapping.max_z_m = f32::MAX;
+        }
+        c
+    }
+
+    /// The estimation-and-mapping part.
+    pub fn core_config(&self) -> CoreConfig {
+        CoreConfig {
+            mount: self.radar.mount,
+            radar_latency_ns: (self.radar.latency_ms.max(0.0) * 1e6) as u64,
+            max_packet_len: self.radar.max_packet_len,
+            ego_velocity: self.ego_velocity.clone(),
+            ekf: self.ekf.clone(),
+            imu: self.fusion.clone(),
+            mapping: self.mapping.clone(),
+        }
+    }
+
+    /// The effective configuration as TOML (what `check-config` prints).
+    pub fn to_toml(&self) -> Result<String, ConfigError> {
+        toml::to_string_pretty(self).map_err(|e| ConfigError::Serialize(e.to_string()))
+    }
+}
+
+/// A config error: always with the file, and with the key and line where they are known.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("{file}: cannot read: {source}")]
+    Read { file: PathBuf, source: std::io::Error },
+    /// Not TOML, an unknown key or a wrong type.
+    #[error("{file}:{line}:{column}: key `{key}`: {message}")]
+    Parse { file: PathBuf, line: usize, column: usize, key: String, message: String },
+    /// A value out of range.
+    #[error("{file}:{line}: key `{key}`: {message}")]
+    Invalid { file: PathBuf, line: usize, key: String, message: String },
+    /// A value out of range that the file does not set (it comes from the preset).
+    #[error("{file}: key `{key}` (from the preset): {message}")]
+    InvalidPreset { file: PathBuf, key: String, message: String },
+    /// A referenced file (the radar `.cfg`) is bad.
+    #[error("{file}: key `{key}`: {message}")]
+    Referenced { file: PathBuf, key: String, message: String },
+    /// Internal: the effective config could not be written as TOML.
+    #[error("cannot write the effective config: {0}")]
+    Serialize(String),
+}
+
+/// A loaded configuration and where it came from.
+#[derive(Debug, Clone)]
+pub struct Loaded {
+    /// The effective configuration (preset + file + command-line overrides).
+    pub config: Config,
+    /// The file.
+    pub path: PathBuf,
+    /// Its text (recorded into the MCAP log).
+    pub source: String,
+    /// The radar `.cfg`, resolved relative to the file.
+    pub radar_cfg_path: PathBuf,
+    /// Its text.
+    pub radar_cfg_text: String,
+    /// Its parse, with the derived parameters.
+    pub radar_cfg: awr1843::Config,
+}
+
+/// Loads and validates a config file; `preset` overrides the file's `preset` key.
+pub fn load(path: &Path, preset: Option<Preset>) -> Result<Loaded, ConfigError> {
+    let source = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { file: path.into(), source })?;
+    let config = parse(path, &source, preset)?;
+    let dir = path.parent().unwrap_or(Path::new("."));
+    let radar_cfg_path = dir.join(&config.radar.cfg_file);
+    let radar_cfg_text = std::fs::read_to_string(&radar_cfg_path).map_err(|e| ConfigError::Referenced {
+        file: path.into(),
+        key: "radar.cfg_file".into(),
+        message: format!("cannot read {}: {e}", radar_cfg_path.display()),
+    })?;
+    let radar_cfg = awr1843::cfg::parse(&radar_cfg_text).map_err(|e| ConfigError::Referenced {
+        file: radar_cfg_path.clone(),
+        key: "radar.cfg_file".into(),
+        message: e.to_string(),
+    })?;
+    Ok(Loaded { config, path: path.into(), source, radar_cfg_path, radar_cfg_text, radar_cfg })
+}
+
+/// Parses and validates config text (`file` is only for messages).
+pub fn parse(file: &Path, source: &str, preset: Option<Preset>) -> Result<Config, ConfigError> {
+    let parse_err = |e: toml::de::Error| {
+        let span = e.span().unwrap_or(0..0);
+        let place = locate::place_of_span(source, span);
+        ConfigError::Parse {
+            file: file.into(),
+            line: place.line,
+            column: place.column,
+            key: if place.key.is_empty() { "(document)".into() } else { place.key },
+            message: e.message().trim().to_string(),
+        }
+    };
+    // Pass 1: the file alone, against the schema, so that unknown keys and wrong types keep their spans.
+    let from_file: Config = toml::from_str(source).map_err(parse_err)?;
+    // Pass 2: the file laid over the chosen preset. The merge goes through JSON values because TOML has no
+    // null: a preset's `None` (a gate switched off) must survive keys the file leaves out.
+    let preset = preset.unwrap_or(from_file.preset);
+    let file_table: toml::Table = toml::from_str(source).map_err(parse_err)?;
+    let internal = |e: serde_json::Error| ConfigError::Serialize(e.to_string());
+    let mut merged = serde_json::to_value(Config::preset(preset)).map_err(internal)?;
+    let over = serde_json::to_value(file_table).map_err(internal)?;
+    merge(&mut merged, over);
+    if let Some(obj) = merged.as_object_mut() {
+        obj.insert("preset".into(), serde_json::Value::String(preset.to_string()));
+    }
+    let config: Config = serde_json::from_value(merged).map_err(|e| ConfigError::Parse {
+        file: file.into(),
+        line: 0,
+        column: 0,
+        key: "(merged with preset)".into(),
+        message: e.to_string(),
+    })?;
+    validate(&config).map_err(|(key, message)| match locate::place_of_key(source, &key) {
+        Some(p) => ConfigError::Invalid { file: file.into(), line: p.line, key, message },
+        None => ConfigError::InvalidPreset { file: file.into(), key, message },
+    })?;
+    Ok(config)
+}
+
+/// Lays `over` onto `base`, object by object; other values (arrays included) replace.
+fn merge(base: &mut serde_json::Value, over: serde_json::Value) {
+    match (base, over) {
+        (serde_json::Value::Object(b), serde_json::Value::Object(o)) => {
+            // A table with a `kind` tag (the drive output) is an enum: replace it whole.
+            if o.contains_key("kind") {
+                *b = o;
+                return;
+            }
+            for (k, v) in o {
+                match b.get_mut(&k) {
+                    Some(slot) => merge(slot, v),
+                    None => {
+                        b.insert(k, v);
+                    }
+                }
+            }
+        }
+        (slot, v) => *slot = v,
+    }
+}
+
+fn positive(key: &str, v: f64) -> Result<(), (String, String)> {
+    if v.is_finite() && v > 0.0 { Ok(()) } else { Err((key.into(), format!("must be a positive number, got {v}"))) }
+}
+
+/// Checks ranges; the error is (dotted key, message).
+fn validate(c: &Config) -> Result<(), (String, String)> {
+    let r = &c.radar;
+    for (key, baud) in [("radar.cli_baud", r.cli_baud), ("radar.data_baud", r.data_baud)] {
+        if !(1200..=12_000_000).contains(&baud) {
+            return Err((key.into(), format!("{baud} is not a usable baud rate")));
+        }
+    }
+    if !(r.latency_ms.is_finite() && (0.0..=1000.0).contains(&r.latency_ms)) {
+        return Err(("radar.latency_ms".into(), "must be within 0..=1000 ms".into()));
+    }
+    if !(64..=1 << 20).contains(&r.max_packet_len) {
+        return Err(("radar.max_packet_len".into(), "must be within 64..=1048576 bytes".into()));
+    }
+    if r.reconnect_initial_ms == 0 || r.reconnect_max_ms < r.reconnect_initial_ms {
+        return Err(("radar.reconnect_max_ms".into(), "must be >= reconnect_initial_ms > 0".into()));
+    }
+    for (key, v) in [
+        ("radar.mount.x_m", r.mount.x_m),
+        ("radar.mount.y_m", r.mount.y_m),
+        ("radar.mount.z_m", r.mount.z_m),
+        ("radar.mount.yaw_rad", r.mount.yaw_rad),
+    ] {
+        if !(v.is_finite() && v.abs() <= 10.0) {
+            return Err((key.into(), format!("must be a finite value within ±10, got {v}")));
+        }
+    }
+    positive("imu.rate_hz", c.imu.rate_hz)?;
+    if c.imu.rate_hz > 200.0 {
+        return Err(("imu.rate_hz".into(), "the BNO055 fuses at 100 Hz; more than 200 Hz is not possible".into()));
+    }
+    if c.imu.baud != 115_200 {
+        return Err(("imu.baud".into(), "the BNO055 UART runs at 115200 baud only".into()));
+    }
+    positive("fusion.yaw_var_rad2", c.fusion.yaw_var_rad2)?;
+    positive("fusion.yaw_rate_var_rad2ps2", c.fusion.yaw_rate_var_rad2ps2)?;
+    c.ego_velocity.validate().map_err(|e| prefixed("ego_velocity", &e.to_string()))?;
+    c.ekf.validate().map_err(|e| prefixed("ekf", &e.to_string()))?;
+    c.mapping.grid.validate().map_err(|e| prefixed("mapping.grid", &e.to_string()))?;
+    if !(0.02..=0.20).contains(&c.mapping.grid.resolution_m) {
+        return Err(("mapping.grid.resolution_m".into(), "radarmap supports 0.02 to 0.20 m cells".into()));
+    }
+    positive("mapping.octomap_max_range_m", c.mapping.octomap_max_range_m)?;
+    c.control.validate().map_err(|e| prefixed("control", &e.to_string()))?;
+    positive("drive.rate_hz", c.drive.rate_hz)?;
+    positive("log.grid_rate_hz", c.log.grid_rate_hz)?;
+    if c.log.flush_interval_ms == 0 || c.log.flush_interval_ms > 10_000 {
+        return Err(("log.flush_interval_ms".into(), "must be within 1..=10000 ms".into()));
+    }
+    if c.log.segment_max_mb == 0 || c.log.segment_max_s == 0 {
+        return Err(("log.segment_max_mb".into(), "segments need a positive size and age".into()));
+    }
+    positive("share.map_rate_hz", c.share.map_rate_hz)?;
+    positive("health.status_interval_s", c.health.status_interval_s)?;
+    Ok(())
+}
+
+/// Turns a crate's "field `x`: ..." message into a dotted key under `section`.
+fn prefixed(section: &str, message: &str) -> (String, String) {
+    // Crate validators name the field first, as `name` or `name:`; keep the message whole.
+    let field = message
+        .split(|c: char| !(c.is_ascii_alphanumeric() || c == '_' || c == '.'))
+        .find(|w| w.contains('_') || w.chars().all(|c| c.is_ascii_lowercase()))
+        .filter(|w| !w.is_empty())
+        .map(|w| format!("{section}.{w}"))
+        .unwrap_or_else(|| section.to_string());
+    (field, message.to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn p(src: &str) -> Result<Config, ConfigError> {
+        parse(Path::new("test.toml"), src, None)
+    }
+
+    #[test]
+    fn empty_file_is_the_default_preset() {
+        assert_eq!(p("").unwrap(), Config::default());
+    }
+
+    #[test]
+    fn unknown_key_names_file_key_and_line() {
+        let err = p("[radar]\ncli_port = \"/dev/x\"\nbogus = 3\n").unwrap_err().to_string();
+        assert!(err.starts_with("test.toml:3:"), "{err}");
+        assert!(err.contains("bogus"), "{err}");
+    }
+
+    #[test]
+    fn wrong_type_names_the_key() {
+        let err = p("[imu]\nrate_hz = \"fast\"\n").unwrap_err().to_string();
+        assert!(err.contains("test.toml:2:"), "{err}");
+        assert!(err.contains("imu.rate_hz"), "{err}");
+    }
+
+    #[test]
+    fn out_of_range_value_names_the_key_and_line() {
+        let err = p("\n[mapping.grid]\nresolution_m = 0.5\n").unwrap_err().to_string();
+        assert!(err.contains("test.toml:3"), "{err}");
+        assert!(err.contains("mapping.grid.resolution_m"), "{err}");
+    }
+
+    #[test]
+    fn thesis_preset_is_the_baseline_and_file_keys_override_it() {
+        let c = p("preset = \"thesis\"\n").unwrap();
+        assert_eq!(c.mapping.sensor_model, ogm::SensorModel::Octomap);
+        assert_eq!(c.mapping.octomap_max_range_m, 1.0);
+        assert_eq!(c.ego_velocity.method, ekf::EgoVelocityMethod::Thesis);
+        let c = p("preset = \"thesis\"\n[mapping]\noctomap_max_range_m = 4.0\n").unwrap();
+        assert_eq!(c.mapping.octomap_max_range_m, 4.0);
+        assert_eq!(c.mapping.sensor_model, ogm::SensorModel::Octomap);
+        let c = parse(Path::new("t"), "preset = \"thesis\"\n", Some(Preset::Default)).unwrap();
+        assert_eq!(c.mapping.sensor_model, ogm::SensorModel::Radar);
+    }
+
+    #[test]
+    fn effective_config_round_trips() {
+        for preset in [Preset::Default, Preset::Thesis] {
+            let c = Config::preset(preset);
+            let text = c.to_toml().unwrap();
+            let back = parse(Path::new("t"), &text, None).unwrap();
+            assert_eq!(back, c, "{preset}");
+        }
+    }
+}

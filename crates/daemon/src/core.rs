@@ -1,0 +1,462 @@
+//! The estimation-and-mapping core: a pure, deterministic step function over time-ordered inputs.
+//!
+//! ```text
+//!  CoreInput::Radar { stamp_ns, packet }  ──► decode (awr1843) ──► ego-velocity (ekf, RANSAC or thesis)
+//!                                                                  │ inlier flags          │ body velocity
+//!                                                                  ▼                       ▼
+//!  CoreInput::Imu(bno055::Sample) ───────────────────────────► EKF (pose) ──► grid insertion (ogm)
+//! ```
+//!
+//! The live daemon feeds it from the devices and `radarmap replay` feeds it from an MCAP log; both call
+//! [`Core::step`] with the same inputs in the same order and so build the same map, bit for bit. Nothing in
+//! here reads a clock, a file or a global random source: RANSAC is seeded with the radar's frame number.
+//!
+//! Radar packets go in raw (the bytes of one frame as the data port delivered them, already delimited by the
+//! streaming decoder), so the recorded log holds exactly what the board sent and replay re-decodes it with
+//! the same code.
+
+use awr1843::{Detection, FrameView};
+use ekf::{EgoVelocity, EgoVelocityConfig, EgoVelocityEstimator, Ekf, EkfConfig, Mount, PointClass, RadarPoint};
+use ogm::{GridConfig, OccupancyGrid, RadarHit, RadarModelConfig, SensorModel};
+use serde::{Deserialize, Serialize};
+
+/// How the IMU enters the filter.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ImuFusionConfig {
+    /// Fuse the absolute yaw from the quaternion. Default true.
+    pub use_yaw: bool,
+    /// Variance of the absolute yaw, rad². Default 3e-4 (σ ≈ 1°, the BNO055's NDOF heading noise).
+    pub yaw_var_rad2: f64,
+    /// Fuse the gyro's yaw rate. Default true.
+    pub use_yaw_rate: bool,
+    /// Variance of the gyro yaw rate, (rad/s)². Default 1e-4 (σ ≈ 0.6 °/s).
+    pub yaw_rate_var_rad2ps2: f64,
+    /// Samples whose system calibration status is below this are fused for yaw rate only. Default 0: the
+    /// NDOF heading is relative to the start anyway (the map frame is the start pose).
+    pub min_sys_calibration: u8,
+}
+
+impl Default for ImuFusionConfig {
+    fn default() -> Self {
+        Self {
+            use_yaw: true,
+            yaw_var_rad2: 3e-4,
+            use_yaw_rate: true,
+            yaw_rate_var_rad2ps2: 1e-4,
+            min_sys_calibration: 0,
+        }
+    }
+}
+
+/// How detections become map updates.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MappingConfig {
+    /// Inverse sensor model: `radar` (default) or `octomap` (the laser model the thesis used).
+    pub sensor_model: SensorModel,
+    /// The grid: cell size and log-odds parameters.
+    pub grid: GridConfig,
+    /// The radar inverse sensor model's parameters (with `sensor_model = "radar"`).
+    pub radar_model: RadarModelConfig,
+    /// Max range of the OctoMap model, metres; the thesis used 1.0. Default 1.0.
+    pub octomap_max_range_m: f64,
+    /// Map only the detections the ego-velocity estimator classed static. Default true; the thesis mapped
+    /// every detection (false).
+    pub only_static: bool,
+    /// Map while the ego-velocity estimate is refused (the pose then comes from prediction alone). Default
+    /// false: a frame without a velocity estimate adds nothing to the map.
+    pub map_without_velocity: bool,
+    /// Detections below this SNR are not mapped, dB (0 = no filter). Default 0 (the radar model weighs SNR
+    /// itself).
+    pub min_snr_db: f32,
+    /// Height band of detections that are mapped, metres in the sensor frame (z up): walls show at every
+    /// height, floor and ceiling clutter at the edges. Default -0.5..=1.5.
+    pub min_z_m: f32,
+    /// See `min_z_m`.
+    pub max_z_m: f32,
+}
+
+impl Default for MappingConfig {
+    fn default() -> Self {
+        Self {
+            sensor_model: SensorModel::Radar,
+            grid: GridConfig::default(),
+            radar_model: RadarModelConfig::default(),
+            octomap_max_range_m: 1.0,
+            only_static: true,
+            map_without_velocity: false,
+            min_snr_db: 0.0,
+            min_z_m: -0.5,
+            max_z_m: 1.5,
+        }
+    }
+}
+
+/// Everything the core needs: the pure part of the daemon's configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CoreConfig {
+    /// The radar on the body: x, y (metres, REP 103) and yaw (radians, CCW) of its boresight.
+    pub mount: MountConfig,
+    /// Time from the middle of a radar frame's chirps to the last byte of its packet on the host, ns. The
+    /// frame's measurements are applied at `stamp_ns - radar_latency_ns`. Default 40 ms (processing plus the
+    /// UART transfer of a typical packet at 921600 baud).
+    pub radar_latency_ns: u64,
+    /// Largest packet accepted, bytes.
+    pub max_packet_len: usize,
+    /// Radar ego-velocity.
+    pub ego_velocity: EgoVelocityConfig,
+    /// The 2D EKF.
+    pub ekf: EkfConfig,
+    /// IMU fusion.
+    pub imu: ImuFusionConfig,
+    /// Mapping.
+    pub mapping: MappingConfig,
+}
+
+impl Default for CoreConfig {
+    fn default() -> Self {
+        Self {
+            mount: MountConfig::default(),
+            radar_latency_ns: 40_000_000,
+            max_packet_len: awr1843::DecoderConfig::default().max_packet_len,
+            ego_velocity: EgoVelocityConfig::default(),
+            ekf: EkfConfig::default(),
+            imu: ImuFusionConfig::default(),
+            mapping: MappingConfig::default(),
+        }
+    }
+}
+
+/// The radar mount (serde form of [`ekf::Mount`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MountConfig {
+    /// Ahead of the body origin, metres. Default 0.1.
+    pub x_m: f64,
+    /// Left of the body origin, metres. Default 0.
+    pub y_m: f64,
+    /// Height of the radar above the floor, metres (documentation for the simulator; the 2D map ignores it).
+    /// Default 0.15.
+    pub z_m: f64,
+    /// Boresight yaw relative to body x, radians, CCW positive. Default 0.
+    pub yaw_rad: f64,
+}
+
+impl Default for MountConfig {
+    fn default() -> Self {
+        Self { x_m: 0.1, y_m: 0.0, z_m: 0.15, yaw_rad: 0.0 }
+    }
+}
+
+impl MountConfig {
+    /// As the estimator's type.
+    pub fn to_mount(self) -> Mount {
+        Mount { x_m: self.x_m, y_m: self.y_m, yaw_rad: self.yaw_rad }
+    }
+}
+
+/// One input of the core.
+#[derive(Debug, Clone, PartialEq)]
+pub enum CoreInput {
+    /// One radar packet (header, TLVs, padding) as the data port delivered it, stamped at its last byte.
+    Radar { stamp_ns: u64, packet: Vec<u8> },
+    /// One IMU sample.
+    Imu(bno055::Sample),
+}
+
+impl CoreInput {
+    /// Host stamp of the input.
+    pub fn stamp_ns(&self) -> u64 {
+        match self {
+            CoreInput::Radar { stamp_ns, .. } => *stamp_ns,
+            CoreInput::Imu(s) => s.stamp_ns,
+        }
+    }
+}
+
+/// Why the core could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum CoreError {
+    #[error("ego_velocity: {0}")]
+    EgoVelocity(#[from] ekf::EgoVelocityError),
+    #[error("ekf: {0}")]
+    Ekf(#[from] ekf::EkfError),
+    #[error("mapping.grid: {0}")]
+    Grid(#[from] ogm::ConfigError),
+}
+
+/// What one radar frame did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RadarReport {
+    /// Host stamp of the packet.
+    pub stamp_ns: u64,
+    /// The radar's frame number.
+    pub frame_number: u32,
+    /// The radar's CPU cycle counter at the frame (200 MHz on the R4F), for jitter-free frame timing.
+    pub time_cpu_cycles: u32,
+    /// Decoded detections (TI sensor frame).
+    pub detections: Vec<Detection>,
+    /// Ego-velocity result: the estimate, or why there is none.
+    pub ego: Result<EgoVelocity, ekf::EgoVelocityError>,
+    /// Body velocity fused into the EKF (forward, left), m/s, and its covariance.
+    pub body_velocity: Option<ekf::BodyVelocity>,
+    /// The EKF's verdict on the velocity update.
+    pub ekf_outcome: Option<Result<ekf::UpdateOutcome, String>>,
+    /// Per detection: was it put into the map.
+    pub mapped: Vec<bool>,
+    /// Pose of the radar in the map frame used for the insertion.
+    pub sensor_pose: Option<ogm::Pose2>,
+    /// What the grid insertion did.
+    pub insert: Option<ogm::InsertStats>,
+}
+
+/// The result of one step.
+#[derive(Debug, Clone, PartialEq)]
+pub enum StepReport {
+    /// A radar frame was processed.
+    Radar(Box<RadarReport>),
+    /// A radar packet could not be decoded (counted; nothing reaches the map).
+    RadarRejected { stamp_ns: u64, reason: String },
+    /// An IMU sample was fused.
+    Imu { stamp_ns: u64, yaw_outcome: Option<String>, yaw_rate_outcome: Option<String> },
+}
+
+/// Counters of the core.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct CoreStats {
+    /// Radar packets processed.
+    pub radar_frames: u64,
+    /// Radar packets that did not decode.
+    pub radar_rejected: u64,
+    /// Frames without an ego-velocity estimate.
+    pub ego_refused: u64,
+    /// Detections mapped.
+    pub detections_mapped: u64,
+    /// Detections not mapped because they were moving (or unclassified).
+    pub detections_moving: u64,
+    /// IMU samples fused.
+    pub imu_samples: u64,
+    /// Inputs older than the previous one (applied anyway; the EKF re-runs its short history).
+    pub out_of_order: u64,
+    /// Map cells changed since the start (occupied + free updates).
+    pub cell_updates: u64,
+}
+
+/// The core: estimator, filter and grid.
+pub struct Core {
+    cfg: CoreConfig,
+    mount: Mount,
+    ego: EgoVelocityEstimator,
+    ekf: Ekf,
+    grid: OccupancyGrid,
+    stats: CoreStats,
+    last_stamp_ns: u64,
+    map_version: u64,
+    points: Vec<RadarPoint>,
+    hits: Vec<RadarHit>,
+    points_xy: Vec<[f32; 2]>,
+}
+
+impl Core {
+    /// Builds the core; validates every parameter.
+    pub fn new(cfg: CoreConfig) -> Result<Self, CoreError> {
+        let ego = EgoVelocityEstimator::new(cfg.ego_velocity.clone())?;
+        let ekf = Ekf::new(cfg.ekf.clone())?;
+        let grid = OccupancyGrid::new(cfg.mapping.grid.clone())?;
+        Ok(Self {
+            mount: cfg.mount.to_mount(),
+            cfg,
+            ego,
+            ekf,
+            grid,
+            stats: CoreStats::default(),
+            last_stamp_ns: 0,
+            map_version: 0,
+            points: Vec::new(),
+            hits: Vec::new(),
+            points_xy: Vec::new(),
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &CoreConfig {
+        &self.cfg
+    }
+
+    /// The grid.
+    pub fn grid(&self) -> &OccupancyGrid {
+        &self.grid
+    }
+
+    /// The filter.
+    pub fn ekf(&self) -> &Ekf {
+        &self.ekf
+    }
+
+    /// Counters.
+    pub fn stats(&self) -> CoreStats {
+        self.stats
+    }
+
+    /// Increases whenever the map changes.
+    pub fn map_version(&self) -> u64 {
+        self.map_version
+    }
+
+    /// Applies one input.
+    pub fn step(&mut self, input: &CoreInput) -> StepReport {
+        let stamp = input.stamp_ns();
+        if stamp < self.last_stamp_ns {
+            self.stats.out_of_order += 1;
+        }
+        self.last_stamp_ns = self.last_stamp_ns.max(stamp);
+        match input {
+            CoreInput::Imu(sample) => self.step_imu(sample),
+            CoreInput::Radar { stamp_ns, packet } => self.step_radar(*stamp_ns, packet),
+        }
+    }
+
+    fn step_imu(&mut self, s: &bno055::Sample) -> StepReport {
+        self.stats.imu_samples += 1;
+        let t = s.stamp_ns;
+        self.ekf.predict_to(t);
+        let imu = &self.cfg.imu;
+        let yaw_outcome = (imu.use_yaw && s.calib.sys >= imu.min_sys_calibration).then(|| {
+            match self.ekf.update_yaw(t, f64::from(s.yaw_rad), imu.yaw_var_rad2) {
+                Ok(o) => format!("{o:?}"),
+                Err(e) => e.to_string(),
+            }
+        });
+        let yaw_rate_outcome = imu.use_yaw_rate.then(|| {
+            match self.ekf.update_yaw_rate(t, f64::from(s.yaw_rate_rps), imu.yaw_rate_var_rad2ps2) {
+                Ok(o) => format!("{o:?}"),
+                Err(e) => e.to_string(),
+            }
+        });
+        StepReport::Imu { stamp_ns: t, yaw_outcome, yaw_rate_outcome }
+    }
+
+    fn step_radar(&mut self, stamp_ns: u64, packet: &[u8]) -> StepReport {
+        let frame = match FrameView::parse(packet, self.cfg.max_packet_len) {
+            Ok(f) => f,
+            Err(e) => {
+                self.stats.radar_rejected += 1;
+                return StepReport::RadarRejected { stamp_ns, reason: e.to_string() };
+            }
+        };
+        self.stats.radar_frames += 1;
+        let t = stamp_ns.saturating_sub(self.cfg.radar_latency_ns);
+        let detections: Vec<Detection> = frame.detections().collect();
+        self.points.clear();
+        self.points.extend(detections.iter().map(|d| RadarPoint {
+            x_m: d.x_m,
+            y_m: d.y_m,
+            z_m: d.z_m,
+            doppler_mps: d.doppler_mps,
+            snr_db: d.snr_db,
+        }));
+        let ego = self.ego.estimate(&self.points, u64::from(frame.frame_number()));
+        let mut report = RadarReport {
+            stamp_ns,
+            frame_number: frame.frame_number(),
+            time_cpu_cycles: frame.header().time_cpu_cycles,
+            detections: Vec::new(),
+            ego: Err(ekf::EgoVelocityError::TooFewPoints { valid: 0, required: 0 }),
+            body_velocity: None,
+            ekf_outcome: None,
+            mapped: vec![false; detections.len()],
+            sensor_pose: None,
+            insert: None,
+        };
+
+        // Velocity into the filter, at the frame's measurement time.
+        self.ekf.predict_to(t);
+        let have_velocity = match &ego {
+            Ok(v) => {
+                let yaw_rate = self.ekf.state().yaw_rate_rps;
+                let body = v.to_body(yaw_rate, &self.mount);
+                let outcome =
+                    self.ekf.update_body_velocity(t, body.velocity_mps, body.covariance_m2ps2).map_err(|e| e.to_string());
+                report.body_velocity = Some(body);
+                report.ekf_outcome = Some(outcome);
+                true
+            }
+            Err(_) => {
+                self.stats.ego_refused += 1;
+                false
+            }
+        };
+
+        // Map the frame from the pose at its measurement time.
+        let m = &self.cfg.mapping;
+        if have_velocity || m.map_without_velocity {
+            let pose = self.ekf.pose();
+            let (c, s) = (pose.yaw_rad.cos(), pose.yaw_rad.sin());
+            let sensor_pose = ogm::Pose2 {
+                x_m: pose.x_m + c * self.mount.x_m - s * self.mount.y_m,
+                y_m: pose.y_m + s * self.mount.x_m + c * self.mount.y_m,
+                yaw_rad: ekf::wrap_angle_rad(pose.yaw_rad + self.mount.yaw_rad),
+            };
+            let classes = ego.as_ref().map(|v| v.classes.as_slice()).unwrap_or(&[]);
+            self.hits.clear();
+            self.points_xy.clear();
+            let (cs, ss) = (sensor_pose.yaw_rad.cos(), sensor_pose.yaw_rad.sin());
+            for (i, d) in detections.iter().enumerate() {
+                let class = classes.get(i).copied().unwrap_or(PointClass::Unclassified);
+                if m.only_static && class != PointClass::Inlier {
+                    if matches!(class, PointClass::Moving | PointClass::Unclassified) {
+                        self.stats.detections_moving += 1;
+                    }
+                    continue;
+                }
+                if !(d.z_m >= m.min_z_m && d.z_m <= m.max_z_m) || d.snr_db < m.min_snr_db {
+                    continue;
+                }
+                let range_xy = (d.x_m * d.x_m + d.y_m * d.y_m).sqrt();
+                if !range_xy.is_finite() {
+                    continue;
+                }
+                if let Some(flag) = report.mapped.get_mut(i) {
+                    *flag = true;
+                }
+                match m.sensor_model {
+                    SensorModel::Radar => self.hits.push(RadarHit {
+                        range_m: range_xy,
+                        // TI azimuth is positive to the right; the grid's is CCW (to the left).
+                        azimuth_rad: (-d.x_m).atan2(d.y_m),
+                        snr_db: d.snr_db,
+                    }),
+                    SensorModel::Octomap => {
+                        // Sensor frame (x forward = TI y, y left = -TI x) to map.
+                        let (fx, fy) = (f64::from(d.y_m), f64::from(-d.x_m));
+                        self.points_xy.push([
+                            (sensor_pose.x_m + cs * fx - ss * fy) as f32,
+                            (sensor_pose.y_m + ss * fx + cs * fy) as f32,
+                        ]);
+                    }
+                }
+            }
+            let stats = match m.sensor_model {
+                SensorModel::Radar => self.grid.insert_radar_scan(sensor_pose, &self.hits, &m.radar_model),
+                SensorModel::Octomap => self.grid.insert_scan_octomap(
+                    [sensor_pose.x_m as f32, sensor_pose.y_m as f32],
+                    &self.points_xy,
+                    Some(m.octomap_max_range_m),
+                ),
+            };
+            self.stats.detections_mapped += report.mapped.iter().filter(|&&b| b).count() as u64;
+            let changed = (stats.occupied_updates + stats.free_updates) as u64;
+            if changed > 0 {
+                self.map_version += 1;
+                self.stats.cell_updates += changed;
+            }
+            report.sensor_pose = Some(sensor_pose);
+            report.insert = Some(stats);
+        }
+        report.detections = detections;
+        report.ego = ego;
+        StepReport::Radar(Box::new(report))
+    }
+}
