@@ -1,4 +1,7 @@
 //! sim: the simulated world radarmap maps (see module docs).
 
 pub mod radar;
+pub mod robot;
+pub mod score;
+pub mod truth;
 pub mod world;
