@@ -1,0 +1,278 @@
+//! Grid and sensor-model configuration (serde, `deny_unknown_fields`, documented defaults).
+
+use serde::{Deserialize, Serialize};
+
+/// Errors from validating a configuration: which field, which value, what is wrong.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ConfigError {
+    /// A field holds a value outside its allowed range.
+    #[error("invalid {field} = {value}: {reason}")]
+    Invalid {
+        /// The field name as written in the config file.
+        field: &'static str,
+        /// The offending value.
+        value: f64,
+        /// What the value must satisfy.
+        reason: &'static str,
+    },
+}
+
+fn check(field: &'static str, value: f64, ok: bool, reason: &'static str) -> Result<(), ConfigError> {
+    if ok {
+        Ok(())
+    } else {
+        Err(ConfigError::Invalid {
+            field,
+            value,
+            reason,
+        })
+    }
+}
+
+/// Log-odds of a probability, computed exactly as OctoMap does: `(float) log(p / (1 - p))`.
+pub fn logodds(p: f64) -> f32 {
+    (p / (1.0 - p)).ln() as f32
+}
+
+/// Probability of a log-odds value: `1 - 1 / (1 + exp(l))` (octomap_utils.h).
+pub fn probability(logodds: f32) -> f64 {
+    1.0 - 1.0 / (1.0 + f64::from(logodds).exp())
+}
+
+/// Smallest and largest cell size accepted by [`GridConfig::validate`] (metres).
+pub const MIN_RESOLUTION_M: f64 = 0.005;
+/// Largest cell size accepted by [`GridConfig::validate`] (metres).
+pub const MAX_RESOLUTION_M: f64 = 1.0;
+
+/// Occupancy grid parameters. The defaults are OctoMap's `OcTree` defaults
+/// (`AbstractOccupancyOcTree` constructor) at 5 cm cells.
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GridConfig {
+    /// Cell edge length in metres. Default 0.05. Accepted: 0.005 to 1.0 (2 cm to 20 cm are the tested range).
+    pub resolution_m: f64,
+    /// Probability of a cell being occupied given a hit (laser/OctoMap model). Default 0.7 (log-odds +0.847).
+    pub prob_hit: f64,
+    /// Probability of a cell being occupied given a miss (laser/OctoMap model). Default 0.4 (log-odds -0.405).
+    pub prob_miss: f64,
+    /// Lower clamp of every cell's occupancy probability. Default 0.1192 (log-odds -2.0).
+    pub clamp_min: f64,
+    /// Upper clamp of every cell's occupancy probability. Default 0.971 (log-odds +3.51).
+    pub clamp_max: f64,
+    /// A known cell is occupied iff its probability >= this (log-odds >= its log-odds). Default 0.5 (log-odds 0).
+    pub occupied_thresh: f64,
+}
+
+impl Default for GridConfig {
+    fn default() -> Self {
+        Self {
+            resolution_m: 0.05,
+            prob_hit: 0.7,
+            prob_miss: 0.4,
+            clamp_min: 0.1192,
+            clamp_max: 0.971,
+            occupied_thresh: 0.5,
+        }
+    }
+}
+
+impl GridConfig {
+    /// The OctoMap defaults at the given resolution.
+    pub fn with_resolution(resolution_m: f64) -> Self {
+        Self {
+            resolution_m,
+            ..Self::default()
+        }
+    }
+
+    /// Checks every field; the error names the first bad one.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let r = self.resolution_m;
+        check(
+            "resolution_m",
+            r,
+            r.is_finite() && (MIN_RESOLUTION_M..=MAX_RESOLUTION_M).contains(&r),
+            "must be within 0.005..=1.0 m",
+        )?;
+        let open = |p: f64| p.is_finite() && p > 0.0 && p < 1.0;
+        check("prob_hit", self.prob_hit, open(self.prob_hit) && self.prob_hit > 0.5, "must be in (0.5, 1)")?;
+        check("prob_miss", self.prob_miss, open(self.prob_miss) && self.prob_miss < 0.5, "must be in (0, 0.5)")?;
+        check("occupied_thresh", self.occupied_thresh, open(self.occupied_thresh), "must be in (0, 1)")?;
+        check(
+            "clamp_min",
+            self.clamp_min,
+            open(self.clamp_min) && self.clamp_min < self.occupied_thresh,
+            "must be in (0, occupied_thresh)",
+        )?;
+        check(
+            "clamp_max",
+            self.clamp_max,
+            open(self.clamp_max) && self.clamp_max > self.occupied_thresh,
+            "must be in (occupied_thresh, 1)",
+        )?;
+        Ok(())
+    }
+}
+
+/// Which inverse sensor model the daemon feeds scans through (chosen by preset).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SensorModel {
+    /// Laser-style OctoMap `insertPointCloud` semantics ([`crate::OccupancyGrid::insert_scan_octomap`]);
+    /// the `thesis` preset.
+    Octomap,
+    /// Radar inverse sensor model ([`crate::OccupancyGrid::insert_radar_scan`]); the default.
+    #[default]
+    Radar,
+}
+
+/// Parameters of the radar inverse sensor model, one by one. Defaults suit a TI AWR1843 with 2 TX
+/// (14.5 degree azimuth resolution, 4 cm range resolution) indoors.
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RadarModelConfig {
+    /// Detections farther than this are not mapped as occupied; their ray still clears (within the other
+    /// bounds below). Default 10.0 m.
+    pub max_range_m: f32,
+    /// Detections nearer than this are ignored entirely (antenna leakage, robot body). Default 0.15 m.
+    pub min_range_m: f32,
+    /// Azimuth resolution of the array (full width at half maximum of the beam), radians.
+    /// Default 14.5 degrees (0.2531 rad), the AWR1843 with 2 TX / 4 RX. The Gaussian azimuth sigma is
+    /// `azimuth_resolution_rad / 2.3548`.
+    pub azimuth_resolution_rad: f32,
+    /// A hit is spread over +-this many azimuth sigmas. Default 2.0.
+    pub azimuth_spread_sigmas: f32,
+    /// Range standard deviation, metres. Default 0.04 (the thesis config's range resolution).
+    pub range_sigma_m: f32,
+    /// A hit is spread over +-this many range sigmas (at least half a cell). Default 1.0.
+    pub range_spread_sigmas: f32,
+    /// Occupancy probability of a full-weight hit at the centre of the beam (SNR at or above `snr_full_db`).
+    /// Off-centre cells get `logodds(prob_hit) * weight`, weight = Gaussian in azimuth and range. Default 0.7.
+    pub prob_hit: f64,
+    /// Occupancy probability of a cleared cell (full SNR weight). Closer to 0.5 than a laser's 0.4 because a
+    /// radar ray's free space is weak evidence. Default 0.45.
+    pub prob_miss: f64,
+    /// Detections below this SNR are dropped (neither hit nor clearing). Default 6 dB.
+    pub snr_min_db: f32,
+    /// SNR at and above which a detection has full weight; the weight rises linearly from 0 at
+    /// `snr_min_db`. Default 20 dB.
+    pub snr_full_db: f32,
+    /// A cell with occupancy probability >= this is "confidently occupied": clearing rays stop before it,
+    /// and a detection lying behind it on its ray is a multipath ghost. Default 0.75 (log-odds 1.10).
+    pub confident_prob: f64,
+    /// A detection is a ghost only if the confidently occupied cell on its ray is nearer than
+    /// `range - ghost_margin_m` (so a wall does not shadow its own detections). Default 0.2 m.
+    pub ghost_margin_m: f32,
+    /// Clearing stops this far before the detection's range spread (plus the lateral uncertainty term
+    /// `range * sin(sigma_az)`). Default 0.1 m.
+    pub clear_margin_m: f32,
+    /// Free space is cleared only out to the range where the 1-sigma lateral uncertainty
+    /// `range * tan(sigma_az)` reaches this. Default 0.6 m (5.6 m at 14.5 degrees).
+    pub clear_max_lateral_m: f32,
+    /// Narrowing where repeated hits agree: when the arc of a hit already contains a confidently occupied
+    /// cell, the weight of the arc's cells that are not occupied (log-odds < 0) is multiplied by
+    /// `1 - agreement_narrowing`. 0 disables it. Default 0.8.
+    pub agreement_narrowing: f32,
+    /// Arc cells whose weight falls below this get no update. Default 0.05.
+    pub min_weight: f32,
+}
+
+impl Default for RadarModelConfig {
+    fn default() -> Self {
+        Self {
+            max_range_m: 10.0,
+            min_range_m: 0.15,
+            azimuth_resolution_rad: 14.5_f32.to_radians(),
+            azimuth_spread_sigmas: 2.0,
+            range_sigma_m: 0.04,
+            range_spread_sigmas: 1.0,
+            prob_hit: 0.7,
+            prob_miss: 0.45,
+            snr_min_db: 6.0,
+            snr_full_db: 20.0,
+            confident_prob: 0.75,
+            ghost_margin_m: 0.2,
+            clear_margin_m: 0.1,
+            clear_max_lateral_m: 0.6,
+            agreement_narrowing: 0.8,
+            min_weight: 0.05,
+        }
+    }
+}
+
+impl RadarModelConfig {
+    /// Gaussian azimuth standard deviation derived from the resolution (FWHM / 2.3548).
+    pub fn azimuth_sigma_rad(&self) -> f32 {
+        self.azimuth_resolution_rad / 2.354_82
+    }
+
+    /// Checks every field; the error names the first bad one.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let pos = |v: f32| v.is_finite() && v > 0.0;
+        let nonneg = |v: f32| v.is_finite() && v >= 0.0;
+        let f = f64::from;
+        check("max_range_m", f(self.max_range_m), pos(self.max_range_m), "must be > 0")?;
+        check(
+            "min_range_m",
+            f(self.min_range_m),
+            nonneg(self.min_range_m) && self.min_range_m < self.max_range_m,
+            "must be in [0, max_range_m)",
+        )?;
+        check(
+            "azimuth_resolution_rad",
+            f(self.azimuth_resolution_rad),
+            pos(self.azimuth_resolution_rad) && self.azimuth_resolution_rad < 1.5,
+            "must be in (0, 1.5) rad",
+        )?;
+        check(
+            "azimuth_spread_sigmas",
+            f(self.azimuth_spread_sigmas),
+            nonneg(self.azimuth_spread_sigmas) && self.azimuth_spread_sigmas <= 4.0,
+            "must be in [0, 4]",
+        )?;
+        check("range_sigma_m", f(self.range_sigma_m), pos(self.range_sigma_m), "must be > 0")?;
+        check(
+            "range_spread_sigmas",
+            f(self.range_spread_sigmas),
+            nonneg(self.range_spread_sigmas) && self.range_spread_sigmas <= 4.0,
+            "must be in [0, 4]",
+        )?;
+        let open = |p: f64| p.is_finite() && p > 0.0 && p < 1.0;
+        check("prob_hit", self.prob_hit, open(self.prob_hit) && self.prob_hit > 0.5, "must be in (0.5, 1)")?;
+        check("prob_miss", self.prob_miss, open(self.prob_miss) && self.prob_miss <= 0.5, "must be in (0, 0.5]")?;
+        check("snr_min_db", f(self.snr_min_db), self.snr_min_db.is_finite(), "must be finite")?;
+        check(
+            "snr_full_db",
+            f(self.snr_full_db),
+            self.snr_full_db.is_finite() && self.snr_full_db > self.snr_min_db,
+            "must be finite and > snr_min_db",
+        )?;
+        check(
+            "confident_prob",
+            self.confident_prob,
+            open(self.confident_prob) && self.confident_prob > 0.5,
+            "must be in (0.5, 1)",
+        )?;
+        check("ghost_margin_m", f(self.ghost_margin_m), nonneg(self.ghost_margin_m), "must be >= 0")?;
+        check("clear_margin_m", f(self.clear_margin_m), nonneg(self.clear_margin_m), "must be >= 0")?;
+        check(
+            "clear_max_lateral_m",
+            f(self.clear_max_lateral_m),
+            nonneg(self.clear_max_lateral_m),
+            "must be >= 0",
+        )?;
+        check(
+            "agreement_narrowing",
+            f(self.agreement_narrowing),
+            nonneg(self.agreement_narrowing) && self.agreement_narrowing <= 1.0,
+            "must be in [0, 1]",
+        )?;
+        check(
+            "min_weight",
+            f(self.min_weight),
+            nonneg(self.min_weight) && self.min_weight < 1.0,
+            "must be in [0, 1)",
+        )?;
+        Ok(())
+    }
+}
