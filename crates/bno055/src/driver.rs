@@ -22,7 +22,7 @@ use std::io::{self, Read, Write};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::calibration::{self, CALIB_LEN, CalibFileError, CalibrationOffsets};
@@ -271,7 +271,7 @@ pub struct BringUpError {
 /// calibration_file = "/var/lib/radarmap/bno055.cal"
 /// mode = "NDOF"
 /// ```
-#[derive(Debug, Clone, PartialEq, Eq, Default, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Default, Deserialize, Serialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Config {
     /// Mounting placement P0..P7 (datasheet §3.4); P1 is the chip default.
@@ -369,6 +369,11 @@ impl<T: Read + Write, C: Clock> Bno055<T, C> {
     /// The clock.
     pub fn clock(&self) -> &C {
         &self.clock
+    }
+
+    /// The transport (to reconfigure it, or reach an emulator behind it in tests).
+    pub fn transport_mut(&mut self) -> &mut T {
+        &mut self.port
     }
 
     /// The transport back.
@@ -617,11 +622,18 @@ impl<T: Read + Write, C: Clock> Bno055<T, C> {
                             if *s == Status::BusOverRun {
                                 self.stats.overrun_retries += 1;
                             }
+                            // A garbled request may have drawn one 0x06 per byte the chip saw: more
+                            // replies than requests are on their way, flush them before the retry.
+                            if *s == Status::WrongStartByte {
+                                self.needs_resync = true;
+                            }
                         }
                         Transient::LengthMismatch { .. } | Transient::Truncated { .. } => {
-                            self.stats.short_retries += 1
+                            // A byte went missing: whatever follows may be the tail of this response.
+                            self.stats.short_retries += 1;
+                            self.needs_resync = true;
                         }
-                        Transient::LostSync(_) => {}
+                        Transient::LostSync(_) => self.needs_resync = true,
                     }
                     last = Some(t);
                     if attempt < MAX_ATTEMPTS {

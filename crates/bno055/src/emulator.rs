@@ -609,7 +609,7 @@ impl Emulator {
     }
 
     fn gauss(&mut self, sigma: f64) -> f64 {
-        if !(sigma > 0.0) {
+        if sigma.is_nan() || sigma <= 0.0 {
             return 0.0;
         }
         let z: f64 = self.rng.sample(StandardNormal);

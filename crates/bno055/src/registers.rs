@@ -132,7 +132,7 @@ pub const ACC_LSB_PER_MPS2: f32 = 100.0;
 pub const MAG_LSB_PER_UT: f32 = 16.0;
 
 /// Operating modes (OPR_MODE low nibble, datasheet Table 3-5).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Deserialize, serde::Serialize)]
 #[serde(rename_all = "SCREAMING_SNAKE_CASE")]
 pub enum OprMode {
     /// 0x00, the power-on mode: outputs read zero, configuration writable.
@@ -195,7 +195,7 @@ impl OprMode {
 }
 
 /// Fusion modes the driver can end bring-up in.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Deserialize, serde::Serialize)]
 #[serde(rename_all = "SCREAMING_SNAKE_CASE")]
 pub enum FusionMode {
     /// Absolute heading from accel, gyro and magnetometer (the thesis setup).
@@ -221,7 +221,7 @@ impl FusionMode {
 /// The eight mounting placements of datasheet §3.4 (p.24-26), as AXIS_MAP_CONFIG / AXIS_MAP_SIGN pairs
 /// (Adafruit `REMAP_CONFIG_Px`/`REMAP_SIGN_Px`; P1 and P7 confirmed by a Bosch moderator).
 /// Deserialises from `"P0"` .. `"P7"`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Deserialize, serde::Serialize)]
 pub enum AxisPlacement {
     /// 0x21 / 0x04.
     P0,
