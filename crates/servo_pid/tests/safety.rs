@@ -227,3 +227,27 @@ fn invalid_config_is_rejected_naming_the_key() {
     let e = Controller::new(Plan::manual(), config).unwrap_err();
     assert!(e.to_string().contains("right.full_speed_us"), "{e}");
 }
+
+#[test]
+fn controller_config_reads_from_toml_with_defaults_and_rejects_unknown_keys() {
+    let config: ControllerConfig = toml::from_str(
+        "heading_stale_ms = 150.0\n[pid]\nkp = 8.0\nderivative = \"measurement\"\n[calibration.left]\ntrim_us = 4.0\n",
+    )
+    .unwrap();
+    assert_eq!(config.heading_stale_ms, 150.0);
+    assert_eq!(config.pid.kp, 8.0);
+    assert_eq!(config.pid.ki, 1.5, "unset gains keep the thesis defaults");
+    assert_eq!(
+        config.pid.derivative,
+        servo_pid::pid::DerivativeSource::Measurement
+    );
+    assert_eq!(config.calibration.left.trim_us, 4.0);
+    assert!(
+        config.calibration.right.inverted,
+        "right servo stays inverted by default"
+    );
+    let e = toml::from_str::<ControllerConfig>("[pid]\nkp = 8.0\nk_p = 1.0\n")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("k_p") && e.contains("line 3"), "{e}");
+}
