@@ -4,6 +4,16 @@
 //! on the IMU yaw (the thesis: Kp 10, Ki 1.5, Kd 2 per rad, deadband 0.05 rad). Frames are REP 103: x forward,
 //! y left, yaw CCW positive; a positive turn command turns the robot CCW.
 //!
+//! Pulses: 1500 µs stop, ±200 µs full speed, clamped to 1300–1700 µs. The servos are mirror-mounted, so with the
+//! default [`DriveCalibration`] forward is left 1700 µs / right 1300 µs (Boe-Bot convention, spec §3.1): the
+//! **right** servo is `inverted`. Simulators decode pulses with [`DriveCalibration::wheels_from_pulses`], the
+//! exact inverse, so both sides always agree.
+//!
+//! A daemon loop: install [`ShutdownSignal`], open an output ([`OutputConfig::open`]) inside a [`DriveGuard`],
+//! then every tick build a [`ControlInput`], call [`Controller::step`], `guard.apply(cmd.action)` and log
+//! `cmd.status`; on a signal leave the loop and `guard.shutdown()` (stop pulse, then PWM off).
+//! `examples/control_loop.rs` is exactly that on the simulated output.
+//!
 //! * [`pid`]: [`HeadingPid`], time-step aware, wrapped error, derivative on the gyro rate, anti-windup.
 //! * [`mixer`]: [`DriveMixer`] (forward + turn → wheel speeds, steering wins on saturation) and
 //!   [`ServoCalibration`] / [`DriveCalibration`] (wheel speed → pulse µs, trims, directions).

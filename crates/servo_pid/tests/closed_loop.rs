@@ -364,3 +364,16 @@ fn stuck_turn_times_out() {
         trace.t_s[stop]
     );
 }
+
+#[test]
+fn disturbance_settles_with_the_measurement_derivative_too() {
+    let mut config = ControllerConfig::default();
+    config.pid.derivative = servo_pid::pid::DerivativeSource::Measurement;
+    let mut robot = Robot::thesis();
+    let (settle_s, overshoot_deg) = disturbance(&mut robot, config, 0.8, 20.0);
+    println!("measurement derivative: settle {settle_s:.2} s, overshoot {overshoot_deg:.2} deg");
+    assert!(
+        settle_s < 3.0 && overshoot_deg < 5.0,
+        "settle {settle_s} overshoot {overshoot_deg}"
+    );
+}
