@@ -43,7 +43,9 @@ fn run() -> Result<(), String> {
         return Err("usage: octobench LOG RES MAXRANGE PGM_OUT [--model octomap|radar]".into());
     };
     let res: f64 = res.parse().map_err(|_| format!("RES: `{res}` is not a number"))?;
-    let maxrange: f64 = maxrange.parse().map_err(|_| format!("MAXRANGE: `{maxrange}` is not a number"))?;
+    let maxrange: f64 = maxrange
+        .parse()
+        .map_err(|_| format!("MAXRANGE: `{maxrange}` is not a number"))?;
     let text = std::fs::read_to_string(log_path).map_err(|e| format!("{log_path}: {e}"))?;
     let log = ScanLog::parse(&text).map_err(|e| format!("{log_path}: {e}"))?;
     drop(text);
@@ -96,7 +98,13 @@ fn run() -> Result<(), String> {
     };
 
     let tp0 = Instant::now();
-    let map = grid.to_occupancy_array(CellValues::Trinary);
+    // The laser model is compared with OctoMap's projection (100 / 0 / -1); the radar map is exported
+    // with probabilities so map_saver's 65 / 25 thresholds show weak evidence as unknown.
+    let values = match model {
+        SensorModel::Octomap => CellValues::Trinary,
+        SensorModel::Radar => CellValues::Probability,
+    };
+    let map = grid.to_occupancy_array(values);
     let pix = ogm::map_saver_pixels(&map, ogm::MapSaverFlavor::Ros1);
     let project_s = tp0.elapsed().as_secs_f64();
     let tw0 = Instant::now();

@@ -21,11 +21,7 @@ fn check(field: &'static str, value: f64, ok: bool, reason: &'static str) -> Res
     if ok {
         Ok(())
     } else {
-        Err(ConfigError::Invalid {
-            field,
-            value,
-            reason,
-        })
+        Err(ConfigError::Invalid { field, value, reason })
     }
 }
 
@@ -95,9 +91,24 @@ impl GridConfig {
             "must be within 0.005..=1.0 m",
         )?;
         let open = |p: f64| p.is_finite() && p > 0.0 && p < 1.0;
-        check("prob_hit", self.prob_hit, open(self.prob_hit) && self.prob_hit > 0.5, "must be in (0.5, 1)")?;
-        check("prob_miss", self.prob_miss, open(self.prob_miss) && self.prob_miss < 0.5, "must be in (0, 0.5)")?;
-        check("occupied_thresh", self.occupied_thresh, open(self.occupied_thresh), "must be in (0, 1)")?;
+        check(
+            "prob_hit",
+            self.prob_hit,
+            open(self.prob_hit) && self.prob_hit > 0.5,
+            "must be in (0.5, 1)",
+        )?;
+        check(
+            "prob_miss",
+            self.prob_miss,
+            open(self.prob_miss) && self.prob_miss < 0.5,
+            "must be in (0, 0.5)",
+        )?;
+        check(
+            "occupied_thresh",
+            self.occupied_thresh,
+            open(self.occupied_thresh),
+            "must be in (0, 1)",
+        )?;
         check(
             "clamp_min",
             self.clamp_min,
@@ -140,14 +151,16 @@ pub struct RadarModelConfig {
     /// Default 14.5 degrees (0.2531 rad), the AWR1843 with 2 TX / 4 RX. The Gaussian azimuth sigma is
     /// `azimuth_resolution_rad / 2.3548`.
     pub azimuth_resolution_rad: f32,
-    /// A hit is spread over +-this many azimuth sigmas. Default 2.0.
+    /// A hit is spread over +-this many azimuth sigmas. Default 1.5.
     pub azimuth_spread_sigmas: f32,
     /// Range standard deviation, metres. Default 0.04 (the thesis config's range resolution).
     pub range_sigma_m: f32,
     /// A hit is spread over +-this many range sigmas (at least half a cell). Default 1.0.
     pub range_spread_sigmas: f32,
     /// Occupancy probability of a full-weight hit at the centre of the beam (SNR at or above `snr_full_db`).
-    /// Off-centre cells get `logodds(prob_hit) * weight`, weight = Gaussian in azimuth and range. Default 0.7.
+    /// Off-centre cells get `logodds(prob_hit) * weight`, weight = Gaussian in azimuth and range. Default 0.6:
+    /// one detection alone stays below map_saver's 0.65 (unknown in the PGM); two that agree make the cell
+    /// occupied.
     pub prob_hit: f64,
     /// Occupancy probability of a cleared cell (full SNR weight). Closer to 0.5 than a laser's 0.4 because a
     /// radar ray's free space is weak evidence. Default 0.45.
@@ -158,7 +171,7 @@ pub struct RadarModelConfig {
     /// `snr_min_db`. Default 20 dB.
     pub snr_full_db: f32,
     /// A cell with occupancy probability >= this is "confidently occupied": clearing rays stop before it,
-    /// and a detection lying behind it on its ray is a multipath ghost. Default 0.75 (log-odds 1.10).
+    /// and a detection lying behind it on its ray is a multipath ghost. Default 0.85 (log-odds 1.73).
     pub confident_prob: f64,
     /// A detection is a ghost only if the confidently occupied cell on its ray is nearer than
     /// `range - ghost_margin_m` (so a wall does not shadow its own detections). Default 0.2 m.
@@ -169,10 +182,16 @@ pub struct RadarModelConfig {
     /// Free space is cleared only out to the range where the 1-sigma lateral uncertainty
     /// `range * tan(sigma_az)` reaches this. Default 0.6 m (5.6 m at 14.5 degrees).
     pub clear_max_lateral_m: f32,
-    /// Narrowing where repeated hits agree: when the arc of a hit already contains a confidently occupied
-    /// cell, the weight of the arc's cells that are not occupied (log-odds < 0) is multiplied by
-    /// `1 - agreement_narrowing`. 0 disables it. Default 0.8.
-    pub agreement_narrowing: f32,
+    /// Detections are marked occupied only out to the range where the 1-sigma lateral uncertainty
+    /// `range * tan(sigma_az)` reaches this (farther ones only clear, like points beyond `max_range_m`): a
+    /// far detection smears over so many cells that it would paint arcs across open space long before the
+    /// robot gets close enough to clear them. Default 0.6 m (5.6 m at 14.5 degrees).
+    pub hit_max_lateral_m: f32,
+    /// Narrowing where repeated hits agree: each cell of a hit's patch has its weight multiplied by
+    /// `(p / p_max) ^ attribution_exponent`, where p is the cell's current occupancy probability (0.5 if
+    /// unknown) and p_max the largest in the patch: the hit goes to the obstacle already mapped, not to known
+    /// free space. 0 disables it. Default 2.0.
+    pub attribution_exponent: f32,
     /// Arc cells whose weight falls below this get no update. Default 0.05.
     pub min_weight: f32,
 }
@@ -183,18 +202,19 @@ impl Default for RadarModelConfig {
             max_range_m: 10.0,
             min_range_m: 0.15,
             azimuth_resolution_rad: 14.5_f32.to_radians(),
-            azimuth_spread_sigmas: 2.0,
+            azimuth_spread_sigmas: 1.5,
             range_sigma_m: 0.04,
             range_spread_sigmas: 1.0,
-            prob_hit: 0.7,
+            prob_hit: 0.6,
             prob_miss: 0.45,
             snr_min_db: 6.0,
             snr_full_db: 20.0,
-            confident_prob: 0.75,
+            confident_prob: 0.85,
             ghost_margin_m: 0.2,
             clear_margin_m: 0.1,
             clear_max_lateral_m: 0.6,
-            agreement_narrowing: 0.8,
+            hit_max_lateral_m: 0.6,
+            attribution_exponent: 2.0,
             min_weight: 0.05,
         }
     }
@@ -211,7 +231,12 @@ impl RadarModelConfig {
         let pos = |v: f32| v.is_finite() && v > 0.0;
         let nonneg = |v: f32| v.is_finite() && v >= 0.0;
         let f = f64::from;
-        check("max_range_m", f(self.max_range_m), pos(self.max_range_m), "must be > 0")?;
+        check(
+            "max_range_m",
+            f(self.max_range_m),
+            pos(self.max_range_m),
+            "must be > 0",
+        )?;
         check(
             "min_range_m",
             f(self.min_range_m),
@@ -230,7 +255,12 @@ impl RadarModelConfig {
             nonneg(self.azimuth_spread_sigmas) && self.azimuth_spread_sigmas <= 4.0,
             "must be in [0, 4]",
         )?;
-        check("range_sigma_m", f(self.range_sigma_m), pos(self.range_sigma_m), "must be > 0")?;
+        check(
+            "range_sigma_m",
+            f(self.range_sigma_m),
+            pos(self.range_sigma_m),
+            "must be > 0",
+        )?;
         check(
             "range_spread_sigmas",
             f(self.range_spread_sigmas),
@@ -238,9 +268,24 @@ impl RadarModelConfig {
             "must be in [0, 4]",
         )?;
         let open = |p: f64| p.is_finite() && p > 0.0 && p < 1.0;
-        check("prob_hit", self.prob_hit, open(self.prob_hit) && self.prob_hit > 0.5, "must be in (0.5, 1)")?;
-        check("prob_miss", self.prob_miss, open(self.prob_miss) && self.prob_miss <= 0.5, "must be in (0, 0.5]")?;
-        check("snr_min_db", f(self.snr_min_db), self.snr_min_db.is_finite(), "must be finite")?;
+        check(
+            "prob_hit",
+            self.prob_hit,
+            open(self.prob_hit) && self.prob_hit > 0.5,
+            "must be in (0.5, 1)",
+        )?;
+        check(
+            "prob_miss",
+            self.prob_miss,
+            open(self.prob_miss) && self.prob_miss <= 0.5,
+            "must be in (0, 0.5]",
+        )?;
+        check(
+            "snr_min_db",
+            f(self.snr_min_db),
+            self.snr_min_db.is_finite(),
+            "must be finite",
+        )?;
         check(
             "snr_full_db",
             f(self.snr_full_db),
@@ -253,8 +298,18 @@ impl RadarModelConfig {
             open(self.confident_prob) && self.confident_prob > 0.5,
             "must be in (0.5, 1)",
         )?;
-        check("ghost_margin_m", f(self.ghost_margin_m), nonneg(self.ghost_margin_m), "must be >= 0")?;
-        check("clear_margin_m", f(self.clear_margin_m), nonneg(self.clear_margin_m), "must be >= 0")?;
+        check(
+            "ghost_margin_m",
+            f(self.ghost_margin_m),
+            nonneg(self.ghost_margin_m),
+            "must be >= 0",
+        )?;
+        check(
+            "clear_margin_m",
+            f(self.clear_margin_m),
+            nonneg(self.clear_margin_m),
+            "must be >= 0",
+        )?;
         check(
             "clear_max_lateral_m",
             f(self.clear_max_lateral_m),
@@ -262,10 +317,16 @@ impl RadarModelConfig {
             "must be >= 0",
         )?;
         check(
-            "agreement_narrowing",
-            f(self.agreement_narrowing),
-            nonneg(self.agreement_narrowing) && self.agreement_narrowing <= 1.0,
-            "must be in [0, 1]",
+            "hit_max_lateral_m",
+            f(self.hit_max_lateral_m),
+            pos(self.hit_max_lateral_m),
+            "must be > 0",
+        )?;
+        check(
+            "attribution_exponent",
+            f(self.attribution_exponent),
+            nonneg(self.attribution_exponent) && self.attribution_exponent <= 8.0,
+            "must be in [0, 8]",
         )?;
         check(
             "min_weight",

@@ -90,7 +90,6 @@ impl Dda {
     /// Steps to the next cell. `Some(true)` if it stepped along x, `Some(false)` along y (the new cell is
     /// `(cx, cy)` and is to be visited); `None` when the ray is done.
     #[inline(always)]
-    #[allow(dead_code)] // used by the radar model
     pub fn advance(&mut self) -> Option<bool> {
         let along_x = self.tmx < self.tmy;
         if along_x {
@@ -193,7 +192,10 @@ mod tests {
                 let (x0, y0) = (f64::from(kx) * res, f64::from(ky) * res);
                 let e2 = 1e-4 * res;
                 if seg_hits_box(a, b, x0 + e2, y0 + e2, x0 + res - e2, y0 + res - e2) {
-                    assert!(cells.contains(&(kx, ky)), "missed cell {kx},{ky} on {a:?}-{b:?}: {cells:?}");
+                    assert!(
+                        cells.contains(&(kx, ky)),
+                        "missed cell {kx},{ky} on {a:?}-{b:?}: {cells:?}"
+                    );
                 }
             }
         }
@@ -206,7 +208,10 @@ mod tests {
         check_against_brute_force((0.01, 0.02), (1.0, 0.77), 0.05);
         check_against_brute_force((-0.33, 0.2), (-2.0, -1.7), 0.02);
         assert_eq!(ray_cells(0.01, 0.01, 0.02, 0.02, 0.05), vec![]);
-        assert_eq!(ray_cells(0.01, 0.01, 0.16, 0.01, 0.05), vec![(0, 0), (1, 0), (2, 0)]);
+        assert_eq!(
+            ray_cells(0.01, 0.01, 0.16, 0.01, 0.05),
+            vec![(0, 0), (1, 0), (2, 0)]
+        );
     }
 
     proptest! {

@@ -42,7 +42,9 @@ impl OccupancyArray {
         if x >= self.width || y >= self.height {
             return None;
         }
-        self.data.get(y as usize * self.width as usize + x as usize).copied()
+        self.data
+            .get(y as usize * self.width as usize + x as usize)
+            .copied()
     }
 }
 
@@ -71,7 +73,10 @@ impl OccupancyGrid {
         let occ = self.params().occupied;
         for t in &self.tiles {
             let (bx, by) = (t.tx << TILE_BITS, t.ty << TILE_BITS);
-            if bx + TILE_MASK < bounds.min_kx || bx > bounds.max_kx || by + TILE_MASK < bounds.min_ky || by > bounds.max_ky
+            if bx + TILE_MASK < bounds.min_kx
+                || bx > bounds.max_kx
+                || by + TILE_MASK < bounds.min_ky
+                || by > bounds.max_ky
             {
                 continue;
             }
@@ -185,7 +190,10 @@ pub fn map_saver_pixels(map: &OccupancyArray, flavor: MapSaverFlavor) -> Vec<u8>
                 occupied_thresh,
                 free_thresh,
             } => {
-                let (occ, free) = ((occupied_thresh * 100.0).round_ties_even(), (free_thresh * 100.0).round_ties_even());
+                let (occ, free) = (
+                    (occupied_thresh * 100.0).round_ties_even(),
+                    (free_thresh * 100.0).round_ties_even(),
+                );
                 let d = f64::from(d);
                 if !(0.0..=100.0).contains(&d) {
                     205
@@ -226,10 +234,20 @@ pub fn map_saver_pgm(map: &OccupancyArray, flavor: MapSaverFlavor) -> Vec<u8> {
 /// `%.3g` as C++ streams print a double at precision 3 (yaml-cpp's `YAML::Precision(3)`).
 pub(crate) fn fmt_g3(v: f64) -> String {
     if v == 0.0 {
-        return if v.is_sign_negative() { "-0".into() } else { "0".into() };
+        return if v.is_sign_negative() {
+            "-0".into()
+        } else {
+            "0".into()
+        };
     }
     if !v.is_finite() {
-        return if v.is_nan() { ".nan".into() } else if v > 0.0 { ".inf".into() } else { "-.inf".into() };
+        return if v.is_nan() {
+            ".nan".into()
+        } else if v > 0.0 {
+            ".inf".into()
+        } else {
+            "-.inf".into()
+        };
     }
     let e = format!("{v:.2e}");
     let (mant, exp) = e.split_once('e').unwrap_or((&e, "0"));
@@ -265,7 +283,12 @@ pub fn map_saver_yaml(map: &OccupancyArray, image_file: &str, flavor: MapSaverFl
             let _ = writeln!(s, "image: {image_file}");
             let _ = writeln!(s, "mode: trinary");
             let _ = writeln!(s, "resolution: {}", fmt_g3(f64::from(map.resolution_m as f32)));
-            let _ = writeln!(s, "origin: [{}, {}, 0]", fmt_g3(map.origin_x_m), fmt_g3(map.origin_y_m));
+            let _ = writeln!(
+                s,
+                "origin: [{}, {}, 0]",
+                fmt_g3(map.origin_x_m),
+                fmt_g3(map.origin_y_m)
+            );
             let _ = writeln!(s, "negate: 0");
             let _ = writeln!(s, "occupied_thresh: {}", fmt_g3(occupied_thresh));
             let _ = write!(s, "free_thresh: {}", fmt_g3(free_thresh));
@@ -306,7 +329,10 @@ pub fn save_map(map: &OccupancyArray, stem: &Path, flavor: MapSaverFlavor) -> Re
     }
     let image = stem.with_extension("pgm");
     let yaml = stem.with_extension("yaml");
-    let image_name = image.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let image_name = image
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
     write_file(&image, &map_saver_pgm(map, flavor))?;
     write_file(&yaml, map_saver_yaml(map, &image_name, flavor).as_bytes())?;
     Ok(MapFiles { image, yaml })
@@ -446,7 +472,8 @@ pub fn parse_map_yaml(text: &str, path: &Path) -> Result<MapMetadata, LoadError>
         };
         let (k, v) = (k.trim(), v.trim().trim_matches('"').trim_matches('\''));
         let num = |v: &str| -> Result<f64, LoadError> {
-            v.parse::<f64>().map_err(|_| err(n, format!("`{k}`: `{v}` is not a number")))
+            v.parse::<f64>()
+                .map_err(|_| err(n, format!("`{k}`: `{v}` is not a number")))
         };
         match k {
             "image" => image = Some(v.to_string()),
@@ -456,9 +483,15 @@ pub fn parse_map_yaml(text: &str, path: &Path) -> Result<MapMetadata, LoadError>
                     .strip_prefix('[')
                     .and_then(|s| s.strip_suffix(']'))
                     .ok_or_else(|| err(n, format!("`origin`: expected [x, y, yaw], got `{v}`")))?;
-                let vals: Vec<f64> = inner.split(',').map(|s| num(s.trim())).collect::<Result<_, _>>()?;
+                let vals: Vec<f64> = inner
+                    .split(',')
+                    .map(|s| num(s.trim()))
+                    .collect::<Result<_, _>>()?;
                 let [x, y, yaw] = vals[..] else {
-                    return Err(err(n, format!("`origin`: expected 3 numbers, got {}", vals.len())));
+                    return Err(err(
+                        n,
+                        format!("`origin`: expected 3 numbers, got {}", vals.len()),
+                    ));
                 };
                 origin = Some([x, y, yaw]);
             }
@@ -536,14 +569,21 @@ pub fn parse_pgm(bytes: &[u8]) -> Result<(u32, u32, Vec<u8>), String> {
         return Err(format!("not a P5 PGM (magic `{}`)", fields[0]));
     }
     let parse = |s: &str, what: &str| s.parse::<u32>().map_err(|_| format!("bad {what} `{s}`"));
-    let (w, h, maxval) = (parse(&fields[1], "width")?, parse(&fields[2], "height")?, parse(&fields[3], "maxval")?);
+    let (w, h, maxval) = (
+        parse(&fields[1], "width")?,
+        parse(&fields[2], "height")?,
+        parse(&fields[3], "maxval")?,
+    );
     if maxval == 0 || maxval > 255 {
         return Err(format!("maxval {maxval} unsupported (need 1..=255)"));
     }
     let n = w as usize * h as usize;
-    let pix = bytes
-        .get(i..i + n)
-        .ok_or_else(|| format!("truncated pixels: need {n} bytes, have {}", bytes.len().saturating_sub(i)))?;
+    let pix = bytes.get(i..i + n).ok_or_else(|| {
+        format!(
+            "truncated pixels: need {n} bytes, have {}",
+            bytes.len().saturating_sub(i)
+        )
+    })?;
     Ok((w, h, pix.to_vec()))
 }
 
@@ -577,7 +617,10 @@ fn decode_image(bytes: &[u8]) -> Result<Image, String> {
         let line = info.line_size;
         let mut pix = Vec::with_capacity(w * h * channels);
         for r in 0..h {
-            pix.extend_from_slice(buf.get(r * line..r * line + w * channels).ok_or("short PNG row")?);
+            pix.extend_from_slice(
+                buf.get(r * line..r * line + w * channels)
+                    .ok_or("short PNG row")?,
+            );
         }
         return Ok(Image {
             w,
@@ -596,7 +639,11 @@ fn decode_image(bytes: &[u8]) -> Result<Image, String> {
 /// raw copies the average. Rows are flipped so row 0 = min y.
 fn image_to_array(img: &Image, meta: &MapMetadata) -> OccupancyArray {
     let (w, h, n) = (img.w, img.h, img.channels);
-    let avg_channels = if meta.mode == LoadMode::Trinary || !img.alpha { n } else { n - 1 };
+    let avg_channels = if meta.mode == LoadMode::Trinary || !img.alpha {
+        n
+    } else {
+        n - 1
+    };
     let mut data = vec![-1i8; w * h];
     for j in 0..h {
         for i in 0..w {
@@ -612,7 +659,11 @@ fn image_to_array(img: &Image, meta: &MapMetadata) -> OccupancyArray {
                     avg = 255.0 - avg;
                 }
                 let occ = (255.0 - avg) / 255.0;
-                let alpha = if img.alpha { f64::from(p[n - 1]) / 255.0 } else { 1.0 };
+                let alpha = if img.alpha {
+                    f64::from(p[n - 1]) / 255.0
+                } else {
+                    1.0
+                };
                 if occ > meta.occupied_thresh {
                     100
                 } else if occ < meta.free_thresh {
@@ -731,8 +782,21 @@ mod tests {
         let p = Path::new("m.yaml");
         let e = parse_map_yaml("image: a.pgm\nresolution: abc\n", p).unwrap_err();
         assert!(matches!(e, LoadError::Yaml { line: 2, .. }), "{e}");
-        let e = parse_map_yaml("image: a.pgm\nresolution: 0.05\norigin: [0, 0, 0]\nnegate: 0\n", p).unwrap_err();
-        assert!(matches!(e, LoadError::MissingKey { key: "occupied_thresh", .. }), "{e}");
+        let e = parse_map_yaml(
+            "image: a.pgm\nresolution: 0.05\norigin: [0, 0, 0]\nnegate: 0\n",
+            p,
+        )
+        .unwrap_err();
+        assert!(
+            matches!(
+                e,
+                LoadError::MissingKey {
+                    key: "occupied_thresh",
+                    ..
+                }
+            ),
+            "{e}"
+        );
         let e = parse_map_yaml("image: a.pgm\norigin: [0, 0]\n", p).unwrap_err();
         assert!(matches!(e, LoadError::Yaml { line: 2, .. }), "{e}");
     }

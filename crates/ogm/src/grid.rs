@@ -296,7 +296,6 @@ impl OccupancyGrid {
 
     /// The cell at a key, creating its tile.
     #[inline]
-    #[allow(dead_code)]
     pub(crate) fn cell_mut(&mut self, kx: i32, ky: i32) -> &mut Cell {
         let ti = self.tile_or_create(kx >> TILE_BITS, ky >> TILE_BITS);
         &mut self.tiles[ti as usize].cells[local(kx, ky)]
@@ -358,17 +357,24 @@ impl OccupancyGrid {
         self.sorted_tiles().into_iter().flat_map(move |ti| {
             let t = &self.tiles[ti as usize];
             let (bx, by) = (t.tx << TILE_BITS, t.ty << TILE_BITS);
-            t.cells.iter().enumerate().filter(|(_, c)| c.stamp != 0).map(move |(i, c)| KnownCell {
-                kx: bx + (i as i32 & TILE_MASK),
-                ky: by + (i as i32 >> TILE_BITS),
-                logodds: c.lo,
-            })
+            t.cells
+                .iter()
+                .enumerate()
+                .filter(|(_, c)| c.stamp != 0)
+                .map(move |(i, c)| KnownCell {
+                    kx: bx + (i as i32 & TILE_MASK),
+                    ky: by + (i as i32 >> TILE_BITS),
+                    logodds: c.lo,
+                })
         })
     }
 
     /// Number of observed cells.
     pub fn known_cell_count(&self) -> usize {
-        self.tiles.iter().map(|t| t.cells.iter().filter(|c| c.stamp != 0).count()).sum()
+        self.tiles
+            .iter()
+            .map(|t| t.cells.iter().filter(|c| c.stamp != 0).count())
+            .sum()
     }
 
     /// Number of observed cells that are occupied.
@@ -387,7 +393,11 @@ impl OccupancyGrid {
             for c in self.tiles[ti as usize].cells.iter().filter(|c| c.stamp != 0) {
                 let v = f64::from(c.lo);
                 let t = sum + v;
-                comp += if sum.abs() >= v.abs() { (sum - t) + v } else { (v - t) + sum };
+                comp += if sum.abs() >= v.abs() {
+                    (sum - t) + v
+                } else {
+                    (v - t) + sum
+                };
                 sum = t;
             }
         }
@@ -401,7 +411,11 @@ impl OccupancyGrid {
             let (bx, by) = (t.tx << TILE_BITS, t.ty << TILE_BITS);
             if let Some(bb) = b {
                 // Skip tiles entirely inside the current bounds.
-                if bx >= bb.min_kx && by >= bb.min_ky && bx + TILE_MASK <= bb.max_kx && by + TILE_MASK <= bb.max_ky {
+                if bx >= bb.min_kx
+                    && by >= bb.min_ky
+                    && bx + TILE_MASK <= bb.max_kx
+                    && by + TILE_MASK <= bb.max_ky
+                {
                     continue;
                 }
             }
@@ -634,7 +648,15 @@ mod tests {
         assert_eq!(g.logodds_at_key(5, 0), Some(logodds(0.7)));
         assert_eq!(g.state_at_key(6, 0), CellState::Unknown);
         assert_eq!(g.known_cell_count(), 6);
-        assert_eq!(g.known_bounds(), Some(CellBounds { min_kx: 0, min_ky: 0, max_kx: 5, max_ky: 0 }));
+        assert_eq!(
+            g.known_bounds(),
+            Some(CellBounds {
+                min_kx: 0,
+                min_ky: 0,
+                max_kx: 5,
+                max_ky: 0
+            })
+        );
     }
 
     #[test]
@@ -705,7 +727,7 @@ mod tests {
         g.insert_scan_octomap([0.003, -0.007], &pts, None);
         for p in &pts {
             assert!(g.is_occupied(f64::from(p[0]), f64::from(p[1])));
-            let mid = (f64::from(p[0]) * 0.5, f64::from(p[1]) * 0.5);
+            let mid = (f64::from(p[0] + 0.003) * 0.5, f64::from(p[1] - 0.007) * 0.5);
             assert!(g.is_free(mid.0, mid.1));
         }
         assert!(g.tile_count() > 20);
@@ -714,7 +736,11 @@ mod tests {
     #[test]
     fn bad_points_are_rejected_not_inserted() {
         let mut g = grid(0.05);
-        let s = g.insert_scan_octomap([0.0, 0.0], &[[f32::NAN, 1.0], [1e9, 0.0], [f32::INFINITY, 0.0]], None);
+        let s = g.insert_scan_octomap(
+            [0.0, 0.0],
+            &[[f32::NAN, 1.0], [1e9, 0.0], [f32::INFINITY, 0.0]],
+            None,
+        );
         assert_eq!(s.points_rejected, 3);
         assert_eq!(g.known_cell_count(), 0);
         let s = g.insert_scan_octomap([f32::NAN, 0.0], &[[1.0, 1.0]], None);

@@ -50,8 +50,11 @@ pub use config::{
     probability,
 };
 pub use export::{
-    CellValues, ExportError, LoadError, LoadMode, MapFiles, MapMetadata, MapSaverFlavor, OccupancyArray, load_map,
-    map_png, map_saver_pgm, map_saver_pixels, map_saver_yaml, parse_map_yaml, parse_pgm, save_map, save_png,
+    CellValues, ExportError, LoadError, LoadMode, MapFiles, MapMetadata, MapSaverFlavor, OccupancyArray,
+    load_map, map_png, map_saver_pgm, map_saver_pixels, map_saver_yaml, parse_map_yaml, parse_pgm, save_map,
+    save_png,
 };
-pub use grid::{CellBounds, CellState, InsertStats, KnownCell, LogOddsParams, MAX_ABS_COORD_M, OccupancyGrid};
+pub use grid::{
+    CellBounds, CellState, InsertStats, KnownCell, LogOddsParams, MAX_ABS_COORD_M, OccupancyGrid,
+};
 pub use radar::{Pose2, RadarHit};

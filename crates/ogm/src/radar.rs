@@ -1,7 +1,32 @@
 //! Radar inverse sensor model.
+//!
+//! A radar detection is not a laser point: its range is precise (a few cm) but its azimuth is uncertain
+//! by about the array's resolution (14.5 degrees on the AWR1843 with 2 TX), and its returns pass through
+//! plastic and bounce off metal. Per scan, [`OccupancyGrid::insert_radar_scan`]:
+//!
+//! 1. treats detections beyond `max_range_m`, or beyond the range where their lateral uncertainty exceeds
+//!    `hit_max_lateral_m`, as clearing-only; drops detections that are not finite, nearer than `min_range_m`, or weaker than `snr_min_db`, and
+//!    weights the rest by SNR (0 at `snr_min_db`, 1 at `snr_full_db`);
+//! 2. walks each detection's central ray through the current map: if a *confidently occupied* cell
+//!    (probability >= `confident_prob`) lies nearer than `range - ghost_margin_m`, the detection is a likely
+//!    multipath ghost (a second bounce seen "through" a known wall) and marks nothing occupied;
+//! 3. spreads every other detection over its uncertainty: a patch `+-azimuth_spread_sigmas` sigmas wide in
+//!    azimuth and `+-range_spread_sigmas` sigmas deep in range, each cell weighted by the Gaussians in
+//!    azimuth and range times the SNR weight, so cells where repeated hits agree accumulate and the rest
+//!    wash out. The patch narrows where earlier hits agree: each cell's weight is also multiplied by
+//!    `(p_cell / p_max) ^ attribution_exponent`, its current occupancy probability (0.5 if unknown)
+//!    relative to the most occupied cell of the patch, so a detection is attributed to the obstacle the map
+//!    already knows instead of being smeared sideways over known free space;
+//! 4. clears free space conservatively along the central ray: with the weaker `prob_miss`, only out to
+//!    `range - range spread - clear_margin_m - range * sin(sigma)` and never beyond the range where the
+//!    lateral uncertainty `range * tan(sigma)` exceeds `clear_max_lateral_m`, and it stops before the first
+//!    confidently occupied cell (it never clears through a known wall);
+//! 5. like OctoMap, updates each cell at most once per scan, and occupied wins over free (the hit patch
+//!    is applied first, with the largest weight any detection gave the cell).
 
-use crate::config::RadarModelConfig;
-use crate::grid::{InsertStats, OccupancyGrid};
+use crate::config::{RadarModelConfig, logodds, probability};
+use crate::dda::{Dda, key};
+use crate::grid::{InsertStats, OccupancyGrid, coord_ok};
 
 /// A 2D pose in the map frame.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -19,15 +44,381 @@ pub struct Pose2 {
 pub struct RadarHit {
     /// Range, metres.
     pub range_m: f32,
-    /// Azimuth, radians, counter-clockwise positive from boresight.
+    /// Azimuth, radians, counter-clockwise positive from boresight (a target on the sensor's left is
+    /// positive). Note that the TI demo's point cloud has x to the right and y along boresight: the
+    /// azimuth is `atan2(-x_ti, y_ti)`.
     pub azimuth_rad: f32,
     /// Signal-to-noise ratio, dB.
     pub snr_db: f32,
 }
 
+/// A clearing ray of the current scan.
+struct ClearRay {
+    cos: f64,
+    sin: f64,
+    length_m: f64,
+    weight: f32,
+}
+
+fn gauss(x: f64) -> f64 {
+    (-0.5 * x * x).exp()
+}
+
 impl OccupancyGrid {
-    /// Inserts one radar scan.
-    pub fn insert_radar_scan(&mut self, _pose: Pose2, _hits: &[RadarHit], _model: &RadarModelConfig) -> InsertStats {
-        InsertStats::default()
+    /// Distance from `(ox, oy)` to the first confidently occupied cell (log-odds >= `conf_lo`) on the
+    /// segment towards `(ex, ey)`, ignoring cells nearer than `skip_m`. Read-only (creates no tile).
+    fn first_confident(&self, o: (f64, f64), e: (f64, f64), conf_lo: f32, skip_m: f64) -> Option<f64> {
+        let res = self.resolution_m();
+        let mut dda = Dda::new(o.0 as f32, o.1 as f32, e.0 as f32, e.1 as f32, res, 1.0 / res)?;
+        loop {
+            let (kx, ky) = (dda.cx, dda.cy);
+            if let Some(l) = self.logodds_at_key(kx, ky)
+                && l >= conf_lo
+            {
+                let d = ((f64::from(kx) + 0.5) * res - o.0).hypot((f64::from(ky) + 0.5) * res - o.1);
+                if d >= skip_m {
+                    return Some(d);
+                }
+            }
+            dda.advance()?;
+        }
+    }
+
+    /// Inserts one radar scan: `hits` (static detections, sensor frame) seen from `sensor_pose` (map
+    /// frame), through the radar inverse sensor model described in the module docs, with `model`'s
+    /// parameters and this grid's clamps. An invalid `model` (see [`RadarModelConfig::validate`]) or a
+    /// non-finite pose inserts nothing (`origin_rejected`).
+    pub fn insert_radar_scan(
+        &mut self,
+        sensor_pose: Pose2,
+        hits: &[RadarHit],
+        model: &RadarModelConfig,
+    ) -> InsertStats {
+        let mut stats = InsertStats::default();
+        let Pose2 { x_m, y_m, yaw_rad } = sensor_pose;
+        if model.validate().is_err() || !yaw_rad.is_finite() || !coord_ok(x_m as f32) || !coord_ok(y_m as f32)
+        {
+            stats.origin_rejected = true;
+            stats.points_rejected = hits.len();
+            return stats;
+        }
+        let tag = self.next_stamp();
+        let res = self.resolution_m();
+        let inv_res = 1.0 / res;
+        let p = self.params();
+        let sigma = f64::from(model.azimuth_sigma_rad());
+        let conf_lo = logodds(model.confident_prob);
+        let hit_lo = logodds(model.prob_hit);
+        let miss_lo = logodds(model.prob_miss);
+        let range_sigma = f64::from(model.range_sigma_m);
+        let ang_half = f64::from(model.azimuth_spread_sigmas) * sigma;
+        let rng_half = (f64::from(model.range_spread_sigmas) * range_sigma).max(0.5 * res);
+        let clear_cap = if sigma > 0.0 {
+            f64::from(model.clear_max_lateral_m) / sigma.tan()
+        } else {
+            f64::INFINITY
+        };
+        let hit_cap = f64::from(model.hit_max_lateral_m) / sigma.tan();
+        let origin = (x_m, y_m);
+        let step = 0.7 * res;
+
+        let mut rays: Vec<ClearRay> = Vec::with_capacity(hits.len());
+        let mut scan_cells: Vec<(i64, f32)> = Vec::new();
+        let mut arc: Vec<(i64, f32)> = Vec::new();
+        let pack = |kx: i32, ky: i32| (i64::from(ky) << 32) | i64::from(kx as u32);
+
+        for h in hits {
+            let (range, az, snr) = (f64::from(h.range_m), f64::from(h.azimuth_rad), h.snr_db);
+            if !(range.is_finite() && az.is_finite() && snr.is_finite())
+                || range > f64::from(crate::grid::MAX_ABS_COORD_M)
+            {
+                stats.points_rejected += 1;
+                continue;
+            }
+            if range < f64::from(model.min_range_m) || snr < model.snr_min_db {
+                stats.weak += 1;
+                continue;
+            }
+            stats.points_used += 1;
+            let w_snr = ((snr - model.snr_min_db) / (model.snr_full_db - model.snr_min_db)).clamp(0.0, 1.0);
+            let theta = yaw_rad + az;
+            let (sin, cos) = theta.sin_cos();
+            let max_range = f64::from(model.max_range_m);
+            let beyond = range > max_range || range > hit_cap;
+            let mut clear_len = if range > max_range {
+                max_range
+            } else {
+                range - rng_half - f64::from(model.clear_margin_m) - range * sigma.sin()
+            }
+            .min(clear_cap);
+            if beyond {
+                stats.points_beyond_range += 1;
+            } else {
+                let end = (x_m + cos * range, y_m + sin * range);
+                let block = self.first_confident(origin, end, conf_lo, f64::from(model.min_range_m));
+                if let Some(d) = block
+                    && d < range - f64::from(model.ghost_margin_m)
+                {
+                    stats.ghosts += 1;
+                    clear_len = clear_len.min(d);
+                } else {
+                    // Spread the hit over its azimuth / range uncertainty.
+                    arc.clear();
+                    let n_r = (2.0 * rng_half / step).ceil().max(1.0) as i32;
+                    for ir in 0..=n_r {
+                        let r = range - rng_half + 2.0 * rng_half * f64::from(ir) / f64::from(n_r);
+                        let w_r = gauss((r - range) / range_sigma);
+                        let n_a = (2.0 * ang_half * r / step).ceil().max(1.0) as i32;
+                        for ia in 0..=n_a {
+                            let a = -ang_half + 2.0 * ang_half * f64::from(ia) / f64::from(n_a);
+                            let w = (w_r * gauss(a / sigma)) as f32 * w_snr;
+                            let (s, c) = (theta + a).sin_cos();
+                            let (kx, ky) = (key(inv_res, x_m + c * r), key(inv_res, y_m + s * r));
+                            arc.push((pack(kx, ky), w));
+                        }
+                    }
+                    arc.sort_unstable_by(|a, b| a.0.cmp(&b.0).then(b.1.total_cmp(&a.1)));
+                    arc.dedup_by_key(|c| c.0);
+                    if model.attribution_exponent > 0.0 {
+                        // Which cell of the patch reflected? Weight each by how occupied the map already
+                        // believes it is (unknown = 0.5), relative to the most occupied one: hits
+                        // concentrate on known obstacles and stay off known free space.
+                        let p_of = |k: i64| {
+                            self.logodds_at_key(k as i32, (k >> 32) as i32)
+                                .map_or(0.5, probability) as f32
+                        };
+                        let p_max = arc.iter().map(|c| p_of(c.0)).fold(0.0f32, f32::max);
+                        if p_max > 0.0 {
+                            for c in arc.iter_mut() {
+                                c.1 *= (p_of(c.0) / p_max).powf(model.attribution_exponent);
+                            }
+                        }
+                    }
+                    scan_cells.extend_from_slice(&arc);
+                }
+            }
+            if clear_len > 0.0 {
+                rays.push(ClearRay {
+                    cos,
+                    sin,
+                    length_m: clear_len,
+                    weight: w_snr,
+                });
+            }
+        }
+
+        // Hits: each cell once, with the largest weight any detection of this scan gave it.
+        scan_cells.sort_unstable_by(|a, b| a.0.cmp(&b.0).then(b.1.total_cmp(&a.1)));
+        scan_cells.dedup_by_key(|c| c.0);
+        for &(k, w) in &scan_cells {
+            if w < model.min_weight {
+                continue;
+            }
+            let c = self.cell_mut(k as i32, (k >> 32) as i32);
+            c.stamp = tag;
+            let v = c.lo + hit_lo * w;
+            c.lo = v.clamp(p.clamp_min, p.clamp_max);
+            stats.occupied_updates += 1;
+        }
+
+        // Conservative clearing along the central rays.
+        let (ox, oy) = (x_m as f32, y_m as f32);
+        for ray in &rays {
+            let (ex, ey) = (
+                (x_m + ray.cos * ray.length_m) as f32,
+                (y_m + ray.sin * ray.length_m) as f32,
+            );
+            let Some(mut dda) = Dda::new(ox, oy, ex, ey, res, inv_res) else {
+                continue;
+            };
+            let inc = miss_lo * ray.weight;
+            loop {
+                let c = self.cell_mut(dda.cx, dda.cy);
+                if c.stamp != tag {
+                    if c.stamp != 0 && c.lo >= conf_lo {
+                        break; // never clear through a confidently occupied cell
+                    }
+                    c.stamp = tag;
+                    let v = c.lo + inc;
+                    c.lo = v.clamp(p.clamp_min, p.clamp_max);
+                    stats.free_updates += 1;
+                }
+                if dda.advance().is_none() {
+                    break;
+                }
+            }
+        }
+        stats
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{CellState, GridConfig};
+
+    fn grid() -> OccupancyGrid {
+        OccupancyGrid::new(GridConfig::with_resolution(0.05)).unwrap()
+    }
+
+    const P0: Pose2 = Pose2 {
+        x_m: 0.0,
+        y_m: 0.0,
+        yaw_rad: 0.0,
+    };
+
+    fn hit(range_m: f32, azimuth_rad: f32) -> RadarHit {
+        RadarHit {
+            range_m,
+            azimuth_rad,
+            snr_db: 30.0,
+        }
+    }
+
+    #[test]
+    fn hit_is_spread_across_azimuth_and_clears_short_of_it() {
+        let mut g = grid();
+        let m = RadarModelConfig::default();
+        let s = g.insert_radar_scan(P0, &[hit(2.0, 0.0)], &m);
+        assert_eq!(s.points_used, 1);
+        assert!(g.is_occupied(2.0, 0.0));
+        // spread sideways: about +-2 sigma (0.215 rad) at 2 m is +-0.43 m; 0.2 m off the ray still occupied
+        assert!(g.is_occupied(2.0, 0.2));
+        assert!(g.is_occupied(2.0, -0.2));
+        // centre weight is larger than off-centre
+        assert!(g.logodds_at(2.0, 0.0).unwrap() > g.logodds_at(2.0, 0.3).unwrap());
+        // cleared along the ray, but not up to the hit
+        assert!(g.is_free(1.0, 0.0));
+        assert!(!g.is_free(1.9, 0.0));
+        // nothing behind
+        assert_eq!(g.state_at(2.5, 0.0), CellState::Unknown);
+    }
+
+    #[test]
+    fn azimuth_is_counter_clockwise_and_yaw_rotates() {
+        let mut g = grid();
+        let m = RadarModelConfig::default();
+        g.insert_radar_scan(P0, &[hit(2.0, std::f32::consts::FRAC_PI_2)], &m);
+        assert!(g.is_occupied(0.0, 2.0), "positive azimuth = left = +y at yaw 0");
+        let mut g = grid();
+        let pose = Pose2 {
+            x_m: 1.0,
+            y_m: 1.0,
+            yaw_rad: std::f64::consts::PI,
+        };
+        g.insert_radar_scan(pose, &[hit(2.0, 0.0)], &m);
+        assert!(g.is_occupied(-1.0, 1.0));
+    }
+
+    #[test]
+    fn snr_weights_and_gates() {
+        let m = RadarModelConfig::default();
+        let mut strong = grid();
+        strong.insert_radar_scan(P0, &[hit(2.0, 0.0)], &m);
+        let mut weak = grid();
+        weak.insert_radar_scan(
+            P0,
+            &[RadarHit {
+                range_m: 2.0,
+                azimuth_rad: 0.0,
+                snr_db: 13.0,
+            }],
+            &m,
+        );
+        let (a, b) = (
+            strong.logodds_at(2.0, 0.0).unwrap(),
+            weak.logodds_at(2.0, 0.0).unwrap(),
+        );
+        assert!(a > b && b > 0.0, "{a} {b}");
+        let mut none = grid();
+        let s = none.insert_radar_scan(
+            P0,
+            &[RadarHit {
+                range_m: 2.0,
+                azimuth_rad: 0.0,
+                snr_db: 3.0,
+            }],
+            &m,
+        );
+        assert_eq!(s.weak, 1);
+        assert_eq!(none.known_cell_count(), 0);
+    }
+
+    /// A wall at x = 2 seen many times; then a detection "through" it at 4 m is a ghost and the wall is not
+    /// cleared by it.
+    #[test]
+    fn ghost_behind_confident_wall_is_rejected_and_wall_not_cleared() {
+        let mut g = grid();
+        let m = RadarModelConfig::default();
+        for _ in 0..10 {
+            let hits: Vec<RadarHit> = (-5..=5)
+                .map(|i| {
+                    let az = i as f32 * 0.05;
+                    hit(2.0 / az.cos(), az)
+                })
+                .collect();
+            g.insert_radar_scan(P0, &hits, &m);
+        }
+        assert!(g.is_occupied(2.0, 0.0));
+        let before = g.logodds_at(2.0, 0.0).unwrap();
+        let s = g.insert_radar_scan(P0, &[hit(4.0, 0.0)], &m);
+        assert_eq!(s.ghosts, 1);
+        assert_eq!(g.state_at(4.0, 0.0), CellState::Unknown, "ghost marks nothing");
+        assert_eq!(g.logodds_at(2.0, 0.0).unwrap(), before, "wall not cleared");
+        assert_eq!(
+            g.state_at(3.0, 0.0),
+            CellState::Unknown,
+            "no free space behind the wall"
+        );
+    }
+
+    #[test]
+    fn clearing_is_bounded_by_angular_uncertainty() {
+        let mut g = grid();
+        let m = RadarModelConfig::default();
+        let cap = f64::from(m.clear_max_lateral_m) / f64::from(m.azimuth_sigma_rad()).tan();
+        let s = g.insert_radar_scan(P0, &[hit(9.0, 0.0)], &m);
+        assert!(g.is_free(cap - 0.3, 0.0));
+        assert_eq!(g.state_at(cap + 0.3, 0.0), CellState::Unknown);
+        // too far to localise laterally within hit_max_lateral_m: clearing only
+        assert_eq!(s.points_beyond_range, 1);
+        assert_eq!(g.occupied_cell_count(), 0);
+        let s = g.insert_radar_scan(P0, &[hit(4.0, 0.0)], &m);
+        assert_eq!(s.points_beyond_range, 0);
+        assert!(g.is_occupied(4.0, 0.0));
+    }
+
+    #[test]
+    fn beyond_max_range_marks_nothing() {
+        let mut g = grid();
+        let m = RadarModelConfig {
+            max_range_m: 3.0,
+            ..RadarModelConfig::default()
+        };
+        let s = g.insert_radar_scan(P0, &[hit(5.0, 0.0)], &m);
+        assert_eq!(s.points_beyond_range, 1);
+        assert_eq!(s.occupied_updates, 0);
+        assert!(g.is_free(1.0, 0.0));
+        assert_eq!(g.occupied_cell_count(), 0);
+    }
+
+    #[test]
+    fn bad_input_is_rejected() {
+        let mut g = grid();
+        let m = RadarModelConfig::default();
+        let s = g.insert_radar_scan(
+            P0,
+            &[hit(f32::NAN, 0.0), hit(1.0, f32::INFINITY), hit(1e9, 0.0)],
+            &m,
+        );
+        assert_eq!(s.points_rejected, 3);
+        let s = g.insert_radar_scan(Pose2 { x_m: f64::NAN, ..P0 }, &[hit(1.0, 0.0)], &m);
+        assert!(s.origin_rejected);
+        let bad = RadarModelConfig {
+            azimuth_resolution_rad: -1.0,
+            ..RadarModelConfig::default()
+        };
+        assert!(g.insert_radar_scan(P0, &[hit(1.0, 0.0)], &bad).origin_rejected);
+        assert_eq!(g.known_cell_count(), 0);
     }
 }

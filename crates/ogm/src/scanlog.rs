@@ -49,7 +49,8 @@ impl ScanLog {
             let mut it = line.split_ascii_whitespace();
             let mut num = |what: &str| -> Result<f64, ScanLogError> {
                 let tok = it.next().ok_or_else(|| err(format!("missing {what}")))?;
-                tok.parse::<f64>().map_err(|_| err(format!("{what}: `{tok}` is not a number")))
+                tok.parse::<f64>()
+                    .map_err(|_| err(format!("{what}: `{tok}` is not a number")))
             };
             let (x, y, yaw) = (num("x")?, num("y")?, num("yaw")?);
             let count = num("n")?;
