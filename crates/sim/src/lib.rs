@@ -1,6 +1,8 @@
 //! sim: the simulated world radarmap maps (see module docs).
 
+pub mod offline;
 pub mod radar;
+pub mod render;
 pub mod robot;
 pub mod score;
 pub mod truth;

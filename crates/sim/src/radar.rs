@@ -47,7 +47,7 @@
 //! | specular glint | `reflectance·specular_fraction·10·exp(−(θ/lobe)²)` | flat smooth plates return far more at normal incidence than diffusely; the 10 dB factor keeps metal plates strong only near normal incidence |
 //! | mirror path weight | `(reflectance·specular_fraction)²` two-way | one reflection out, one back (metal ≈ −0.4 dB, glass ≈ −13 dB, concrete ≈ −22 dB so ignored below −20 dB) |
 //! | second-trip echo | −10 dB board reflection, at 2r | the radar's own board/radome re-reflects a strong plate echo (classic ghost inside metal boxes) |
-//! | floor | σ⁰ = −30 dB at 15° grazing, ∝ sin ψ, 0.2–2.5 m | smooth indoor floor (tile, linoleum) at W band and grazing angles; static, so it passes ego-velocity gating: the map must cope |
+//! | floor | σ⁰ = −35 dB at 15° grazing, ∝ sin ψ, 0.2–1.5 m | smooth indoor floor (tile, linoleum) at W band and grazing angles; static, so it passes ego-velocity gating: the map must cope |
 //! | CFAR threshold | `cfarCfg` thresholdScale: dB when ≤ 100, else SDK-2-style Q9 log2 units (`raw/512·6.02 dB`) | the thesis's 800 is 9.4 dB (1500 → 17.6, 2500 → 29.4 dB); 15 dB in SDK 3.x profiles |
 //! | CFAR detector | CA/CAGO/CASO over the `cfarCfg` one-sided window beyond the guard cells, in range (non-cyclic) and Doppler (cyclic), averaged in dB like the demo's log-magnitude detection matrix, on the sparse cell powers (empty cells = noise, 0 dB) | strong walls mask weaker echoes in the next range bins, as in the demo; a cell must pass both |
 //! | false alarms | `Pfa = exp(−T_lin)` per range-Doppler cell, uniform | exponential noise statistics of a square-law detector (≈ 2.7 per frame at 9.4 dB over 512×32 cells) |
@@ -418,8 +418,8 @@ impl Default for RadarModel {
             ray_fov_deg: 75.0,
             elevation_half_beam_deg: 20.0,
             glint_gain: 10.0,
-            floor_sigma0_db: Some(-30.0),
-            floor_range_m: (0.2, 2.5),
+            floor_sigma0_db: Some(-35.0),
+            floor_range_m: (0.2, 1.5),
             min_mirror_db: -20.0,
             second_trip_db: Some(-10.0),
             false_alarm_scale: 1.0,
@@ -758,7 +758,9 @@ impl RadarSim {
                 }
             }
             // Floor clutter along this ray up to the first opaque hit (approximation: up to the floor range).
-            if let Some(f0) = m.floor_sigma0_db {
+            if let Some(f0) = m.floor_sigma0_db
+                && i % 4 == 0
+            {
                 let (r0, r1) = m.floor_range_m;
                 let dr = 0.1;
                 let mut r = r0;
@@ -766,7 +768,7 @@ impl RadarSim {
                     let psi = (h_r / r).atan();
                     let el = -psi;
                     let sig0 = 10f64.powf(f0 / 10.0) * psi.sin() / 15f64.to_radians().sin();
-                    let area = r * step * dr;
+                    let area = r * 4.0 * step * dr;
                     let snr_db = gain0 + 10.0 * (sig0 * area).max(1e-30).log10() - 40.0 * r.log10()
                         + self.pattern_db(az, el);
                     let p = [origin[0] + r * d[0], origin[1] + r * d[1]];
@@ -942,6 +944,12 @@ impl RadarSim {
                 bins.sort_unstable();
                 bins.dedup();
             }
+            let su = s.az_rad.sin() * s.el_rad.cos();
+            let se = s.el_rad.sin();
+            let steer: Vec<Cx> = layout
+                .iter()
+                .map(|(pa, pe)| Cx::from_polar(1.0, s.phase + PI * (pa * su + pe * se)))
+                .collect();
             for k in bins {
                 let mut d = (k as f64 - f).abs();
                 d = d.min((d - nd as f64).abs());
@@ -962,12 +970,9 @@ impl RadarSim {
                 if a > cell.strongest.0 {
                     cell.strongest = (a, s.source);
                 }
-                let su = s.az_rad.sin() * s.el_rad.cos();
-                let se = s.el_rad.sin();
-                for (slot, (pa, pe)) in cell.ant.iter_mut().zip(&layout) {
-                    let c = Cx::from_polar(a, s.phase + PI * (pa * su + pe * se));
-                    slot.re += c.re;
-                    slot.im += c.im;
+                for (slot, c) in cell.ant.iter_mut().zip(&steer) {
+                    slot.re += a * c.re;
+                    slot.im += a * c.im;
                 }
             }
         }

@@ -28,7 +28,7 @@
 //! [[plan.steps]]
 //! kind = "straight"
 //! distance_m = 1.0
-//! speed = 0.15
+//! speed = 1.0         # fraction of full speed (servo_pid's plan format)
 //! ```
 //!
 //! # Materials at 77 GHz
@@ -248,7 +248,7 @@ pub fn wrap_angle(a: f64) -> f64 {
 /// One step of a motion plan (servo_pid's plan format).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum PlanStep {
-    /// Drive straight for a distance or a duration at `speed_mps` (negative: backwards).
+    /// Drive straight for a distance or a duration at `speed_mps` (the plan's `speed` fraction × full speed).
     Straight {
         /// distance to drive, metres (exclusive with `duration_s`)
         distance_m: Option<f64>,
@@ -287,6 +287,8 @@ pub struct RobotGeometry {
     pub radar_height_m: f64,
     /// Radar yaw relative to the robot heading, degrees.
     pub radar_yaw_deg: f64,
+    /// Wheel rim speed at full servo command (plan `speed = 1`), m/s (thesis: 50 RPM × 18.85 cm).
+    pub full_speed_mps: f64,
 }
 
 impl Default for RobotGeometry {
@@ -298,6 +300,7 @@ impl Default for RobotGeometry {
             radar_left_m: 0.0,
             radar_height_m: 0.15,
             radar_yaw_deg: 0.0,
+            full_speed_mps: 0.157,
         }
     }
 }
@@ -641,6 +644,7 @@ impl World {
                 rcs_dbsm: p.rcs_dbsm,
             });
         }
+        let robot = wf.robot.unwrap_or_default();
         let plan_span = wf.plan.span();
         let pf = wf.plan.get_ref();
         if pf.mode != "sequence" {
@@ -662,14 +666,15 @@ impl World {
                             "a straight step needs exactly one of distance_m, duration_s".into(),
                         ));
                     }
-                    let speed_mps = s.speed.unwrap_or(0.157);
-                    if speed_mps == 0.0 || !speed_mps.is_finite() {
+                    let frac = s.speed.unwrap_or(1.0);
+                    if !(frac > 0.0 && frac <= 1.0) {
                         return Err(invalid(
                             &key("speed"),
                             plan_span.clone(),
-                            "speed must be non-zero".into(),
+                            format!("speed = {frac} must be a fraction of full speed in (0, 1]"),
                         ));
                     }
+                    let speed_mps = frac * robot.full_speed_mps;
                     PlanStep::Straight {
                         distance_m: s.distance_m,
                         duration_s: s.duration_s,
@@ -684,9 +689,17 @@ impl World {
                             "a turn needs angle_deg".into(),
                         )
                     })?;
+                    let frac = s.speed.unwrap_or(1.0);
+                    if !(frac > 0.0 && frac <= 1.0) {
+                        return Err(invalid(
+                            &key("speed"),
+                            plan_span.clone(),
+                            format!("speed = {frac} must be a fraction of full turn in (0, 1]"),
+                        ));
+                    }
                     PlanStep::Turn {
                         angle_deg,
-                        speed_mps: s.speed.unwrap_or(0.05).abs().max(1e-3),
+                        speed_mps: frac * robot.full_speed_mps,
                     }
                 }
                 "pause" => PlanStep::Pause {
@@ -720,7 +733,7 @@ impl World {
                 y_m: wf.start.y_m,
                 yaw_rad: wf.start.yaw_deg.to_radians(),
             },
-            robot: wf.robot.unwrap_or_default(),
+            robot,
             plan,
             plan_toml,
         })
