@@ -67,6 +67,11 @@ pub struct EgoVelocityConfig {
     /// RANSAC iterations (2-point minimal sets). Default 50: with 50 % outliers the chance of never drawing an
     /// all-inlier pair is 0.75⁵⁰ ≈ 6e-7. When a frame has fewer distinct pairs than this, all pairs are tried.
     pub ransac_iterations: usize,
+    /// RANSAC scores each point with the weight 1 / (points in its azimuth sector of this width), radians, so a
+    /// dense cluster of movers (a walker close to the radar gives dozens of detections within a few degrees)
+    /// cannot outvote static points spread over the field of view; 0 scores every point 1. Default 0.1
+    /// (about the AWR1843BOOST's azimuth resolution with 8 virtual antennas).
+    pub ransac_sector_width_rad: f64,
     /// Fewest points passing the filters to attempt an estimate. Default 4.
     pub min_points: usize,
     /// Fewest inliers to accept an estimate (at least 3, so the residual variance has a degree of freedom).
@@ -105,6 +110,7 @@ impl Default for EgoVelocityConfig {
             max_elevation_rad: 30f64.to_radians(),
             min_snr_db: 5.0,
             ransac_iterations: 50,
+            ransac_sector_width_rad: 0.1,
             min_points: 4,
             min_inliers: 4,
             zero_velocity_quantile: 0.6,
@@ -158,6 +164,7 @@ impl EgoVelocityConfig {
             ("min_range_m", self.min_range_m),
             ("zero_velocity_threshold_mps", self.zero_velocity_threshold_mps),
             ("sigma_offset_mps", self.sigma_offset_mps),
+            ("ransac_sector_width_rad", self.ransac_sector_width_rad),
             ("thesis_min_range_m", self.thesis_min_range_m),
         ];
         for (field, v) in non_negative {
@@ -311,6 +318,9 @@ struct Row {
     uy: f64,
     doppler_mps: f64,
     index: usize,
+    /// RANSAC score weight (1 / points in the azimuth sector).
+    weight: f64,
+    sector: usize,
 }
 
 /// Normal equations of a 2-unknown least squares problem.
@@ -378,6 +388,7 @@ pub struct EgoVelocityEstimator {
     cfg: EgoVelocityConfig,
     rows: Vec<Row>,
     scratch: Vec<f64>,
+    sector_counts: Vec<u32>,
 }
 
 impl EgoVelocityEstimator {
@@ -388,6 +399,7 @@ impl EgoVelocityEstimator {
             cfg,
             rows: Vec::new(),
             scratch: Vec::new(),
+            sector_counts: Vec::new(),
         })
     }
 
@@ -468,11 +480,21 @@ impl EgoVelocityEstimator {
             }
             let [x, y, z] = p.position_radar_m();
             let range = (x * x + y * y + z * z).sqrt();
+            let sector = if cfg.ransac_sector_width_rad > 0.0 {
+                // |azimuth| <= max_azimuth_rad, so this stays below the sector count computed below.
+                ((p.azimuth_rad() + cfg.max_azimuth_rad) / cfg.ransac_sector_width_rad)
+                    .floor()
+                    .max(0.0) as usize
+            } else {
+                0
+            };
             self.rows.push(Row {
                 ux: x / range,
                 uy: y / range,
                 doppler_mps: f64::from(p.doppler_mps),
                 index,
+                weight: 1.0,
+                sector,
             });
             if let Some(c) = classes.get_mut(index) {
                 *c = PointClass::Unclassified;
@@ -487,6 +509,21 @@ impl EgoVelocityEstimator {
             });
         }
         let thr = cfg.inlier_threshold_mps();
+        if cfg.ransac_sector_width_rad > 0.0 {
+            let sectors = (2.0 * cfg.max_azimuth_rad / cfg.ransac_sector_width_rad).ceil() as usize + 1;
+            self.sector_counts.clear();
+            self.sector_counts.resize(sectors.min(1 << 16), 0);
+            let last = self.sector_counts.len() - 1;
+            for r in self.rows.iter_mut() {
+                r.sector = r.sector.min(last);
+                if let Some(c) = self.sector_counts.get_mut(r.sector) {
+                    *c += 1;
+                }
+            }
+            for r in self.rows.iter_mut() {
+                r.weight = 1.0 / f64::from(self.sector_counts.get(r.sector).copied().unwrap_or(1).max(1));
+            }
+        }
 
         // Zero-velocity test.
         self.scratch.clear();
@@ -525,7 +562,7 @@ impl EgoVelocityEstimator {
             rows.iter()
                 .map(|r| {
                     let e = residual(r, v);
-                    (e * e).min(thr_sq)
+                    r.weight * (e * e).min(thr_sq)
                 })
                 .sum()
         };

@@ -21,7 +21,8 @@
 //! **Updates**: body velocity (2D, from the radar), absolute yaw (the first one defines the map frame, see
 //! [`Ekf::update_yaw`]), gyro yaw rate (measures yaw_rate + gyro_bias). Each is gated on its Mahalanobis
 //! distance against a chi-square threshold (on by default; rejections are counted); a source rejected without a
-//! break for `gate_lockout_s` is force-accepted once, so a filter that has drifted cannot lock itself out.
+//! break for `gate_lockout_s` is force-accepted once, with the covariance of the states it measures inflated
+//! until its innovation sits on the gate, so a filter that has drifted cannot lock itself out.
 //! The covariance update is the Joseph form followed by symmetrisation, which keeps P symmetric positive
 //! semi-definite for any gain.
 //!
@@ -81,21 +82,24 @@ pub struct EkfConfig {
     pub initial_position_var_m2: f64,
     /// Initial variance of yaw, rad². Default 1e-4 (replaced by the first absolute yaw's variance).
     pub initial_yaw_var_rad2: f64,
-    /// Initial variance of both velocities, (m/s)². Default 0.01.
+    /// Initial variance of both velocities, (m/s)². Default 0.25 (σ 0.5 m/s: the robot may already be moving,
+    /// and a tight prior would gate out its first radar velocities).
     pub initial_velocity_var_m2ps2: f64,
-    /// Initial variance of the yaw rate, (rad/s)². Default 0.01.
+    /// Initial variance of the yaw rate, (rad/s)². Default 1.0 (σ 1 rad/s, for the same reason).
     pub initial_yaw_rate_var_rad2ps2: f64,
     /// Initial variance of the gyro bias, (rad/s)². Default 1e-4 (σ 0.01 rad/s ≈ 0.6 °/s).
     pub initial_gyro_bias_var_rad2ps2: f64,
-    /// Chi-square gate (2 DOF) of body-velocity updates; `None` disables the gate. Default 13.82 (99.9 %).
-    pub body_velocity_gate_chi2: Option<f64>,
-    /// Chi-square gate (1 DOF) of yaw updates; `None` disables. Default 10.83 (99.9 %).
-    pub yaw_gate_chi2: Option<f64>,
-    /// Chi-square gate (1 DOF) of yaw-rate updates; `None` disables. Default 10.83 (99.9 %).
-    pub yaw_rate_gate_chi2: Option<f64>,
-    /// A source gated out without a break for this long is force-accepted once, seconds; `None` never forces.
+    /// Mahalanobis (chi-square) gating of every update. Default true.
+    pub gating: bool,
+    /// Chi-square gate (2 DOF) of body-velocity updates. Default 13.82 (99.9 %).
+    pub body_velocity_gate_chi2: f64,
+    /// Chi-square gate (1 DOF) of yaw updates. Default 10.83 (99.9 %).
+    pub yaw_gate_chi2: f64,
+    /// Chi-square gate (1 DOF) of yaw-rate updates. Default 10.83 (99.9 %).
+    pub yaw_rate_gate_chi2: f64,
+    /// A source gated out without a break for this long is force-accepted once, seconds; 0 never forces.
     /// Default 1.0.
-    pub gate_lockout_s: Option<f64>,
+    pub gate_lockout_s: f64,
     /// Measurements up to this much older than the filter time are applied in time order by re-running the
     /// history, nanoseconds; 0 refuses every late measurement. Default 200 000 000 (200 ms: a radar frame's
     /// processing and UART transfer latency plus margin).
@@ -120,13 +124,14 @@ impl Default for EkfConfig {
             gyro_bias_noise_rad2ps3: 1e-8,
             initial_position_var_m2: 1e-6,
             initial_yaw_var_rad2: 1e-4,
-            initial_velocity_var_m2ps2: 0.01,
-            initial_yaw_rate_var_rad2ps2: 0.01,
+            initial_velocity_var_m2ps2: 0.25,
+            initial_yaw_rate_var_rad2ps2: 1.0,
             initial_gyro_bias_var_rad2ps2: 1e-4,
-            body_velocity_gate_chi2: Some(13.82),
-            yaw_gate_chi2: Some(10.83),
-            yaw_rate_gate_chi2: Some(10.83),
-            gate_lockout_s: Some(1.0),
+            gating: true,
+            body_velocity_gate_chi2: 13.82,
+            yaw_gate_chi2: 10.83,
+            yaw_rate_gate_chi2: 10.83,
+            gate_lockout_s: 1.0,
             out_of_order_window_ns: 200_000_000,
             history_capacity: 512,
             min_variance: 1e-9,
@@ -138,7 +143,7 @@ impl Default for EkfConfig {
 impl EkfConfig {
     /// robot_localization's `ekf_localization_node` in `two_d_mode` with its default parameters, as the thesis
     /// ran it (spec mapping.md §3, §6): process noise diag x 0.05, y 0.05, yaw 0.06, vx 0.025, vy 0.025,
-    /// vyaw 0.02 (scaled by dt); initial P 1e-9; no Mahalanobis gating (thresholds default to off); no lagged
+    /// vyaw 0.02 (scaled by dt); initial P 1e-9; no Mahalanobis gating (its thresholds default to off); no lagged
     /// data smoothing (`history_length` 0, so late data are refused here, where robot_localization would apply
     /// them correct-only); no gyro bias state; measurement variances floored at 1e-9 (the thesis published its
     /// radar twist with an all-zero covariance, which becomes 1e-9). Differences that remain: robot_localization
@@ -157,10 +162,11 @@ impl EkfConfig {
             initial_velocity_var_m2ps2: 1e-9,
             initial_yaw_rate_var_rad2ps2: 1e-9,
             initial_gyro_bias_var_rad2ps2: 0.0,
-            body_velocity_gate_chi2: None,
-            yaw_gate_chi2: None,
-            yaw_rate_gate_chi2: None,
-            gate_lockout_s: None,
+            gating: false,
+            body_velocity_gate_chi2: 13.82,
+            yaw_gate_chi2: 10.83,
+            yaw_rate_gate_chi2: 10.83,
+            gate_lockout_s: 0.0,
             out_of_order_window_ns: 0,
             history_capacity: 512,
             min_variance: 1e-9,
@@ -198,17 +204,20 @@ impl EkfConfig {
             ("body_velocity_gate_chi2", self.body_velocity_gate_chi2),
             ("yaw_gate_chi2", self.yaw_gate_chi2),
             ("yaw_rate_gate_chi2", self.yaw_rate_gate_chi2),
-            ("gate_lockout_s", self.gate_lockout_s),
         ];
         for (field, v) in gates {
-            if let Some(v) = v
-                && !(v.is_finite() && v > 0.0)
-            {
+            if !(v.is_finite() && v > 0.0) {
                 return Err(EkfError::InvalidConfig {
                     field,
-                    reason: "must be finite and > 0 when set",
+                    reason: "must be finite and > 0",
                 });
             }
+        }
+        if !(self.gate_lockout_s.is_finite() && self.gate_lockout_s >= 0.0) {
+            return Err(EkfError::InvalidConfig {
+                field: "gate_lockout_s",
+                reason: "must be finite and >= 0",
+            });
         }
         if !(self.min_variance.is_finite() && self.min_variance > 0.0) {
             return Err(EkfError::InvalidConfig {
@@ -830,29 +839,46 @@ impl Ekf {
         h: &SMatrix<f64, M, STATE_DIM>,
         y: &SVector<f64, M>,
         r: &SMatrix<f64, M, M>,
-        gate_chi2: Option<f64>,
+        gate_chi2: f64,
     ) -> UpdateOutcome {
-        let p = self.s.p;
-        let ph_t = p * h.transpose();
+        let mut p = self.s.p;
+        let mut ph_t = p * h.transpose();
         let s_mat = h * ph_t + r;
-        let Some(s_inv) = s_mat.try_inverse() else {
+        let Some(mut s_inv) = s_mat.try_inverse() else {
             // S = HPHᵀ + R with R floored positive is invertible; treat failure as a rejection.
             return self.reject(source, stamp_ns, f64::INFINITY);
         };
         let d2 = (y.transpose() * s_inv * y)[(0, 0)];
         let mut forced = false;
-        if let Some(g) = gate_chi2
-            && !(d2 <= g)
-        {
+        if self.cfg.gating && !(d2 <= gate_chi2) {
             let since = self.s.reject_since_ns.get(source).copied().flatten();
-            let lockout_ns = self.cfg.gate_lockout_s.map(|s| (s * 1e9) as u64);
-            match (since, lockout_ns) {
-                (Some(t), Some(l)) if stamp_ns.saturating_sub(t) >= l => forced = true,
+            let lockout_ns = (self.cfg.gate_lockout_s * 1e9) as u64;
+            match since {
+                Some(t) if lockout_ns > 0 && stamp_ns.saturating_sub(t) >= lockout_ns => forced = true,
                 _ => return self.reject(source, stamp_ns, d2),
             }
         }
         if let Some(slot) = self.s.reject_since_ns.get_mut(source) {
             *slot = None;
+        }
+        if forced {
+            // The filter has been contradicted for a whole lockout: its belief in the measured states is too
+            // tight. Inflate P in their rows and columns (P' = D P D, which stays PSD) by the factor that brings
+            // the innovation back to the gate, so this update actually moves the state.
+            let f = (d2 / gate_chi2).sqrt();
+            let mut d = Vec7::repeat(1.0);
+            for j in 0..STATE_DIM {
+                if h.column(j).iter().any(|v| *v != 0.0) {
+                    d[j] = f;
+                }
+            }
+            let dm = Mat7::from_diagonal(&d);
+            p = dm * p * dm;
+            ph_t = p * h.transpose();
+            match (h * ph_t + r).try_inverse() {
+                Some(inv) => s_inv = inv,
+                None => return self.reject(source, stamp_ns, d2),
+            }
         }
         let k = ph_t * s_inv;
         self.s.x += k * y;

@@ -1,0 +1,532 @@
+//! The 2D EKF: analytic motions, wrap, gating, out-of-order handling, covariance health, NEES.
+
+mod common;
+
+use std::f64::consts::{PI, TAU};
+
+use ekf::{Ekf, EkfConfig, EkfError, STATE_DIM, UpdateOutcome, wrap_angle_rad};
+use nalgebra::{SMatrix, SVector};
+use proptest::prelude::*;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+const IMU_DT_NS: u64 = 10_000_000; // 100 Hz
+const RADAR_EVERY: u64 = 7; // ≈ 14.3 Hz
+
+/// Feed a noise-free constant-twist motion for `duration_s`; returns the filter. The IMU yaw is reported as
+/// `yaw0_abs + ω t` (wrapped), the gyro reads ω, the radar reads the body velocity.
+fn drive(
+    cfg: EkfConfig,
+    v_forward: f64,
+    v_lateral: f64,
+    yaw_rate: f64,
+    yaw0_abs: f64,
+    duration_s: f64,
+) -> Ekf {
+    let mut ekf = Ekf::new(cfg).unwrap();
+    let steps = (duration_s * 100.0).round() as u64;
+    assert!(matches!(
+        ekf.update_yaw(0, yaw0_abs, 1e-6).unwrap(),
+        UpdateOutcome::FrameDefined { .. }
+    ));
+    for k in 1..=steps {
+        let t = k * IMU_DT_NS;
+        let ts = t as f64 * 1e-9;
+        ekf.predict_to(t);
+        ekf.update_yaw_rate(t, yaw_rate, 1e-6).unwrap();
+        ekf.update_yaw(t, wrap_angle_rad(yaw0_abs + yaw_rate * ts), 1e-6)
+            .unwrap();
+        if k % RADAR_EVERY == 0 {
+            ekf.update_body_velocity(t, [v_forward, v_lateral], [[1e-4, 0.0], [0.0, 1e-4]])
+                .unwrap();
+        }
+    }
+    ekf
+}
+
+fn assert_covariance_healthy(ekf: &Ekf) {
+    let c = ekf.covariance();
+    let m = SMatrix::<f64, STATE_DIM, STATE_DIM>::from_fn(|i, j| c[i][j]);
+    assert_eq!(m, m.transpose(), "covariance not symmetric");
+    let eig = m.symmetric_eigen().eigenvalues;
+    assert!(eig.iter().all(|e| *e >= -1e-12), "covariance not PSD: {eig:?}");
+}
+
+#[test]
+fn standing_still_stays_at_the_origin() {
+    let ekf = drive(EkfConfig::default(), 0.0, 0.0, 0.0, 2.0, 20.0);
+    let p = ekf.pose();
+    assert!(
+        p.x_m.abs() < 1e-9 && p.y_m.abs() < 1e-9 && p.yaw_rad.abs() < 1e-9,
+        "{p:?}"
+    );
+    assert!((ekf.yaw_offset_rad().unwrap() - 2.0).abs() < 1e-12);
+    let s = ekf.stats();
+    assert_eq!(s.yaw.rejected + s.yaw_rate.rejected + s.body_velocity.rejected, 0);
+    assert_covariance_healthy(&ekf);
+}
+
+#[test]
+fn straight_run_along_the_start_heading_near_the_wrap() {
+    // The IMU says -3.1 rad (just short of -π): the map's x is still the start heading.
+    let ekf = drive(EkfConfig::default(), 0.5, 0.0, 0.0, -3.1, 10.0);
+    let p = ekf.pose();
+    // The first radar velocity arrives after 70 ms; the position-velocity correlation built up by then lets
+    // that update correct x as well.
+    assert!((p.x_m - 5.0).abs() < 0.01, "{p:?}");
+    assert!(p.y_m.abs() < 1e-6 && p.yaw_rad.abs() < 1e-9, "{p:?}");
+    assert!((ekf.state().v_forward_mps - 0.5).abs() < 1e-3);
+    assert_covariance_healthy(&ekf);
+}
+
+#[test]
+fn turn_in_place_crosses_the_wrap_and_returns() {
+    // 0.5 rad/s for 2 full turns from an IMU yaw of 3.0: the IMU yaw wraps four times.
+    let duration = 2.0 * TAU / 0.5;
+    let ekf = drive(EkfConfig::default(), 0.0, 0.0, 0.5, 3.0, duration);
+    let p = ekf.pose();
+    assert!(p.x_m.abs() < 1e-6 && p.y_m.abs() < 1e-6, "{p:?}");
+    let expected = wrap_angle_rad(0.5 * (duration * 100.0).round() / 100.0);
+    assert!(
+        wrap_angle_rad(p.yaw_rad - expected).abs() < 1e-4,
+        "{p:?} vs {expected}"
+    );
+    assert!((ekf.state().yaw_rate_rps - 0.5).abs() < 1e-3);
+    let s = ekf.stats();
+    assert_eq!(s.yaw.rejected, 0, "wrap must not look like an outlier");
+    assert_covariance_healthy(&ekf);
+}
+
+#[test]
+fn constant_curvature_arc_lands_on_the_circle() {
+    // v 0.4 m/s, ω 0.2 rad/s: radius 2 m; after 10 s, (R sin ωt, R (1 - cos ωt)).
+    let (v, w, t) = (0.4, 0.2, 10.0);
+    let r = v / w;
+    let ekf = drive(EkfConfig::default(), v, 0.0, w, 0.7, t);
+    let p = ekf.pose();
+    let (ex, ey) = (r * (w * t).sin(), r * (1.0 - (w * t).cos()));
+    // The first radar velocity arrives after 70 ms: the filter starts at rest, so it lags by ≈ v·70 ms.
+    assert!(
+        ((p.x_m - ex).powi(2) + (p.y_m - ey).powi(2)).sqrt() < 0.04,
+        "{p:?} vs ({ex}, {ey})"
+    );
+    assert!((p.yaw_rad - w * t).abs() < 1e-4);
+    assert_covariance_healthy(&ekf);
+}
+
+#[test]
+fn arc_is_integrated_exactly_by_the_motion_model() {
+    // With the state known exactly (tiny covariance, measurements fused from t = 0), pure prediction along the
+    // arc must match the circle to integration round-off, however long the step.
+    let cfg = EkfConfig {
+        max_predict_step_s: 10.0,
+        ..EkfConfig::default()
+    };
+    let mut ekf = Ekf::new(cfg).unwrap();
+    ekf.update_yaw(0, 0.0, 1e-9).unwrap();
+    for _ in 0..50 {
+        ekf.update_body_velocity(0, [0.4, 0.0], [[1e-9, 0.0], [0.0, 1e-9]])
+            .unwrap();
+        ekf.update_yaw_rate(0, 0.2, 1e-9).unwrap();
+    }
+    ekf.predict_to(5_000_000_000);
+    let p = ekf.pose();
+    let (ex, ey) = (2.0 * 1.0f64.sin(), 2.0 * (1.0 - 1.0f64.cos()));
+    assert!((p.x_m - ex).abs() < 1e-4 && (p.y_m - ey).abs() < 1e-4, "{p:?}");
+}
+
+#[test]
+fn gyro_bias_is_learnt_from_the_absolute_yaw() {
+    let mut ekf = Ekf::new(EkfConfig::default()).unwrap();
+    let bias = 0.01; // rad/s, within the initial σ
+    ekf.update_yaw(0, 1.0, 1e-4).unwrap();
+    for k in 1..=6000u64 {
+        let t = k * IMU_DT_NS;
+        ekf.predict_to(t);
+        ekf.update_yaw_rate(t, 0.0 + bias, 1e-4).unwrap();
+        ekf.update_yaw(t, 1.0, 1e-4).unwrap();
+    }
+    let s = ekf.state();
+    assert!((s.gyro_bias_rps - bias).abs() < 1e-3, "{s:?}");
+    assert!(s.yaw_rate_rps.abs() < 1e-3 && s.yaw_rad.abs() < 1e-3, "{s:?}");
+}
+
+#[test]
+fn gating_rejects_a_yaw_jump_counts_it_and_forces_after_the_lockout() {
+    let mut ekf = drive(EkfConfig::default(), 0.0, 0.0, 0.0, 0.0, 1.0);
+    let before = ekf.state();
+    let t0 = 1_000_000_000;
+    let out = ekf.update_yaw(t0 + IMU_DT_NS, 1.0, 1e-4).unwrap();
+    assert!(matches!(out, UpdateOutcome::Rejected { mahalanobis_sq } if mahalanobis_sq > 10.83));
+    assert_eq!(ekf.state().yaw_rad, before.yaw_rad);
+    assert_eq!(ekf.stats().yaw.rejected, 1);
+    // A persistent offset is accepted once the lockout (1 s) has passed.
+    let mut forced_at = None;
+    for k in 2..=150u64 {
+        let t = t0 + k * IMU_DT_NS;
+        ekf.predict_to(t);
+        ekf.update_yaw_rate(t, 0.0, 1e-4).unwrap();
+        if let UpdateOutcome::Forced { .. } = ekf.update_yaw(t, 1.0, 1e-4).unwrap() {
+            forced_at = Some(k);
+            break;
+        }
+    }
+    assert_eq!(
+        forced_at,
+        Some(101),
+        "forced exactly when 1 s of rejections has passed"
+    );
+    assert_eq!(ekf.stats().yaw.forced, 1);
+    assert!(ekf.pose().yaw_rad > 0.95, "{:?}", ekf.pose());
+    // ...and the next one passes the gate.
+    let t = t0 + 102 * IMU_DT_NS;
+    ekf.predict_to(t);
+    assert!(matches!(
+        ekf.update_yaw(t, 1.0, 1e-4).unwrap(),
+        UpdateOutcome::Applied { .. }
+    ));
+    // With the gate off nothing is rejected.
+    let cfg = EkfConfig {
+        gating: false,
+        ..EkfConfig::default()
+    };
+    let mut ekf = drive(cfg, 0.0, 0.0, 0.0, 0.0, 1.0);
+    assert!(matches!(
+        ekf.update_yaw(t0 + IMU_DT_NS, 1.0, 1e-4).unwrap(),
+        UpdateOutcome::Applied { .. }
+    ));
+}
+
+#[test]
+fn bad_measurements_are_refused_with_the_field_named() {
+    let mut ekf = Ekf::new(EkfConfig::default()).unwrap();
+    let e = ekf.update_yaw(0, f64::NAN, 1e-4).unwrap_err();
+    assert!(e.to_string().contains("yaw_rad"), "{e}");
+    let e = ekf
+        .update_body_velocity(0, [0.1, 0.0], [[1.0, 2.0], [2.0, 1.0]])
+        .unwrap_err();
+    assert!(e.to_string().contains("positive definite"), "{e}");
+    let e = ekf
+        .update_body_velocity(0, [0.1, 0.0], [[1.0, 0.5], [0.0, 1.0]])
+        .unwrap_err();
+    assert!(e.to_string().contains("symmetric"), "{e}");
+    let e = ekf.update_yaw_rate(0, 0.1, f64::INFINITY).unwrap_err();
+    assert!(e.to_string().contains("var_rad2ps2"), "{e}");
+    assert_eq!(ekf.time_ns(), None, "a refused measurement changes nothing");
+    let e = Ekf::new(EkfConfig {
+        min_variance: 0.0,
+        ..EkfConfig::default()
+    })
+    .unwrap_err();
+    assert!(e.to_string().contains("min_variance"), "{e}");
+}
+
+/// The calls of one simulated second, as (stamp, kind) so the same set can be fed in different orders.
+#[derive(Clone, Copy, Debug)]
+enum Call {
+    Predict(u64),
+    Rate(u64, f64),
+    Yaw(u64, f64),
+    Body(u64, [f64; 2]),
+}
+
+fn calls(seconds: u64) -> Vec<Call> {
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let n = Normal::new(0.0, 1.0).unwrap();
+    let mut out = vec![Call::Yaw(0, 0.3)];
+    for k in 1..=seconds * 100 {
+        let t = k * IMU_DT_NS;
+        let ts = t as f64 * 1e-9;
+        let w = 0.3 * (0.5 * ts).sin();
+        let yaw = 0.3 + 0.6 * (1.0 - (0.5 * ts).cos());
+        out.push(Call::Predict(t));
+        out.push(Call::Rate(t, w + 0.01 * n.sample(&mut rng)));
+        out.push(Call::Yaw(t, wrap_angle_rad(yaw + 0.01 * n.sample(&mut rng))));
+        if k % RADAR_EVERY == 0 {
+            out.push(Call::Body(
+                t,
+                [0.3 + 0.03 * n.sample(&mut rng), 0.03 * n.sample(&mut rng)],
+            ));
+        }
+    }
+    out
+}
+
+fn feed(ekf: &mut Ekf, c: Call) -> Result<(), EkfError> {
+    let cov = [[9e-4, 0.0], [0.0, 9e-4]];
+    match c {
+        Call::Predict(t) => ekf.predict_to(t),
+        Call::Rate(t, w) => drop(ekf.update_yaw_rate(t, w, 1e-4)?),
+        Call::Yaw(t, y) => drop(ekf.update_yaw(t, y, 1e-4)?),
+        Call::Body(t, v) => drop(ekf.update_body_velocity(t, v, cov)?),
+    }
+    Ok(())
+}
+
+#[test]
+fn late_radar_velocities_within_the_window_give_the_in_order_result_bit_for_bit() {
+    let all = calls(10);
+    let mut in_order = Ekf::new(EkfConfig::default()).unwrap();
+    for c in &all {
+        feed(&mut in_order, *c).unwrap();
+    }
+    // Deliver every radar velocity 120 ms late (after 12 later IMU samples).
+    let mut late = Ekf::new(EkfConfig::default()).unwrap();
+    let mut pending: Vec<(u64, Call)> = Vec::new();
+    for c in &all {
+        match c {
+            Call::Body(t, _) => pending.push((*t + 120_000_000, *c)),
+            Call::Predict(t) => {
+                feed(&mut late, *c).unwrap();
+                let (due, keep): (Vec<_>, Vec<_>) = pending.into_iter().partition(|(d, _)| *d <= *t);
+                pending = keep;
+                for (_, b) in due {
+                    feed(&mut late, b).unwrap();
+                }
+            }
+            _ => feed(&mut late, *c).unwrap(),
+        }
+    }
+    for (_, b) in pending {
+        feed(&mut late, b).unwrap();
+    }
+    assert!(late.stats().out_of_order > 100);
+    assert_eq!(late.state_vector(), in_order.state_vector());
+    assert_eq!(late.covariance(), in_order.covariance());
+    assert_eq!(late.stats().body_velocity, in_order.stats().body_velocity);
+}
+
+#[test]
+fn too_old_measurements_are_refused_and_change_nothing() {
+    let mut ekf = Ekf::new(EkfConfig::default()).unwrap();
+    for c in calls(2) {
+        feed(&mut ekf, c).unwrap();
+    }
+    let before = (ekf.state_vector(), ekf.covariance());
+    let now = ekf.time_ns().unwrap();
+    let e = ekf
+        .update_body_velocity(now - 300_000_000, [0.3, 0.0], [[1e-3, 0.0], [0.0, 1e-3]])
+        .unwrap_err();
+    assert!(
+        matches!(
+            e,
+            EkfError::TooOld {
+                late_ns: 300_000_000,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert_eq!((ekf.state_vector(), ekf.covariance()), before);
+    assert_eq!(ekf.stats().too_old, 1);
+    // The thesis preset keeps no history (robot_localization's history_length 0).
+    let mut thesis = Ekf::new(EkfConfig::thesis()).unwrap();
+    for c in calls(1) {
+        feed(&mut thesis, c).unwrap();
+    }
+    let now = thesis.time_ns().unwrap();
+    assert!(matches!(
+        thesis.update_yaw(now - 1, 0.3, 1e-4),
+        Err(EkfError::TooOld { .. })
+    ));
+    // An old predict is ignored and counted.
+    thesis.predict_to(now - 5);
+    assert_eq!(thesis.stats().late_predictions, 1);
+}
+
+#[test]
+fn configs_round_trip_through_toml() {
+    for cfg in [EkfConfig::default(), EkfConfig::thesis()] {
+        let text = toml::to_string(&cfg).unwrap();
+        let back: EkfConfig = toml::from_str(&text).unwrap();
+        assert_eq!(back, cfg);
+    }
+    let partial: EkfConfig = toml::from_str("out_of_order_window_ns = 100000000").unwrap();
+    assert_eq!(partial.yaw_gate_chi2, 10.83);
+    assert!(!toml::from_str::<EkfConfig>("gating = false").unwrap().gating);
+    assert!(toml::from_str::<EkfConfig>("yaw_gate = 3.0").is_err());
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 64, failure_persistence: None, ..ProptestConfig::default() })]
+    /// Any sequence of valid (even wild) measurements keeps P symmetric PSD and the yaw wrapped.
+    #[test]
+    fn covariance_stays_symmetric_psd(ops in prop::collection::vec((0u8..4, -10.0f64..10.0, -9.0f64..1.0), 1..200)) {
+        let mut ekf = Ekf::new(EkfConfig::default()).unwrap();
+        let mut t = 0u64;
+        for (kind, value, log_var) in ops {
+            let var = 10f64.powf(log_var);
+            t += 7_000_000;
+            match kind {
+                0 => ekf.predict_to(t),
+                1 => { ekf.update_yaw(t, value, var).unwrap(); }
+                2 => { ekf.update_yaw_rate(t, value, var).unwrap(); }
+                _ => { ekf.update_body_velocity(t, [value, -value * 0.3], [[var, 0.0], [0.0, 2.0 * var]]).unwrap(); }
+            }
+            let yaw = ekf.pose().yaw_rad;
+            prop_assert!(yaw > -PI - 1e-12 && yaw <= PI + 1e-12);
+        }
+        let c = ekf.covariance();
+        let m = SMatrix::<f64, STATE_DIM, STATE_DIM>::from_fn(|i, j| c[i][j]);
+        prop_assert_eq!(m, m.transpose());
+        let eig = m.symmetric_eigen().eigenvalues;
+        let scale = eig.iter().fold(1.0f64, |a, e| a.max(e.abs()));
+        prop_assert!(eig.iter().all(|e| *e >= -1e-9 * scale), "{:?}", eig);
+    }
+}
+
+/// Monte-Carlo consistency: truth drawn from the filter's own process model (default config), noisy
+/// measurements at 100 Hz (yaw, gyro) and 14 Hz (radar body velocity). The average NEES over the runs must sit
+/// inside its two-sided 95 % chi-square bounds at nearly every sample time.
+#[test]
+fn nees_is_within_its_95_percent_bounds() {
+    nees_run(EkfConfig::default());
+    nees_run(EkfConfig {
+        gating: false,
+        ..EkfConfig::default()
+    });
+}
+
+fn nees_run(cfg: EkfConfig) {
+    // 50 Hz IMU here (not 100) so the test stays fast in debug builds.
+    let runs = 50;
+    let seconds = 20u64;
+    let rate_hz = 50u64;
+    let imu_dt_ns = 1_000_000_000 / rate_hz;
+    let sample_every = 5u64; // 10 Hz NEES samples
+    let radar_every = 3u64; // ≈ 17 Hz
+    let (sigma_yaw, sigma_rate, sigma_vf, sigma_vl) = (0.01, 0.02, 0.03, 0.05);
+    let n = Normal::new(0.0, 1.0).unwrap();
+    let samples = (seconds * rate_hz / sample_every) as usize;
+    let mut nees_sum = vec![0.0; samples];
+    let mut nees_pose_sum = vec![0.0; samples];
+    let mut per_state = [0.0; 7];
+    let q = [
+        cfg.position_noise_m2ps,
+        cfg.position_noise_m2ps,
+        cfg.yaw_noise_rad2ps,
+        cfg.forward_velocity_noise_m2ps3,
+        cfg.lateral_velocity_noise_m2ps3,
+        cfg.yaw_rate_noise_rad2ps3,
+        cfg.gyro_bias_noise_rad2ps3,
+    ];
+    let p0 = [
+        cfg.initial_position_var_m2,
+        cfg.initial_position_var_m2,
+        0.0,
+        cfg.initial_velocity_var_m2ps2,
+        cfg.initial_velocity_var_m2ps2,
+        cfg.initial_yaw_rate_var_rad2ps2,
+        cfg.initial_gyro_bias_var_rad2ps2,
+    ];
+    for run in 0..runs {
+        let mut rng = ChaCha8Rng::seed_from_u64(1000 + run);
+        // Truth in the IMU's absolute frame; body velocities; start heading 2.5 rad so yaw wraps.
+        let mut x: [f64; 7] = std::array::from_fn(|i| p0[i].sqrt() * n.sample(&mut rng));
+        x[2] = 2.5;
+        let mut ekf = Ekf::new(cfg.clone()).unwrap();
+        ekf.update_yaw(
+            0,
+            wrap_angle_rad(x[2] + sigma_yaw * n.sample(&mut rng)),
+            sigma_yaw.powi(2),
+        )
+        .unwrap();
+        let offset = ekf.yaw_offset_rad().unwrap();
+        let dt = 1.0 / rate_hz as f64;
+        for k in 1..=seconds * rate_hz {
+            // Truth step: the same exact-arc model, then white noise of covariance Q·dt.
+            let half = 0.5 * x[5] * dt;
+            let sinc = if half.abs() < 1e-6 { 1.0 } else { half.sin() / half };
+            let (s, c) = (x[2] + half).sin_cos();
+            x[0] += sinc * (x[3] * c - x[4] * s) * dt;
+            x[1] += sinc * (x[3] * s + x[4] * c) * dt;
+            x[2] += x[5] * dt;
+            for i in 0..7 {
+                x[i] += (q[i] * dt).sqrt() * n.sample(&mut rng);
+            }
+            let t = k * imu_dt_ns;
+            ekf.predict_to(t);
+            ekf.update_yaw_rate(
+                t,
+                x[5] + x[6] + sigma_rate * n.sample(&mut rng),
+                sigma_rate.powi(2),
+            )
+            .unwrap();
+            ekf.update_yaw(
+                t,
+                wrap_angle_rad(x[2] + sigma_yaw * n.sample(&mut rng)),
+                sigma_yaw.powi(2),
+            )
+            .unwrap();
+            if k % radar_every == 0 {
+                let v = [
+                    x[3] + sigma_vf * n.sample(&mut rng),
+                    x[4] + sigma_vl * n.sample(&mut rng),
+                ];
+                ekf.update_body_velocity(t, v, [[sigma_vf.powi(2), 0.0], [0.0, sigma_vl.powi(2)]])
+                    .unwrap();
+            }
+            if k % sample_every == 0 {
+                // Truth in the filter's map frame: rotate by the offset the filter chose.
+                let (so, co) = offset.sin_cos();
+                let truth = [
+                    co * x[0] + so * x[1],
+                    -so * x[0] + co * x[1],
+                    wrap_angle_rad(x[2] - offset),
+                    x[3],
+                    x[4],
+                    x[5],
+                    x[6],
+                ];
+                let est = ekf.state_vector();
+                let mut e = SVector::<f64, 7>::from_fn(|i, _| est[i] - truth[i]);
+                e[2] = wrap_angle_rad(e[2]);
+                let c = ekf.covariance();
+                let p = SMatrix::<f64, 7, 7>::from_fn(|i, j| c[i][j]);
+                let nees = (e.transpose() * p.try_inverse().unwrap() * e)[(0, 0)];
+                let ep = e.fixed_rows::<3>(0).into_owned();
+                let pp = p.fixed_view::<3, 3>(0, 0).into_owned();
+                let nees_pose = (ep.transpose() * pp.try_inverse().unwrap() * ep)[(0, 0)];
+                let idx = (k / sample_every - 1) as usize;
+                nees_sum[idx] += nees;
+                if k == seconds * rate_hz {
+                    for (i, acc) in per_state.iter_mut().enumerate() {
+                        *acc += e[i] * e[i] / p[(i, i)];
+                    }
+                }
+                nees_pose_sum[idx] += nees_pose;
+            }
+        }
+    }
+    let report = |name: &str, sums: &[f64], dim: f64| -> f64 {
+        let (lo, hi) = common::chi2_95_bounds(dim * runs as f64);
+        let (lo, hi) = (lo / runs as f64, hi / runs as f64);
+        let avg: Vec<f64> = sums.iter().map(|s| s / runs as f64).collect();
+        let inside = avg.iter().filter(|a| **a >= lo && **a <= hi).count() as f64 / avg.len() as f64;
+        let mean = avg.iter().sum::<f64>() / avg.len() as f64;
+        let max = avg.iter().cloned().fold(0.0, f64::max);
+        println!(
+            "NEES {name}: {runs} runs x {} samples, mean {mean:.3} (dim {dim}), max {max:.3}, 95 % bounds \
+             [{lo:.3}, {hi:.3}], inside {:.1} %",
+            avg.len(),
+            inside * 100.0
+        );
+        inside
+    };
+    println!(
+        "gating {}: per-state e²/σ² at the end (ideal 1): {:.2?}",
+        cfg.gating,
+        per_state.map(|v| v / runs as f64)
+    );
+    let inside_full = report("7-state", &nees_sum, 7.0);
+    let inside_pose = report("pose x,y,yaw", &nees_pose_sum, 3.0);
+    assert!(
+        inside_full >= 0.9,
+        "full-state NEES inside its bounds only {inside_full}"
+    );
+    assert!(
+        inside_pose >= 0.9,
+        "pose NEES inside its bounds only {inside_pose}"
+    );
+}
