@@ -1,6 +1,7 @@
 //! sim: the simulated world radarmap maps (see module docs).
 
 pub mod offline;
+pub mod pty;
 pub mod radar;
 pub mod render;
 pub mod robot;
