@@ -11,3 +11,16 @@ pub fn monotonic_ns() -> u64 {
         Err(_) => 0,
     }
 }
+
+/// [`monotonic_ns`] as the IMU driver's clock, so IMU and radar stamps share one time base.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct HostClock;
+
+impl bno055::Clock for HostClock {
+    fn now_ns(&self) -> u64 {
+        monotonic_ns()
+    }
+    fn sleep(&self, d: std::time::Duration) {
+        std::thread::sleep(d)
+    }
+}

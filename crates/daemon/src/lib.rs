@@ -6,5 +6,6 @@
 pub mod clock;
 pub mod config;
 pub mod core;
+pub mod live;
 pub mod record;
 pub mod share;

@@ -201,7 +201,7 @@ impl Default for LogSection {
 pub struct ShareSection {
     /// Publish at all. Default true.
     pub enabled: bool,
-    /// Highest map publication rate, Hz (maps go out only when they changed). Default 2.
+    /// Highest map publication rate, Hz (maps go out only when they changed). Default 15 (every frame).
     pub map_rate_hz: f64,
     /// iceoryx2 config file; absent = iceoryx2's lookup (`./config/iceoryx2.toml` first).
     pub iceoryx2_config: Option<PathBuf>,
@@ -213,7 +213,7 @@ pub struct ShareSection {
 
 impl Default for ShareSection {
     fn default() -> Self {
-        Self { enabled: true, map_rate_hz: 2.0, iceoryx2_config: None, root_path: None, prefix: None }
+        Self { enabled: true, map_rate_hz: 15.0, iceoryx2_config: None, root_path: None, prefix: None }
     }
 }
 
@@ -358,8 +358,22 @@ pub struct Loaded {
     pub radar_cfg_path: PathBuf,
     /// Its text.
     pub radar_cfg_text: String,
-    /// Its parse, with the derived parameters.
+    /// Its parse.
     pub radar_cfg: awr1843::Config,
+    /// What the radar computes from it (resolutions, rates, field of view).
+    pub radar_params: awr1843::RadarParams,
+}
+
+impl Loaded {
+    /// The core's configuration: the file's, with the radar's own numbers taken from its `.cfg` (the Doppler
+    /// bin width sets the ego-velocity inlier threshold; the virtual array's azimuth resolution sets the
+    /// radar model's beam width).
+    pub fn core_config(&self) -> CoreConfig {
+        let mut c = self.config.core_config();
+        c.ego_velocity.velocity_resolution_mps = self.radar_params.velocity_resolution_mps;
+        c.mapping.radar_model.azimuth_resolution_rad = self.radar_params.azimuth_resolution_rad as f32;
+        c
+    }
 }
 
 /// Loads and validates a config file; `preset` overrides the file's `preset` key.
@@ -378,7 +392,12 @@ pub fn load(path: &Path, preset: Option<Preset>) -> Result<Loaded, ConfigError> 
         key: "radar.cfg_file".into(),
         message: e.to_string(),
     })?;
-    Ok(Loaded { config, path: path.into(), source, radar_cfg_path, radar_cfg_text, radar_cfg })
+    let radar_params = radar_cfg.params().map_err(|e| ConfigError::Referenced {
+        file: radar_cfg_path.clone(),
+        key: "radar.cfg_file".into(),
+        message: e.to_string(),
+    })?;
+    Ok(Loaded { config, path: path.into(), source, radar_cfg_path, radar_cfg_text, radar_cfg, radar_params })
 }
 
 /// Parses and validates config text (`file` is only for messages).
@@ -396,6 +415,7 @@ pub fn parse(file: &Path, source: &str, preset: Option<Preset>) -> Result<Config
     };
     // Pass 1: the file alone, against the schema, so that unknown keys and wrong types keep their spans.
     let from_file: Config = toml::from_str(source).map_err(parse_err)?;
+    let cli_preset = preset;
     // Pass 2: the file laid over the chosen preset. The merge goes through JSON values because TOML has no
     // null: a preset's `None` (a gate switched off) must survive keys the file leaves out.
     let preset = preset.unwrap_or(from_file.preset);
@@ -404,6 +424,18 @@ pub fn parse(file: &Path, source: &str, preset: Option<Preset>) -> Result<Config
     let mut merged = serde_json::to_value(Config::preset(preset)).map_err(internal)?;
     let over = serde_json::to_value(file_table).map_err(internal)?;
     merge(&mut merged, over);
+    if let Some(cli_preset) = cli_preset {
+        // A preset chosen on the command line wins over the file for the keys that define it.
+        let mut defining = serde_json::Value::Null;
+        let ours = serde_json::to_value(Config::preset(cli_preset)).map_err(internal)?;
+        for other in [Preset::Default, Preset::Thesis] {
+            if other != cli_preset {
+                let theirs = serde_json::to_value(Config::preset(other)).map_err(internal)?;
+                defining = leaf_diff(&ours, &theirs).unwrap_or(serde_json::Value::Null);
+            }
+        }
+        merge(&mut merged, defining);
+    }
     if let Some(obj) = merged.as_object_mut() {
         obj.insert("preset".into(), serde_json::Value::String(preset.to_string()));
     }
@@ -441,6 +473,55 @@ fn merge(base: &mut serde_json::Value, over: serde_json::Value) {
         }
         (slot, v) => *slot = v,
     }
+}
+
+/// The parts of `a` that differ from `b` (objects recursively; other values whole).
+fn leaf_diff(a: &serde_json::Value, b: &serde_json::Value) -> Option<serde_json::Value> {
+    match (a, b) {
+        (serde_json::Value::Object(a), serde_json::Value::Object(b)) => {
+            let mut out = serde_json::Map::new();
+            for (k, va) in a {
+                match b.get(k) {
+                    Some(vb) => {
+                        if let Some(d) = leaf_diff(va, vb) {
+                            out.insert(k.clone(), d);
+                        }
+                    }
+                    None => {
+                        out.insert(k.clone(), va.clone());
+                    }
+                }
+            }
+            (!out.is_empty()).then_some(serde_json::Value::Object(out))
+        }
+        (a, b) => (a != b).then(|| a.clone()),
+    }
+}
+
+/// The keys a preset sets differently from the other preset (what `--preset` forces over a file).
+pub fn preset_defining_keys(preset: Preset) -> Vec<String> {
+    fn walk(v: &serde_json::Value, prefix: &str, out: &mut Vec<String>) {
+        match v {
+            serde_json::Value::Object(m) => {
+                for (k, v) in m {
+                    let key = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
+                    walk(v, &key, out);
+                }
+            }
+            _ => out.push(prefix.to_string()),
+        }
+    }
+    let other = if preset == Preset::Default { Preset::Thesis } else { Preset::Default };
+    let (Ok(a), Ok(b)) = (serde_json::to_value(Config::preset(preset)), serde_json::to_value(Config::preset(other)))
+    else {
+        return Vec::new();
+    };
+    let mut out = Vec::new();
+    if let Some(d) = leaf_diff(&a, &b) {
+        walk(&d, "", &mut out);
+    }
+    out.retain(|k| k != "preset");
+    out
 }
 
 fn positive(key: &str, v: f64) -> Result<(), (String, String)> {
@@ -561,6 +642,17 @@ mod tests {
         assert_eq!(c.mapping.sensor_model, ogm::SensorModel::Octomap);
         let c = parse(Path::new("t"), "preset = \"thesis\"\n", Some(Preset::Default)).unwrap();
         assert_eq!(c.mapping.sensor_model, ogm::SensorModel::Radar);
+    }
+
+    #[test]
+    fn command_line_preset_wins_over_the_file_for_its_defining_keys() {
+        let src = "[mapping]\nsensor_model = \"radar\"\noctomap_max_range_m = 3.0\n";
+        let c = parse(Path::new("t"), src, Some(Preset::Thesis)).unwrap();
+        assert_eq!(c.mapping.sensor_model, ogm::SensorModel::Octomap);
+        // Not a defining key (both presets share it): the file's value stays.
+        assert_eq!(c.mapping.octomap_max_range_m, 3.0);
+        let keys = preset_defining_keys(Preset::Thesis);
+        assert!(keys.contains(&"mapping.sensor_model".to_string()), "{keys:?}");
     }
 
     #[test]

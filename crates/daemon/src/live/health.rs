@@ -1,0 +1,45 @@
+//! systemd integration: READY once the devices are up, WATCHDOG pings from the pipeline, STATUS lines.
+//! Outside systemd (no `NOTIFY_SOCKET`) every call is a no-op.
+
+use sd_notify::NotifyState;
+
+use crate::record::Diagnostics;
+
+/// Tells systemd the daemon is up.
+pub fn ready() {
+    let _ = sd_notify::notify(&[NotifyState::Ready]);
+}
+
+/// Pings the watchdog.
+pub fn watchdog() {
+    let _ = sd_notify::notify(&[NotifyState::Watchdog]);
+}
+
+/// Tells systemd the daemon is stopping.
+pub fn stopping() {
+    let _ = sd_notify::notify(&[NotifyState::Stopping]);
+}
+
+/// The STATUS= line for `systemctl status`.
+pub fn status_line(d: &Diagnostics) -> String {
+    let drops: u64 = d.drops.iter().map(|(_, n)| n).sum();
+    format!(
+        "radar {} {:.1} Hz, imu {} {:.1} Hz, map {} cells ({} KiB), {} bytes skipped, {} frames rejected, {} drops",
+        d.radar_state,
+        d.radar_hz,
+        d.imu_state,
+        d.imu_hz,
+        d.map_known_cells,
+        d.map_bytes / 1024,
+        d.decoder_bytes_skipped,
+        d.decoder_frames_rejected,
+        drops
+    )
+}
+
+/// Sends a STATUS= line.
+pub fn status(d: &Diagnostics) {
+    let line = status_line(d);
+    tracing::info!(target: "radarmap::health", "{line}");
+    let _ = sd_notify::notify(&[NotifyState::Status(&line)]);
+}

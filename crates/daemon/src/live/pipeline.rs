@@ -1,0 +1,288 @@
+//! The pipeline task: orders the device inputs in time, steps the core, and fans the results out to the
+//! recorder, the shared-memory publisher and the controller. It owns the systemd watchdog: if this loop
+//! hangs, systemd restarts the service.
+
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+use crossbeam_channel::{Receiver, RecvTimeoutError};
+
+use super::{Input, Shared};
+use crate::clock::monotonic_ns;
+use crate::core::{Core, CoreInput, StepReport};
+use crate::record::{PoseRecord, RecordEvent};
+use crate::share::{self, MapHeader, MapMsg, PoseMsg, ShareMsg};
+
+/// Inputs are held back this long so that a radar packet and IMU samples that arrive in the wrong order
+/// (different threads, different ports) still reach the core in stamp order.
+pub const REORDER_WINDOW_NS: u64 = 30_000_000;
+
+/// Pipeline settings.
+#[derive(Debug, Clone)]
+pub struct PipelineConfig {
+    /// Most maps per second published over shared memory.
+    pub map_rate_hz: f64,
+    /// Grid snapshots per second into the log.
+    pub grid_rate_hz: f64,
+    /// STATUS= period.
+    pub status_interval: Duration,
+}
+
+/// What the pipeline measured.
+#[derive(Debug, Clone, Default)]
+pub struct PipelineStats {
+    /// Inputs stepped.
+    pub inputs: u64,
+    /// CPU-side time spent in `Core::step` for radar frames, ns (sum).
+    pub radar_step_ns: u64,
+    /// Radar frames stepped.
+    pub radar_steps: u64,
+    /// Time in `Core::step` for IMU samples, ns (sum).
+    pub imu_step_ns: u64,
+    /// IMU samples stepped.
+    pub imu_steps: u64,
+    /// Frame last byte to map handed to the publisher, ns, one per published map.
+    pub map_latency_ns: Vec<u64>,
+    /// Maps published.
+    pub maps_published: u64,
+}
+
+#[derive(PartialEq, Eq, PartialOrd, Ord)]
+struct Pending {
+    stamp_ns: u64,
+    arrival: u64,
+}
+
+/// Runs the pipeline until the input channel closes (all device tasks ended) or shutdown.
+pub fn run(
+    mut core: Core,
+    cfg: PipelineConfig,
+    shared: Arc<Shared>,
+    inputs: Receiver<Input>,
+    share_tx: Option<super::SyncSenderAdapter>,
+) -> (Core, PipelineStats) {
+    let mut stats = PipelineStats::default();
+    let mut heap: BinaryHeap<Reverse<(Pending, usize)>> = BinaryHeap::new();
+    let mut slots: Vec<Option<Input>> = Vec::new();
+    let mut free: Vec<usize> = Vec::new();
+    let mut arrival = 0u64;
+    let mut seq = 0u64;
+    let mut last_map_pub = Instant::now() - Duration::from_secs(3600);
+    let mut last_grid_rec = Instant::now() - Duration::from_secs(3600);
+    let mut published_version = u64::MAX;
+    let mut recorded_version = u64::MAX;
+    let mut newest_radar_stamp = 0u64;
+    let mut last_status = Instant::now();
+    let mut last_watchdog = Instant::now();
+    let mut prev_pose: Option<(f64, f64)> = None;
+    let mut distance_m = 0.0f64;
+    let map_period = Duration::from_secs_f64(1.0 / cfg.map_rate_hz.max(1e-3));
+    let grid_period = Duration::from_secs_f64(1.0 / cfg.grid_rate_hz.max(1e-3));
+    let mut closed = false;
+    loop {
+        // Take what arrived.
+        match inputs.recv_timeout(Duration::from_millis(10)) {
+            Ok(input) => {
+                let p = Pending { stamp_ns: input_stamp(&input), arrival };
+                arrival += 1;
+                let slot = match free.pop() {
+                    Some(i) => {
+                        slots[i] = Some(input);
+                        i
+                    }
+                    None => {
+                        slots.push(Some(input));
+                        slots.len() - 1
+                    }
+                };
+                heap.push(Reverse((p, slot)));
+                while let Ok(input) = inputs.try_recv() {
+                    let p = Pending { stamp_ns: input_stamp(&input), arrival };
+                    arrival += 1;
+                    let slot = match free.pop() {
+                        Some(i) => {
+                            slots[i] = Some(input);
+                            i
+                        }
+                        None => {
+                            slots.push(Some(input));
+                            slots.len() - 1
+                        }
+                    };
+                    heap.push(Reverse((p, slot)));
+                }
+            }
+            Err(RecvTimeoutError::Timeout) => {}
+            Err(RecvTimeoutError::Disconnected) => closed = true,
+        }
+        let now_ns = monotonic_ns();
+        let release_before = if closed { u64::MAX } else { now_ns.saturating_sub(REORDER_WINDOW_NS) };
+        while let Some(Reverse((p, _))) = heap.peek() {
+            if p.stamp_ns > release_before {
+                break;
+            }
+            let Some(Reverse((_, slot))) = heap.pop() else { break };
+            let Some(input) = slots.get_mut(slot).and_then(Option::take) else { continue };
+            free.push(slot);
+            seq += 1;
+            stats.inputs += 1;
+            let core_input = match input {
+                Input::Radar { stamp_ns, packet } => {
+                    newest_radar_stamp = stamp_ns;
+                    shared.record(RecordEvent::RadarRaw { seq, stamp_ns, packet: packet.clone() });
+                    CoreInput::Radar { stamp_ns, packet }
+                }
+                Input::Imu(sample) => {
+                    shared.record(RecordEvent::ImuRaw { seq, sample });
+                    CoreInput::Imu(sample)
+                }
+            };
+            let t0 = Instant::now();
+            let report = core.step(&core_input);
+            let dt = t0.elapsed().as_nanos() as u64;
+            let pose = pose_record(&core, core_input.stamp_ns());
+            match &report {
+                StepReport::Radar(r) => {
+                    stats.radar_step_ns += dt;
+                    stats.radar_steps += 1;
+                    shared.record(RecordEvent::Detections {
+                        stamp_ns: r.stamp_ns,
+                        frame_number: r.frame_number,
+                        detections: r.detections.clone(),
+                        classes: r.ego.as_ref().map(|e| e.classes.clone()).unwrap_or_default(),
+                        mapped: r.mapped.clone(),
+                    });
+                    shared.record(RecordEvent::EgoVelocity {
+                        stamp_ns: r.stamp_ns,
+                        frame_number: r.frame_number,
+                        result: r.ego.clone().map_err(|e| e.to_string()),
+                    });
+                    shared.record(RecordEvent::Pose(pose));
+                }
+                StepReport::RadarRejected { .. } => {}
+                StepReport::Imu { .. } => {
+                    stats.imu_step_ns += dt;
+                    stats.imu_steps += 1;
+                    shared.record(RecordEvent::Pose(pose));
+                    if let Some(tx) = &share_tx {
+                        let msg = ShareMsg::Pose(pose_msg(&pose));
+                        if tx.try_send(msg).is_err() {
+                            shared.drops_share.fetch_add(1, Ordering::Relaxed);
+                        }
+                    }
+                }
+            }
+            if let Some((px, py)) = prev_pose {
+                distance_m += (pose.x_m - px).hypot(pose.y_m - py);
+            }
+            prev_pose = Some((pose.x_m, pose.y_m));
+            shared.set_distance(distance_m);
+        }
+
+        // Map out: over shared memory when it changed, into the log at the grid rate.
+        let version = core.map_version();
+        let want_pub = share_tx.is_some() && version != published_version && last_map_pub.elapsed() >= map_period;
+        let want_rec = version != recorded_version && last_grid_rec.elapsed() >= grid_period;
+        if want_pub || want_rec {
+            let array = core.grid().to_occupancy_array(ogm::CellValues::Probability);
+            shared.map_known_cells.store(core.grid().known_cell_count() as u64, Ordering::Relaxed);
+            shared.map_bytes.store(core.grid().memory_bytes() as u64, Ordering::Relaxed);
+            if want_pub && let Some(tx) = &share_tx {
+                let header = MapHeader {
+                    seq: 0,
+                    stamp_ns: newest_radar_stamp,
+                    width: array.width,
+                    height: array.height,
+                    resolution_m: array.resolution_m as f32,
+                    origin_x_m: array.origin_x_m as f32,
+                    origin_y_m: array.origin_y_m as f32,
+                    origin_yaw_rad: 0.0,
+                    frame_id: share::frame_id("map"),
+                };
+                let msg = ShareMsg::Map(MapMsg { header, cells: array.data.clone() });
+                match tx.try_send(msg) {
+                    Ok(()) => {
+                        stats.maps_published += 1;
+                        stats.map_latency_ns.push(monotonic_ns().saturating_sub(newest_radar_stamp));
+                    }
+                    Err(_) => {
+                        shared.drops_share.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
+                published_version = version;
+                last_map_pub = Instant::now();
+            }
+            if want_rec {
+                shared.record(RecordEvent::Grid { stamp_ns: newest_radar_stamp, map: array });
+                recorded_version = version;
+                last_grid_rec = Instant::now();
+            }
+        }
+
+        // Health: the watchdog is pinged from here, so a stuck pipeline gets the service restarted.
+        if last_watchdog.elapsed() >= Duration::from_millis(500) {
+            super::health::watchdog();
+            last_watchdog = Instant::now();
+        }
+        if last_status.elapsed() >= cfg.status_interval {
+            let status = shared.diagnostics(last_status.elapsed());
+            super::health::status(&status);
+            shared.record(RecordEvent::Diagnostics { stamp_ns: monotonic_ns(), status });
+            last_status = Instant::now();
+        }
+        if closed && heap.is_empty() {
+            break;
+        }
+        if shared.pipeline_stop.load(Ordering::SeqCst) && heap.is_empty() {
+            break;
+        }
+    }
+    (core, stats)
+}
+
+fn input_stamp(i: &Input) -> u64 {
+    match i {
+        Input::Radar { stamp_ns, .. } => *stamp_ns,
+        Input::Imu(s) => s.stamp_ns,
+    }
+}
+
+/// The EKF's pose as a log record.
+pub fn pose_record(core: &Core, stamp_ns: u64) -> PoseRecord {
+    let s = core.ekf().state();
+    let p = core.ekf().covariance();
+    let mut covariance = [0.0; 9];
+    for r in 0..3 {
+        for c in 0..3 {
+            covariance[r * 3 + c] = p[r][c];
+        }
+    }
+    PoseRecord {
+        stamp_ns,
+        x_m: s.x_m,
+        y_m: s.y_m,
+        yaw_rad: s.yaw_rad,
+        v_forward_mps: s.v_forward_mps,
+        v_lateral_mps: s.v_lateral_mps,
+        yaw_rate_rps: s.yaw_rate_rps,
+        covariance,
+    }
+}
+
+fn pose_msg(p: &PoseRecord) -> PoseMsg {
+    PoseMsg {
+        seq: 0,
+        stamp_ns: p.stamp_ns,
+        x_m: p.x_m,
+        y_m: p.y_m,
+        yaw_rad: p.yaw_rad,
+        v_forward_mps: p.v_forward_mps,
+        v_lateral_mps: p.v_lateral_mps,
+        yaw_rate_rps: p.yaw_rate_rps,
+        covariance: p.covariance,
+        frame_id: share::frame_id("map"),
+    }
+}

@@ -1,0 +1,129 @@
+//! `radarmap run` and `radarmap check-config`.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+use radarmap::config::{self, DriveKind, Preset};
+use radarmap::live::{self, RunOptions};
+
+/// Arguments of `radarmap run`.
+#[derive(Debug, clap::Args)]
+pub struct RunArgs {
+    /// The config file (see config/radarmap.toml).
+    #[arg(long)]
+    pub config: PathBuf,
+    /// The radar's CLI port (overrides radar.cli_port).
+    #[arg(long)]
+    pub radar_cli: Option<PathBuf>,
+    /// The radar's data port (overrides radar.data_port).
+    #[arg(long)]
+    pub radar_data: Option<PathBuf>,
+    /// The IMU's serial port (overrides imu.port).
+    #[arg(long)]
+    pub imu: Option<PathBuf>,
+    /// The wheel output (overrides drive.output).
+    #[arg(long, value_enum)]
+    pub drive: Option<DriveKind>,
+    /// Where the MCAP segments go (overrides log.dir).
+    #[arg(long)]
+    pub log_dir: Option<PathBuf>,
+    /// The pipeline preset (overrides the config's `preset`).
+    #[arg(long, value_enum)]
+    pub preset: Option<Preset>,
+    /// Stop by itself after this many seconds (0 = run until SIGINT/SIGTERM).
+    #[arg(long, default_value_t = 0.0)]
+    pub duration_s: f64,
+    /// Stop by itself this many seconds after the motion plan completes.
+    #[arg(long)]
+    pub exit_after_plan_s: Option<f64>,
+}
+
+/// Errors of `radarmap run` and `check-config`.
+#[derive(Debug, thiserror::Error)]
+pub enum RunCmdError {
+    #[error("{0}")]
+    Config(#[from] config::ConfigError),
+    #[error("{0}")]
+    Run(#[from] live::RunError),
+}
+
+/// Loads the config and applies the command-line overrides.
+pub fn load_with_overrides(args: &RunArgs) -> Result<config::Loaded, RunCmdError> {
+    let mut loaded = config::load(&args.config, args.preset)?;
+    let c = &mut loaded.config;
+    if let Some(p) = &args.radar_cli {
+        c.radar.cli_port = p.clone();
+    }
+    if let Some(p) = &args.radar_data {
+        c.radar.data_port = p.clone();
+    }
+    if let Some(p) = &args.imu {
+        c.imu.port = p.clone();
+    }
+    if let Some(d) = args.drive {
+        c.drive.output = d.to_output();
+    }
+    if let Some(d) = &args.log_dir {
+        c.log.dir = d.clone();
+    }
+    Ok(loaded)
+}
+
+/// Runs `radarmap run`.
+pub fn run(args: &RunArgs) -> Result<(), RunCmdError> {
+    let loaded = load_with_overrides(args)?;
+    tracing::info!(
+        config = %loaded.path.display(),
+        preset = %loaded.config.preset,
+        radar_cfg = %loaded.radar_cfg_path.display(),
+        "radarmap starting"
+    );
+    let summary = live::run(RunOptions {
+        loaded,
+        sim_sink: None,
+        stop_after_plan: args.exit_after_plan_s.map(std::time::Duration::from_secs_f64),
+        max_duration: (args.duration_s > 0.0).then(|| std::time::Duration::from_secs_f64(args.duration_s)),
+        shutdown: Arc::new(AtomicBool::new(false)),
+        handle_signals: true,
+    })?;
+    let s = summary.core.stats();
+    tracing::info!(
+        radar_frames = s.radar_frames,
+        imu_samples = s.imu_samples,
+        known_cells = summary.core.grid().known_cell_count(),
+        recording = summary.recording.as_deref().unwrap_or("off"),
+        "radarmap stopped"
+    );
+    Ok(())
+}
+
+/// Runs `radarmap check-config FILE`: validates it and prints the effective config.
+pub fn check_config(file: &std::path::Path, preset: Option<Preset>) -> Result<(), RunCmdError> {
+    let loaded = config::load(file, preset)?;
+    let p = &loaded.radar_params;
+    let mut text = format!("# {}: OK (preset {})\n", file.display(), loaded.config.preset);
+    text += &format!(
+        "# radar .cfg {}: {} TX x {} RX, range resolution {:.3} m, max range {:.2} m, velocity resolution {:.3} m/s, \
+         max velocity {:.2} m/s, frame period {:.1} ms, azimuth resolution {:.1} deg",
+        loaded.radar_cfg_path.display(),
+        p.num_tx,
+        p.num_rx,
+        p.range_resolution_m,
+        p.max_range_m,
+        p.velocity_resolution_mps,
+        p.max_velocity_mps,
+        p.frame_period_s * 1e3,
+        p.azimuth_resolution_rad.to_degrees()
+    );
+    text += &format!(
+        "\n# keys that define the {} preset (`--preset` forces them over the file): {}\n",
+        loaded.config.preset,
+        config::preset_defining_keys(loaded.config.preset).join(", ")
+    );
+    text += &loaded.config.to_toml()?;
+    use std::io::Write;
+    // A closed pipe (`| head`) is not an error of ours.
+    let _ = std::io::stdout().lock().write_all(text.as_bytes());
+    Ok(())
+}

@@ -1,0 +1,81 @@
+//! The files shipped in `config/`: the documented config loads, every key in it is documented, the systemd
+//! unit passes `systemd-analyze verify`, the radar `.cfg` parses.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn config_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config")
+}
+
+#[test]
+fn shipped_config_loads_and_matches_the_default_preset_where_it_sets_defaults() {
+    let loaded = radarmap::config::load(&config_dir().join("radarmap.toml"), None).expect("config/radarmap.toml loads");
+    assert_eq!(loaded.config.preset, radarmap::config::Preset::Default);
+    // The file documents the defaults; only deployment choices differ from the built-in ones.
+    let mut expected = radarmap::config::Config::default();
+    expected.share.iceoryx2_config = Some("/etc/iceoryx2/iceoryx2.toml".into());
+    assert_eq!(loaded.config, expected, "config/radarmap.toml drifted from the built-in defaults");
+    assert_eq!(loaded.radar_params.num_tx, 2);
+}
+
+#[test]
+fn every_key_line_of_the_shipped_config_has_a_comment_above_it() {
+    let text = std::fs::read_to_string(config_dir().join("radarmap.toml")).expect("read");
+    let lines: Vec<&str> = text.lines().collect();
+    for (i, line) in lines.iter().enumerate() {
+        let t = line.trim();
+        if t.is_empty() || t.starts_with('#') || t.starts_with('[') {
+            continue;
+        }
+        let above = lines.get(i.wrapping_sub(1)).map(|l| l.trim()).unwrap_or("");
+        assert!(above.starts_with('#'), "config/radarmap.toml line {}: `{t}` is not documented", i + 1);
+    }
+}
+
+#[test]
+fn both_presets_of_the_shipped_config_check() {
+    let out = Command::new(env!("CARGO_BIN_EXE_radarmap"))
+        .args(["check-config", "--preset", "thesis"])
+        .arg(config_dir().join("radarmap.toml"))
+        .output()
+        .expect("run radarmap check-config");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(stdout.contains("sensor_model = \"octomap\""), "{stdout}");
+    assert!(stdout.contains("azimuth resolution 14."), "{stdout}");
+}
+
+#[test]
+fn check_config_names_file_key_and_line_of_a_bad_value() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    std::fs::copy(config_dir().join("radar.cfg"), dir.path().join("radar.cfg")).expect("copy cfg");
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(&bad, "preset = \"default\"\n\n[imu]\nrate_hz = -5.0\n").expect("write");
+    let out = Command::new(env!("CARGO_BIN_EXE_radarmap")).arg("check-config").arg(&bad).output().expect("run");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(stderr.contains("bad.toml:4"), "{stderr}");
+    assert!(stderr.contains("imu.rate_hz"), "{stderr}");
+}
+
+#[test]
+fn systemd_unit_passes_systemd_analyze_verify() {
+    let Ok(probe) = Command::new("systemd-analyze").arg("--version").output() else {
+        if std::env::var_os("RADARMAP_REQUIRE_INTEROP").is_some() {
+            panic!("systemd-analyze is required (RADARMAP_REQUIRE_INTEROP is set)");
+        }
+        eprintln!("SKIPPED: systemd-analyze not installed");
+        return;
+    };
+    assert!(probe.status.success());
+    let unit = std::fs::read_to_string(config_dir().join("radarmap.service")).expect("read unit");
+    // verify checks that ExecStart's binary exists: point it at the one cargo built.
+    let unit = unit.replace("/usr/local/bin/radarmap", env!("CARGO_BIN_EXE_radarmap"));
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("radarmap.service");
+    std::fs::write(&path, unit).expect("write unit");
+    let out = Command::new("systemd-analyze").arg("verify").arg(&path).output().expect("run verify");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success() && !stderr.contains("radarmap.service:"), "systemd-analyze verify: {stderr}");
+}
