@@ -1011,6 +1011,28 @@ mod tests {
         assert_eq!(&r[2..], &e.learned_offsets[..]);
     }
 
+    proptest::proptest! {
+        #[test]
+        fn any_bytes_at_any_times_never_panic(
+            chunks in proptest::collection::vec(
+                (0u64..100_000_000, proptest::collection::vec(proptest::prelude::any::<u8>(), 0..40)),
+                0..40,
+            )
+        ) {
+            let mut e = Emulator::new(EmulatorConfig {
+                boot_ns: 0,
+                faults: Faults { overrun_rate: 0.1, drop_rx_rate: 0.05, drop_tx_rate: 0.05, late_rate: 0.1, late_ns: 5_000_000, unresponsive: false },
+                ..EmulatorConfig::default()
+            });
+            let mut t = 0;
+            for (dt, bytes) in chunks {
+                t += dt;
+                let out = e.feed(t, &bytes);
+                proptest::prop_assert!(out.len() <= 10_000);
+            }
+        }
+    }
+
     #[test]
     fn same_seed_same_bytes() {
         let run = || {

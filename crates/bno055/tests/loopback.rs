@@ -450,3 +450,23 @@ fn imu_mode_heading_starts_at_zero() {
     assert!(s.yaw_rad.abs() < 0.02, "{}", s.yaw_rad);
     assert_eq!(s.calib.mag, 0);
 }
+
+#[test]
+fn config_deserialises_from_the_daemon_toml() {
+    let cfg: Config = toml::from_str(
+        "placement = \"P5\"\nexternal_crystal = true\ncalibration_file = \"/var/lib/radarmap/bno055.cal\"\nmode = \"IMU\"\n",
+    )
+    .unwrap();
+    assert_eq!(cfg.placement, AxisPlacement::P5);
+    assert!(cfg.external_crystal);
+    assert_eq!(cfg.mode, bno055::FusionMode::Imu);
+    assert_eq!(
+        cfg.calibration_file.as_deref(),
+        Some(std::path::Path::new("/var/lib/radarmap/bno055.cal"))
+    );
+    // Defaults: P1, internal oscillator, no file, NDOF.
+    assert_eq!(toml::from_str::<Config>("").unwrap(), Config::default());
+    // A misspelt key is an error naming it.
+    let e = toml::from_str::<Config>("placment = \"P1\"").unwrap_err();
+    assert!(e.to_string().contains("placment"), "{e}");
+}
