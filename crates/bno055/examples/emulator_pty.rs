@@ -9,13 +9,9 @@
 //! (default: forever) or it is killed. With `--yaw-rate-rps` the true yaw turns at that rate.
 
 use std::io::Write;
-use std::sync::atomic::AtomicBool;
-use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use bno055::MonotonicClock;
-use bno055::emulator::{self, Emulator, EmulatorConfig, Faults, Truth};
-use serialport::{SerialPort, TTYPort};
+use bno055::emulator::{EmulatorConfig, Faults, PtyEmulator, Truth};
 
 fn main() {
     if let Err(e) = run() {
@@ -44,32 +40,22 @@ fn run() -> Result<(), String> {
             other => return Err(format!("unknown option {other}")),
         }
     }
-    let (mut master, mut slave) = TTYPort::pair().map_err(|e| format!("pty pair: {e}"))?;
-    master
-        .set_timeout(Duration::from_millis(1))
-        .map_err(|e| e.to_string())?;
-    // Keep the slave open so the master does not see EIO between clients.
-    slave
-        .set_timeout(Duration::from_millis(1))
-        .map_err(|e| e.to_string())?;
-    let path = slave.name().ok_or("the pty slave has no name")?;
-    let clock = MonotonicClock::new();
-    let mut emu = Emulator::new(EmulatorConfig {
+    let cfg = EmulatorConfig {
         seed,
         faults: Faults {
             overrun_rate,
             ..Faults::default()
         },
         ..EmulatorConfig::default()
-    });
-    emu.set_truth(truth);
-    let boot_ns = emu.config().boot_ns;
-    let emu = Arc::new(Mutex::new(emu));
-    let stop = Arc::new(AtomicBool::new(false));
-    let (e, s) = (emu.clone(), stop.clone());
-    let server = std::thread::spawn(move || emulator::serve(&e, &mut master, &clock, &s));
+    };
+    let boot_ns = cfg.boot_ns;
+    let pty = PtyEmulator::spawn(cfg).map_err(|e| format!("pseudo-terminal: {e}"))?;
+    pty.emulator()
+        .lock()
+        .unwrap_or_else(|p| p.into_inner())
+        .set_truth(truth);
     std::thread::sleep(Duration::from_nanos(boot_ns) + Duration::from_millis(50));
-    println!("PTY {path}");
+    println!("PTY {}", pty.path());
     std::io::stdout().flush().map_err(|e| e.to_string())?;
 
     let start = Instant::now();
@@ -79,17 +65,14 @@ fn run() -> Result<(), String> {
         if truth.yaw_rate_rps != 0.0 {
             let mut now = truth;
             now.yaw_rad = bno055::sample::wrap_pi(truth.yaw_rad + truth.yaw_rate_rps * t);
-            emu.lock().unwrap_or_else(|p| p.into_inner()).set_truth(now);
+            pty.emulator()
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .set_truth(now);
         }
-        if server.is_finished() || seconds.is_some_and(|s| t >= s) {
+        if pty.is_finished() || seconds.is_some_and(|s| t >= s) {
             break;
         }
     }
-    stop.store(true, std::sync::atomic::Ordering::Relaxed);
-    drop(slave);
-    match server.join() {
-        Ok(Ok(())) => Ok(()),
-        Ok(Err(e)) => Err(format!("serving the pty: {e}")),
-        Err(_) => Err("the server thread panicked".into()),
-    }
+    pty.stop().map_err(|e| format!("serving the pty: {e}"))
 }

@@ -29,8 +29,8 @@
 use std::collections::VecDeque;
 use std::f64::consts::{PI, TAU};
 use std::io::{self, Read, Write};
-use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use rand::{Rng, SeedableRng};
@@ -863,6 +863,90 @@ pub fn serve<P: Read + Write, C: Clock>(
         }
     }
     Ok(())
+}
+
+/// An emulator served on a fresh pseudo-terminal by a background thread: open [`PtyEmulator::path`] as a
+/// serial port (the simulator hands it to the daemon as the IMU's device). Dropping it stops the thread.
+pub struct PtyEmulator {
+    path: String,
+    emulator: Arc<Mutex<Emulator>>,
+    stop: Arc<AtomicBool>,
+    thread: Option<std::thread::JoinHandle<io::Result<()>>>,
+    // Held open so the master never sees EIO while no client has the slave open.
+    _slave: serialport::TTYPort,
+}
+
+impl PtyEmulator {
+    /// Serves `Emulator::new(cfg)` in real time ([`crate::MonotonicClock`]).
+    pub fn spawn(cfg: EmulatorConfig) -> io::Result<PtyEmulator> {
+        PtyEmulator::spawn_with_clock(cfg, crate::clock::MonotonicClock::new())
+    }
+
+    /// Serves `Emulator::new(cfg)` timed by `clock` (the simulator's clock).
+    pub fn spawn_with_clock<C: Clock + Send + 'static>(
+        cfg: EmulatorConfig,
+        clock: C,
+    ) -> io::Result<PtyEmulator> {
+        use serialport::SerialPort;
+        let (mut master, mut slave) = serialport::TTYPort::pair().map_err(io::Error::from)?;
+        master
+            .set_timeout(Duration::from_millis(1))
+            .map_err(io::Error::from)?;
+        slave
+            .set_timeout(Duration::from_millis(1))
+            .map_err(io::Error::from)?;
+        let path = slave
+            .name()
+            .ok_or_else(|| io::Error::other("pseudo-terminal slave has no path"))?;
+        let emulator = Arc::new(Mutex::new(Emulator::new(cfg)));
+        let stop = Arc::new(AtomicBool::new(false));
+        let (e, s) = (emulator.clone(), stop.clone());
+        let thread = std::thread::Builder::new()
+            .name("bno055-emulator".into())
+            .spawn(move || serve(&e, &mut master, &clock, &s))?;
+        Ok(PtyEmulator {
+            path,
+            emulator,
+            stop,
+            thread: Some(thread),
+            _slave: slave,
+        })
+    }
+
+    /// The slave device path (`/dev/pts/N`).
+    pub fn path(&self) -> &str {
+        &self.path
+    }
+
+    /// The chip, to set the truth and faults while it runs.
+    pub fn emulator(&self) -> &Arc<Mutex<Emulator>> {
+        &self.emulator
+    }
+
+    /// Whether the serving thread has ended (it ends on a port error).
+    pub fn is_finished(&self) -> bool {
+        self.thread.as_ref().is_none_or(|t| t.is_finished())
+    }
+
+    /// Stops the thread and returns how serving ended.
+    pub fn stop(mut self) -> io::Result<()> {
+        self.stop_thread()
+    }
+
+    fn stop_thread(&mut self) -> io::Result<()> {
+        self.stop.store(true, Ordering::Relaxed);
+        match self.thread.take().map(|t| t.join()) {
+            None => Ok(()),
+            Some(Ok(r)) => r,
+            Some(Err(_)) => Err(io::Error::other("emulator thread panicked")),
+        }
+    }
+}
+
+impl Drop for PtyEmulator {
+    fn drop(&mut self) {
+        let _ = self.stop_thread();
+    }
 }
 
 #[cfg(test)]

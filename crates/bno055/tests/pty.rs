@@ -115,3 +115,35 @@ fn an_imu_that_stops_answering_gives_no_response_over_the_pty() {
     served.emu.lock().unwrap().set_unresponsive(false);
     imu.read_sample().unwrap();
 }
+
+#[test]
+fn pty_emulator_opened_by_path_like_a_device() {
+    let pty = emulator::PtyEmulator::spawn(EmulatorConfig {
+        seed: 44,
+        ..EmulatorConfig::default()
+    })
+    .unwrap();
+    let port = serialport::new(pty.path(), 115_200)
+        .timeout(Duration::from_millis(5))
+        .open_native()
+        .expect("open the pty slave by path");
+    let mut imu = Bno055::new(port, MonotonicClock::new());
+    imu.bring_up(&Config::default()).unwrap();
+    pty.emulator().lock().unwrap().set_truth(Truth {
+        yaw_rad: -2.0,
+        ..Truth::default()
+    });
+    let t0 = std::time::Instant::now();
+    for _ in 0..200 {
+        let s = imu.read_sample().unwrap();
+        assert!(wrap_pi(f64::from(s.yaw_rad) + 2.0).abs() < 0.02, "{}", s.yaw_rad);
+    }
+    // Reported, not asserted: a pty has no baud limit, so this is the driver's own pacing overhead.
+    eprintln!(
+        "200 samples over a pty in {:?}: {:.0} samples/s",
+        t0.elapsed(),
+        200.0 / t0.elapsed().as_secs_f64()
+    );
+    drop(imu);
+    pty.stop().unwrap();
+}
