@@ -50,8 +50,10 @@ pub struct EgoVelocityConfig {
     /// (the Visualizer header "Radial velocity resolution", or computed from `profileCfg`/`frameCfg`).
     /// Default 0.15 (the thesis's `6843_3d.cfg`).
     pub velocity_resolution_mps: f64,
-    /// Inlier threshold on |Doppler residual|, in units of `velocity_resolution_mps`: a static point's Doppler is
-    /// quantised to a bin, so its residual is within half a bin plus noise. Default 1.0 (one bin).
+    /// Inlier threshold on |Doppler residual|, in units of `velocity_resolution_mps`. A static point's Doppler is
+    /// quantised to a bin, and on the real AWR1843 (capture `dynmer1.dat`, 16 chirps, static radar) static
+    /// clutter lands in the ±1 bins about as often as in bin 0 (FFT leakage picked by the Doppler CFAR), so
+    /// the threshold must take in ±1 bin and reject ±2. Default 1.5.
     pub inlier_threshold_bins: f64,
     /// Points closer than this are dropped, metres. Default 0.25.
     pub min_range_m: f64,
@@ -103,7 +105,7 @@ impl Default for EgoVelocityConfig {
         Self {
             method: EgoVelocityMethod::Ransac,
             velocity_resolution_mps: 0.15,
-            inlier_threshold_bins: 1.0,
+            inlier_threshold_bins: 1.5,
             min_range_m: 0.25,
             max_range_m: 20.0,
             max_azimuth_rad: 60f64.to_radians(),

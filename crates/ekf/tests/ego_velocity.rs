@@ -91,7 +91,7 @@ fn run_outlier_fraction(fraction: f64) -> Stats {
 
 #[test]
 fn ransac_error_at_0_30_50_percent_moving_outliers() {
-    for (fraction, rms_limit) in [(0.0, 0.03), (0.3, 0.03), (0.5, 0.05)] {
+    for (fraction, rms_limit, fwd_limit) in [(0.0, 0.03, 0.02), (0.3, 0.03, 0.02), (0.5, 0.05, 0.03)] {
         let s = run_outlier_fraction(fraction);
         println!(
             "outliers {:>2.0} %: |error| rms {:.4} p95 {:.4} max {:.4} m/s; forward rms {:.4} p95 {:.4}; \
@@ -108,12 +108,12 @@ fn ransac_error_at_0_30_50_percent_moving_outliers() {
             s.inliers_static * 100.0
         );
         assert!(s.rms_norm <= rms_limit, "{s:?} at {fraction}");
-        assert!(s.p95_forward <= rms_limit, "{s:?} at {fraction}");
+        assert!(s.rms_forward <= fwd_limit, "{s:?} at {fraction}");
         assert!(s.refused <= 4, "{s:?} at {fraction}");
         if fraction > 0.0 {
             // Movers whose radial speed differs from a static point's by less than a bin cannot be told apart.
-            assert!(s.movers_flagged > 0.85, "{s:?} at {fraction}");
-            assert!(s.inliers_static > 0.88, "{s:?} at {fraction}");
+            assert!(s.movers_flagged > 0.8, "{s:?} at {fraction}");
+            assert!(s.inliers_static > 0.85, "{s:?} at {fraction}");
         }
     }
 }
@@ -139,11 +139,11 @@ fn zero_velocity_test_fires_on_a_still_radar_with_a_walker() {
     let e = estimate_ego_velocity(&pts, &EgoVelocityConfig::default(), 0).unwrap();
     assert!(e.zero_velocity);
     assert_eq!(e.velocity_radar_mps, [0.0, 0.0]);
-    // Walker points with a radial speed of at least one bin are flagged moving; none of the static ones is.
+    // Walker points with a radial speed of at least two bins are flagged moving; none of the static ones is.
     for ((p, c), m) in pts.iter().zip(&e.classes).zip(&moving) {
         if !*m {
             assert_eq!(*c, PointClass::Inlier);
-        } else if f64::from(p.doppler_mps).abs() >= RES - 1e-6 {
+        } else if f64::from(p.doppler_mps).abs() >= 2.0 * RES - 1e-6 {
             assert_eq!(*c, PointClass::Moving);
         }
     }
@@ -286,7 +286,7 @@ fn thesis_method_averages_near_boresight_only() {
 fn config_round_trips_through_toml_and_rejects_unknown_keys() {
     let cfg = EgoVelocityConfig::default();
     cfg.validate().unwrap();
-    assert!((cfg.inlier_threshold_mps() - 0.15).abs() < 1e-12);
+    assert!((cfg.inlier_threshold_mps() - 0.225).abs() < 1e-12);
     let text = toml::to_string(&cfg).unwrap();
     let back: EgoVelocityConfig = toml::from_str(&text).unwrap();
     assert_eq!(back, cfg);

@@ -389,13 +389,13 @@ fn nees_is_within_its_95_percent_bounds() {
 }
 
 fn nees_run(cfg: EkfConfig) {
-    // 50 Hz IMU here (not 100) so the test stays fast in debug builds.
+    // 15 s per run so the test stays quick in debug builds.
     let runs = 50;
-    let seconds = 20u64;
-    let rate_hz = 50u64;
+    let seconds = 15u64;
+    let rate_hz = 100u64;
     let imu_dt_ns = 1_000_000_000 / rate_hz;
-    let sample_every = 5u64; // 10 Hz NEES samples
-    let radar_every = 3u64; // ≈ 17 Hz
+    let sample_every = 10u64; // 10 Hz NEES samples
+    let radar_every = RADAR_EVERY; // ≈ 14 Hz
     let (sigma_yaw, sigma_rate, sigma_vf, sigma_vl) = (0.01, 0.02, 0.03, 0.05);
     let n = Normal::new(0.0, 1.0).unwrap();
     let samples = (seconds * rate_hz / sample_every) as usize;

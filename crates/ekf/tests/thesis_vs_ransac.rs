@@ -30,7 +30,11 @@ struct Result {
 }
 
 fn run(thesis: bool) -> Result {
-    let mount = Mount { x_m: 0.1, y_m: 0.0, yaw_rad: 0.0 };
+    let mount = Mount {
+        x_m: 0.1,
+        y_m: 0.0,
+        yaw_rad: 0.0,
+    };
     let (ego_cfg, ekf_cfg) = if thesis {
         (EgoVelocityConfig::thesis(), EkfConfig::thesis())
     } else {
@@ -84,9 +88,11 @@ fn run(thesis: bool) -> Result {
                     n_est += 1;
                     if thesis {
                         // The thesis published the mean with an all-zero covariance (robot_localization: 1e-9).
-                        ekf.update_body_velocity(t_ns, [body.velocity_mps[0], 0.0], [[0.0; 2]; 2]).unwrap();
+                        ekf.update_body_velocity(t_ns, [body.velocity_mps[0], 0.0], [[0.0; 2]; 2])
+                            .unwrap();
                     } else {
-                        ekf.update_body_velocity(t_ns, body.velocity_mps, body.covariance_m2ps2).unwrap();
+                        ekf.update_body_velocity(t_ns, body.velocity_mps, body.covariance_m2ps2)
+                            .unwrap();
                     }
                 }
                 Err(_) => missing += 1,
@@ -112,7 +118,10 @@ fn run(thesis: bool) -> Result {
 fn ransac_beats_the_thesis_method_on_a_run_with_30_percent_movers() {
     let ransac = run(false);
     let thesis = run(true);
-    for (name, r) in [("ransac + default EKF", &ransac), ("thesis + thesis EKF", &thesis)] {
+    for (name, r) in [
+        ("ransac + default EKF", &ransac),
+        ("thesis + thesis EKF", &thesis),
+    ] {
         println!(
             "{name}: body forward rms {:.4} m/s, lateral rms {:.4} m/s, frames without estimate {}, \
              position error rms {:.3} m, final {:.3} m (course 43 s, ≈ 9.5 m)",
@@ -123,8 +132,16 @@ fn ransac_beats_the_thesis_method_on_a_run_with_30_percent_movers() {
             r.final_position_error_m
         );
     }
-    assert!(ransac.forward_rms_mps <= 0.03, "ransac forward rms {}", ransac.forward_rms_mps);
+    assert!(
+        ransac.forward_rms_mps <= 0.03,
+        "ransac forward rms {}",
+        ransac.forward_rms_mps
+    );
     assert!(ransac.forward_rms_mps < thesis.forward_rms_mps);
     assert!(ransac.final_position_error_m < thesis.final_position_error_m);
-    assert!(ransac.rms_position_error_m < 0.3, "ransac position rms {}", ransac.rms_position_error_m);
+    assert!(
+        ransac.rms_position_error_m < 0.3,
+        "ransac position rms {}",
+        ransac.rms_position_error_m
+    );
 }
