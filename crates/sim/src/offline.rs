@@ -288,7 +288,7 @@ pub fn generate(world: &World, opts: &OfflineOptions) -> Result<OfflineRun, Offl
 pub fn imu_samples(body: &[BodyState], opts: &OfflineOptions) -> Result<Vec<Sample>, OfflineError> {
     let clock = ManualClock::new(0);
     let emu = Emulator::new(EmulatorConfig {
-        seed: opts.seed ^ 0xB0_055,
+        seed: opts.seed ^ 0xB0055,
         yaw_offset_rad: opts.imu_errors.yaw_offset_rad,
         ..EmulatorConfig::default()
     });

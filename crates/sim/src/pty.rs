@@ -350,7 +350,7 @@ impl SimWorld {
         let imu_pts = imu.slave_path.clone();
         let imu_emulator = Arc::new(Mutex::new(bno055::emulator::Emulator::new(
             bno055::emulator::EmulatorConfig {
-                seed: opts.seed ^ 0xB0_055,
+                seed: opts.seed ^ 0xB0055,
                 yaw_offset_rad: opts.imu_errors.yaw_offset_rad,
                 faults: bno055::emulator::Faults {
                     unresponsive: opts.faults.imu_unresponsive,

@@ -717,7 +717,9 @@ impl RadarSim {
                     let r = [d[0] - 2.0 * dn * nrm[0], d[1] - 2.0 * dn * nrm[1]];
                     if let Some(s) = self.mirror_hit(world, p, r, k, max_r - t) {
                         let total = t + s.0;
-                        let seg2 = &world.segments[s.1];
+                        let Some(seg2) = world.segments.get(s.1) else {
+                            continue;
+                        };
                         let mat2 = world.material_of(seg2);
                         let e2 = [seg2.b_m[0] - seg2.a_m[0], seg2.b_m[1] - seg2.a_m[1]];
                         let l2 = e2[0].hypot(e2[1]).max(1e-12);

@@ -373,7 +373,7 @@ impl ImuTruth {
             errors,
             walk_rad: 0.0,
             last_t_s: 0.0,
-            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x1_4D_0055),
+            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x14D_0055),
         }
     }
 

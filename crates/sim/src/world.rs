@@ -859,6 +859,15 @@ mod tests {
     }
 
     #[test]
+    fn plans_parse_with_servo_pid() {
+        for n in World::builtin_names() {
+            let w = World::builtin(n).unwrap();
+            servo_pid::Plan::from_toml_str(&w.plan_toml)
+                .unwrap_or_else(|e| panic!("{n}: {e}\n{}", w.plan_toml));
+        }
+    }
+
+    #[test]
     fn person_walks_back_and_forth() {
         let p = Person {
             path_m: vec![[0.0, 0.0], [2.0, 0.0]],
