@@ -13,7 +13,8 @@
 //! - [`registers`]: the register map, modes, axis placements P0..P7 and unit scales;
 //! - [`emulator`]: a register-level model of the chip behind the same protocol, with noise, a yaw offset,
 //!   boot delays, calibration that improves over time and fault injection, deterministic from a seed and
-//!   explicit time; it serves a pseudo-terminal for the simulator and for Adafruit's Python driver;
+//!   explicit time; [`emulator::PtyEmulator`] serves it on a pseudo-terminal for the simulator and for
+//!   Adafruit's Python driver, [`emulator::Loopback`] connects it to the driver in memory;
 //! - [`clock`]: [`MonotonicClock`] for the real thing, [`ManualClock`] for deterministic tests.
 //!
 //! ## Sign convention
