@@ -46,7 +46,12 @@ fn benches(c: &mut Criterion) {
         println!("{name}: {} bytes, {frames} frames", bytes.len());
         group.throughput(Throughput::Bytes(bytes.len() as u64));
         group.bench_function(name.split('.').next().unwrap_or(name), |b| {
-            b.iter(|| decode(black_box(&bytes), &mut FrameDecoder::new(DecoderConfig::default())))
+            b.iter(|| {
+                decode(
+                    black_box(&bytes),
+                    &mut FrameDecoder::new(DecoderConfig::default()),
+                )
+            })
         });
     }
     let (frames, _) = decode(&all, &mut FrameDecoder::new(DecoderConfig::default()));

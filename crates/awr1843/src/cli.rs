@@ -198,8 +198,21 @@ impl<P: Read + Write> CliSession<P> {
         let start = Instant::now();
         let mut got = std::mem::take(&mut self.carry);
         let mut buf = [0u8; 256];
+        // The reply to a line starts with its echo; prompts before the echo are stale (e.g. a late
+        // second prompt from `sync`) and stay in the raw reply but do not end it.
+        let mut echo = line.as_bytes().to_vec();
+        echo.push(b'\n');
         loop {
-            if let Some(end) = find(&got, PROMPT.as_bytes()) {
+            let after_echo = if line.is_empty() {
+                Some(0)
+            } else {
+                find(&got, &echo)
+            };
+            let prompt = after_echo.and_then(|from| {
+                let rest = got.get(from..)?;
+                Some(from + find(rest, PROMPT.as_bytes())?)
+            });
+            if let Some(end) = prompt {
                 let end = end + PROMPT.len();
                 self.carry = got.split_off(end);
                 return Ok(got);
@@ -317,7 +330,8 @@ impl<P: Read + Write> CliSession<P> {
         let line = line.trim();
         self.write_line(line)?;
         let reply = self.read_until_prompt(line, self.timeout, false)?;
-        let lines = reply_lines(line, &reply);
+        let echo_at = find(&reply, line.as_bytes()).unwrap_or(0);
+        let lines = reply_lines(line, reply.get(echo_at..).unwrap_or(&reply));
         let joined = lines.join("\n");
         let failure = if lines.iter().any(|l| l.starts_with("Error")) {
             Some(CliError::Rejected {
@@ -393,12 +407,42 @@ impl<P: Read + Write> CliSession<P> {
 }
 
 fn find(hay: &[u8], needle: &[u8]) -> Option<usize> {
+    if needle.is_empty() {
+        return Some(0);
+    }
     hay.windows(needle.len()).position(|w| w == needle)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Reads from a script, swallows writes.
+    struct Scripted(std::io::Cursor<Vec<u8>>);
+    impl Read for Scripted {
+        fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
+            match self.0.read(buf)? {
+                0 => Err(io::ErrorKind::TimedOut.into()),
+                n => Ok(n),
+            }
+        }
+    }
+    impl Write for Scripted {
+        fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+            Ok(buf.len())
+        }
+        fn flush(&mut self) -> io::Result<()> {
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn a_stale_prompt_before_the_echo_does_not_end_the_reply() {
+        let script = b"\nmmwDemo:/>adcCfg 2 1\nDone\n\rmmwDemo:/>".to_vec();
+        let mut s = CliSession::new(Scripted(std::io::Cursor::new(script)), Duration::from_millis(100));
+        assert_eq!(s.send_line("adcCfg 2 1").unwrap(), vec!["Done"]);
+        assert!(s.send_line("").is_err(), "nothing left: times out");
+    }
 
     #[test]
     fn reply_lines_strip_echo_lf_cr_and_prompt() {

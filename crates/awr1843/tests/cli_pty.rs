@@ -227,3 +227,35 @@ fn would_block_ports_and_byte_at_a_time_replies_work() {
     assert_eq!(s.send_line("channelCfg 15 5 0").unwrap(), vec!["Done"]);
     s.sensor_stop().unwrap();
 }
+
+#[test]
+fn open_cli_port_opens_a_tty_by_path_and_talks_to_the_board() {
+    let (mut master, slave) = TTYPort::pair().unwrap();
+    let path = slave.name().unwrap();
+    let port = awr1843::port::open_cli_port(&path, awr1843::port::CLI_BAUD).unwrap();
+    master.set_timeout(Duration::from_millis(10)).unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let s2 = stop.clone();
+    let t = std::thread::spawn(move || {
+        let mut e = CliEmulator::new();
+        let mut buf = [0u8; 256];
+        while !s2.load(Ordering::SeqCst) {
+            if let Ok(n @ 1..) = master.read(&mut buf) {
+                let out = e.feed(&buf[..n]);
+                master.write_all(&out).unwrap();
+            }
+        }
+    });
+    let mut s = CliSession::new(port, Duration::from_secs(2));
+    s.sync().unwrap();
+    assert_eq!(s.version().unwrap().sdk_version.as_deref(), Some("03.05.00.04"));
+    stop.store(true, Ordering::SeqCst);
+    t.join().unwrap();
+    drop(slave);
+    let err = awr1843::port::open_data_port("/dev/does-not-exist", awr1843::port::DATA_BAUD).unwrap_err();
+    assert!(
+        err.to_string()
+            .contains("data port /dev/does-not-exist at 921600 baud"),
+        "{err}"
+    );
+}
