@@ -1,7 +1,11 @@
-//! `radarmap replay`: re-map recorded logs with the same core as the live daemon.
-//! (Being built: see `issues show 9`.)
+//! `radarmap replay`: re-map recorded logs with the same core as the live daemon. The work is in
+//! [`radarmap::record::replay`]; this adds the arguments, the progress line and the summary.
 
+use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use radarmap::record::{self, ReplayError as LibError};
 
 /// Arguments of `radarmap replay`.
 #[derive(Debug, clap::Args)]
@@ -26,11 +30,93 @@ pub struct ReplayArgs {
 /// Errors of `radarmap replay`.
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
-    #[error("replay is not built yet")]
-    NotBuilt,
+    #[error("replay: {0}")]
+    Lib(#[from] LibError),
+}
+
+fn print_damage(stats: &record::ReadStats) {
+    for d in &stats.damage {
+        eprintln!("radarmap replay: {d}");
+    }
 }
 
 /// Runs `radarmap replay`.
-pub fn run(_args: &ReplayArgs) -> Result<(), ReplayError> {
-    Err(ReplayError::NotBuilt)
+pub fn run(args: &ReplayArgs) -> Result<(), ReplayError> {
+    let started = Instant::now();
+    if args.from_snapshots {
+        let (stamp_ns, map) = record::last_recorded_grid(&args.logs)
+            .map_err(LibError::from)?
+            .ok_or(LibError::NoSnapshot)?;
+        let files = record::write_map_files(&map, &args.out)?;
+        println!(
+            "replay: wrote the grid recorded at {:.3} s ({} x {} cells at {} m) to {}",
+            stamp_ns as f64 * 1e-9,
+            map.width,
+            map.height,
+            map.resolution_m,
+            files
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+        return Ok(());
+    }
+    let (config, source) = record::replay_config(&args.logs, args.config.as_deref(), args.preset)?;
+    let tty = std::io::stderr().is_terminal();
+    let mut last_print = Instant::now();
+    let (core, stats) = record::replay_core(&args.logs, config.core_config(), |inputs| {
+        if tty && last_print.elapsed() >= Duration::from_millis(200) {
+            last_print = Instant::now();
+            let (done, total) = inputs.progress_bytes();
+            let s = inputs.stats();
+            let pct = if total > 0 {
+                100.0 * done as f64 / total as f64
+            } else {
+                100.0
+            };
+            eprint!(
+                "\rreplay: {pct:5.1}%  {} radar frames, {} IMU samples",
+                s.radar_packets, s.imu_samples
+            );
+            let _ = std::io::stderr().flush();
+        }
+    })?;
+    if tty {
+        eprint!("\r\x1b[2K");
+    }
+    print_damage(&stats.read);
+    if stats.read.runs > 1 {
+        eprintln!(
+            "radarmap replay: the logs hold {} recorder runs; they were chained in time order",
+            stats.read.runs
+        );
+    }
+    let map = core.grid().to_occupancy_array(ogm::CellValues::Trinary);
+    let files = record::write_map_files(&map, &args.out)?;
+    let c = &stats.core;
+    println!(
+        "replay: {} segments, {} radar frames ({} rejected, {} without velocity), {} IMU samples, \
+         {} detections mapped; config: {} (preset {}); map {} x {} cells at {} m; {} bytes skipped; \
+         {:.2} s; wrote {}",
+        stats.read.segments,
+        c.radar_frames,
+        c.radar_rejected,
+        c.ego_refused,
+        c.imu_samples,
+        c.detections_mapped,
+        source,
+        config.preset,
+        map.width,
+        map.height,
+        map.resolution_m,
+        stats.read.bytes_skipped(),
+        started.elapsed().as_secs_f64(),
+        files
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    Ok(())
 }
