@@ -5,8 +5,8 @@ use bno055::protocol::{Response, encode_data_response, parse_response};
 use bno055::sample::{BURST_LEN, Sample};
 use criterion::{Criterion, criterion_group, criterion_main};
 
-fn burst() -> Vec<u8> {
-    (0..BURST_LEN).map(|i| (i as u8).wrapping_mul(37)).collect()
+fn burst() -> [u8; BURST_LEN] {
+    std::array::from_fn(|i| (i as u8).wrapping_mul(37))
 }
 
 fn bench(c: &mut Criterion) {
@@ -18,7 +18,7 @@ fn bench(c: &mut Criterion) {
     });
     c.bench_function("parse_and_decode_burst_frame", |b| {
         b.iter(|| match parse_response(black_box(&frame)) {
-            Ok((Response::Data(d), _)) => Sample::decode(d, 1),
+            Ok((Response::Data(d), _)) => <&[u8; BURST_LEN]>::try_from(d).ok().map(|b| Sample::decode(b, 1)),
             _ => None,
         })
     });

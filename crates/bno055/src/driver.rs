@@ -66,6 +66,9 @@ pub const BOOT_WAIT: Duration = Duration::from_millis(650);
 /// the boot wait (Adafruit's Arduino driver polls "due to power issues"). Ours: 650 ms plus margin.
 pub const CHIP_ID_TIMEOUT: Duration = Duration::from_millis(1500);
 
+/// Pause between CHIP_ID polls (ours; each silent poll has already waited [`RESPONSE_TIMEOUT`]).
+pub const CHIP_ID_POLL: Duration = Duration::from_millis(10);
+
 /// Read or write, for error messages.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Op {
@@ -432,16 +435,7 @@ impl<T: Read + Write, C: Clock> Bno055<T, C> {
     pub fn read_sample(&mut self) -> Result<Sample, Error> {
         let mut burst = [0u8; BURST_LEN];
         self.read_registers(BURST_START, &mut burst)?;
-        let stamp_ns = self.clock.now_ns();
-        Sample::decode(&burst, stamp_ns).ok_or(Error::RetriesExhausted {
-            op: Op::Read,
-            reg: BURST_START,
-            attempts: 1,
-            last: Transient::LengthMismatch {
-                expected: BURST_LEN,
-                got: burst.len(),
-            },
-        })
+        Ok(Sample::decode(&burst, self.clock.now_ns()))
     }
 
     /// CALIB_STAT.
@@ -587,7 +581,7 @@ impl<T: Read + Write, C: Clock> Bno055<T, C> {
             if self.clock.now_ns() >= deadline {
                 return Err(err);
             }
-            self.clock.sleep(RESPONSE_TIMEOUT);
+            self.clock.sleep(CHIP_ID_POLL);
         }
     }
 

@@ -94,11 +94,8 @@ pub struct Sample {
 
 impl Sample {
     /// Decodes the [`BURST_LEN`] registers read from [`BURST_START`] (UNIT_SEL as written by bring-up:
-    /// rad/s, rad, m/s², °C). Pure; `None` if `burst` has the wrong length.
-    pub fn decode(burst: &[u8], stamp_ns: u64) -> Option<Sample> {
-        if burst.len() != BURST_LEN {
-            return None;
-        }
+    /// rad/s, rad, m/s², °C). Pure.
+    pub fn decode(burst: &[u8; BURST_LEN], stamp_ns: u64) -> Sample {
         let base = usize::from(BURST_START);
         let at = |reg: u8| usize::from(reg) - base;
         let v3 = |reg: u8, scale: f32| {
@@ -117,7 +114,7 @@ impl Sample {
         let gravity_mps2 = v3(page0::GRV_DATA, ACC_LSB_PER_MPS2);
         let temp_c = burst.get(at(page0::TEMP)).map_or(0, |&b| b as i8);
         let calib = CalibStatus::from_byte(burst.get(at(page0::CALIB_STAT)).copied().unwrap_or(0));
-        Some(Sample {
+        Sample {
             stamp_ns,
             gyro_rps,
             euler_rad,
@@ -128,7 +125,7 @@ impl Sample {
             calib,
             yaw_rad: yaw_from_quat_wxyz(quat_wxyz),
             yaw_rate_rps: gyro_rps[2],
-        })
+        }
     }
 }
 
@@ -166,8 +163,8 @@ mod tests {
     use super::*;
     use std::f32::consts::{FRAC_PI_2, PI};
 
-    fn burst_with_quat(q: [f64; 4]) -> Vec<u8> {
-        let mut b = vec![0u8; BURST_LEN];
+    fn burst_with_quat(q: [f64; 4]) -> [u8; BURST_LEN] {
+        let mut b = [0u8; BURST_LEN];
         let o = usize::from(page0::QUA_DATA - BURST_START);
         for (k, v) in q.iter().enumerate() {
             let raw = (v * 16384.0).round() as i16;
@@ -191,32 +188,30 @@ mod tests {
         let s = Sample::decode(
             &burst_with_quat(quat_wxyz_from_ypr(FRAC_PI_2 as f64, 0.0, 0.0)),
             0,
-        )
-        .unwrap();
+        );
         assert!((s.yaw_rad - FRAC_PI_2).abs() < 1e-3, "{}", s.yaw_rad);
         // A quarter turn to the right is −π/2.
         let s = Sample::decode(
             &burst_with_quat(quat_wxyz_from_ypr(-FRAC_PI_2 as f64, 0.0, 0.0)),
             0,
-        )
-        .unwrap();
+        );
         assert!((s.yaw_rad + FRAC_PI_2).abs() < 1e-3);
         // Facing backwards wraps to ±π.
-        let s = Sample::decode(&burst_with_quat(quat_wxyz_from_ypr(PI as f64, 0.0, 0.0)), 0).unwrap();
+        let s = Sample::decode(&burst_with_quat(quat_wxyz_from_ypr(PI as f64, 0.0, 0.0)), 0);
         assert!((s.yaw_rad.abs() - PI).abs() < 1e-3);
     }
 
     #[test]
     fn yaw_ignores_moderate_tilt() {
         let q = quat_wxyz_from_ypr(0.7, 0.2, -0.3);
-        let s = Sample::decode(&burst_with_quat(q), 0).unwrap();
+        let s = Sample::decode(&burst_with_quat(q), 0);
         assert!((s.yaw_rad - 0.7).abs() < 2e-3, "{}", s.yaw_rad);
     }
 
     #[test]
     fn decodes_every_field_with_its_scale() {
-        let mut b = vec![0u8; BURST_LEN];
-        let put = |b: &mut Vec<u8>, reg: u8, v: i16| {
+        let mut b = [0u8; BURST_LEN];
+        let put = |b: &mut [u8; BURST_LEN], reg: u8, v: i16| {
             let o = usize::from(reg - BURST_START);
             b[o..o + 2].copy_from_slice(&v.to_le_bytes());
         };
@@ -226,7 +221,7 @@ mod tests {
         put(&mut b, page0::GRV_DATA + 4, 981);
         b[usize::from(page0::TEMP - BURST_START)] = (-5i8) as u8;
         b[usize::from(page0::CALIB_STAT - BURST_START)] = 0b11_10_01_00;
-        let s = Sample::decode(&b, 42).unwrap();
+        let s = Sample::decode(&b, 42);
         assert_eq!(s.stamp_ns, 42);
         assert_eq!(s.gyro_rps, [0.0, 0.0, 1.0]);
         assert_eq!(s.yaw_rate_rps, 1.0);
@@ -243,7 +238,6 @@ mod tests {
                 mag: 0
             }
         );
-        assert!(Sample::decode(&b[1..], 0).is_none());
     }
 
     #[test]
