@@ -670,7 +670,7 @@ impl EgoVelocityEstimator {
             [sigma2 * inv[1][0], sigma2 * inv[1][1] + off2],
         ];
         let sigma_max = cov[0][0].max(cov[1][1]).sqrt();
-        if !(sigma_max <= cfg.max_sigma_mps) {
+        if sigma_max.is_nan() || sigma_max > cfg.max_sigma_mps {
             return Err(EgoVelocityError::TooUncertain {
                 sigma_mps: sigma_max,
                 limit_mps: cfg.max_sigma_mps,

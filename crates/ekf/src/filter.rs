@@ -850,7 +850,7 @@ impl Ekf {
         };
         let d2 = (y.transpose() * s_inv * y)[(0, 0)];
         let mut forced = false;
-        if self.cfg.gating && !(d2 <= gate_chi2) {
+        if self.cfg.gating && (d2.is_nan() || d2 > gate_chi2) {
             let since = self.s.reject_since_ns.get(source).copied().flatten();
             let lockout_ns = (self.cfg.gate_lockout_s * 1e9) as u64;
             match since {
