@@ -125,6 +125,7 @@ impl OccupancyGrid {
         let mut rays: Vec<ClearRay> = Vec::with_capacity(hits.len());
         let mut scan_cells: Vec<(i64, f32)> = Vec::new();
         let mut arc: Vec<(i64, f32)> = Vec::new();
+        let mut dirs: Vec<(f64, f64, f64)> = Vec::new();
         let pack = |kx: i32, ky: i32| (i64::from(ky) << 32) | i64::from(kx as u32);
 
         for h in hits {
@@ -164,17 +165,28 @@ impl OccupancyGrid {
                 } else {
                     // Spread the hit over its azimuth / range uncertainty.
                     arc.clear();
+                    // One angular grid for the whole patch (fine enough at its far edge), with its
+                    // directions and azimuth weights computed once.
                     let n_r = (2.0 * rng_half / step).ceil().max(1.0) as i32;
+                    let n_a = (2.0 * ang_half * (range + rng_half) / step).ceil().max(1.0) as i32;
+                    dirs.clear();
+                    dirs.extend((0..=n_a).map(|ia| {
+                        let a = -ang_half + 2.0 * ang_half * f64::from(ia) / f64::from(n_a);
+                        let (s, c) = (theta + a).sin_cos();
+                        (s, c, gauss(a / sigma))
+                    }));
                     for ir in 0..=n_r {
                         let r = range - rng_half + 2.0 * rng_half * f64::from(ir) / f64::from(n_r);
                         let w_r = gauss((r - range) / range_sigma);
-                        let n_a = (2.0 * ang_half * r / step).ceil().max(1.0) as i32;
-                        for ia in 0..=n_a {
-                            let a = -ang_half + 2.0 * ang_half * f64::from(ia) / f64::from(n_a);
-                            let w = (w_r * gauss(a / sigma)) as f32 * w_snr;
-                            let (s, c) = (theta + a).sin_cos();
-                            let (kx, ky) = (key(inv_res, x_m + c * r), key(inv_res, y_m + s * r));
-                            arc.push((pack(kx, ky), w));
+                        for &(s, c, w_a) in &dirs {
+                            let w = (w_r * w_a) as f32 * w_snr;
+                            let k = pack(key(inv_res, x_m + c * r), key(inv_res, y_m + s * r));
+                            // Neighbouring samples mostly fall in the same cell: merge runs here, the
+                            // sort below removes the rest.
+                            match arc.last_mut() {
+                                Some(last) if last.0 == k => last.1 = last.1.max(w),
+                                _ => arc.push((k, w)),
+                            }
                         }
                     }
                     arc.sort_unstable_by(|a, b| a.0.cmp(&b.0).then(b.1.total_cmp(&a.1)));
@@ -189,8 +201,10 @@ impl OccupancyGrid {
                         };
                         let p_max = arc.iter().map(|c| p_of(c.0)).fold(0.0f32, f32::max);
                         if p_max > 0.0 {
+                            let e = model.attribution_exponent;
                             for c in arc.iter_mut() {
-                                c.1 *= (p_of(c.0) / p_max).powf(model.attribution_exponent);
+                                let q = p_of(c.0) / p_max;
+                                c.1 *= if e == 2.0 { q * q } else { q.powf(e) };
                             }
                         }
                     }
