@@ -92,7 +92,9 @@ fn bring_up_and_1000_samples_over_a_pty_with_overruns_and_dropped_bytes() {
         }
     }
     assert_eq!(ok + reported, 1000);
-    assert!(ok >= 990, "{ok} good samples, {reported} reported");
+    // Real time on a shared machine: a starved emulator thread shows up as reported timeouts, never as
+    // wrong samples (asserted above), so the floor here is looser than in the deterministic loopback test.
+    assert!(ok >= 950, "{ok} good samples, {reported} reported");
     let es = served.emu.lock().unwrap().stats();
     let ds = imu.stats();
     eprintln!("driver {ds:?}\nemulator {es:?}");
