@@ -213,7 +213,9 @@ impl SegmentReader {
             }
             let event = match self.reader.next_event() {
                 None => {
-                    self.done = true;
+                    // With `skip_end_magic` the reader accepts an end at any record boundary: without the
+                    // data end record, the writer never finished.
+                    self.stop("the file ends without a data end record (the writer did not finish)".into());
                     return None;
                 }
                 Some(Err(e)) => {
@@ -244,55 +246,29 @@ impl SegmentReader {
                 }
                 LinearReadEvent::Record { data, opcode } => {
                     let rec_len = 9 + data.len() as u64;
-                    let parsed = mcap::parse_record(opcode, data);
                     let start = self.good_offset;
+                    if opcode == mcap::records::op::CHUNK {
+                        let body = data.to_vec();
+                        self.good_offset += rec_len;
+                        self.read_chunk(start, &body);
+                        continue;
+                    }
+                    let parsed = mcap::parse_record(opcode, data);
+                    self.good_offset += rec_len;
                     match parsed {
-                        Err(e) => {
-                            self.stop(format!("bad record (opcode 0x{opcode:02x}): {e}"));
-                            return None;
-                        }
+                        // The framing held: note the bad record and read on.
+                        Err(e) => self.damage.push(Damage {
+                            path: self.path.clone(),
+                            offset: start,
+                            bytes_skipped: rec_len,
+                            messages_skipped: u64::from(opcode == mcap::records::op::MESSAGE),
+                            error: format!("bad record (opcode 0x{opcode:02x}): {e}"),
+                        }),
                         Ok(Record::DataEnd(_)) | Ok(Record::Footer(_)) => {
-                            self.good_offset += rec_len;
                             self.done = true;
                             return None;
                         }
-                        Ok(Record::Chunk { header, data }) => {
-                            let mut recs = VecDeque::new();
-                            let mut error = None;
-                            match mcap::read::ChunkReader::new(header, &data) {
-                                Err(e) => error = Some(e.to_string()),
-                                Ok(cr) => {
-                                    for r in cr {
-                                        match r {
-                                            Ok(r) => recs.extend(Self::owned(r)),
-                                            Err(e) => {
-                                                error = Some(e.to_string());
-                                                break;
-                                            }
-                                        }
-                                    }
-                                }
-                            }
-                            self.good_offset += rec_len;
-                            match error {
-                                None => self.pending = recs,
-                                Some(e) => {
-                                    // Keep what decoded before the fault; note the rest of the chunk.
-                                    self.pending = recs;
-                                    self.damage.push(Damage {
-                                        path: self.path.clone(),
-                                        offset: start,
-                                        bytes_skipped: 0,
-                                        messages_skipped: 0,
-                                        error: format!(
-                                            "chunk at offset {start} ({rec_len} bytes) is damaged: {e}"
-                                        ),
-                                    });
-                                }
-                            }
-                        }
                         Ok(other) => {
-                            self.good_offset += rec_len;
                             if let Some(r) = Self::owned(other) {
                                 return Some(r);
                             }
@@ -300,6 +276,66 @@ impl SegmentReader {
                     }
                 }
             }
+        }
+    }
+
+    /// Decompresses one chunk record (its body as in the file), checks its CRC, and queues its records. A
+    /// chunk that fails is skipped whole and noted.
+    fn read_chunk(&mut self, start: u64, body: &[u8]) {
+        let opts = LinearReaderOptions::default()
+            .with_skip_start_magic(true)
+            .with_skip_end_magic(true)
+            .with_prevalidate_chunk_crcs(true)
+            .with_record_length_limit(RECORD_LENGTH_LIMIT);
+        let mut r = LinearReader::new_with_options(opts);
+        let mut fed = false;
+        let mut recs = VecDeque::new();
+        let mut error = None;
+        while let Some(ev) = r.next_event() {
+            match ev {
+                Err(e) => {
+                    error = Some(e.to_string());
+                    break;
+                }
+                Ok(LinearReadEvent::ReadRequest(_)) => {
+                    if fed {
+                        r.notify_read(0);
+                    } else {
+                        let n = 9 + body.len();
+                        let buf = r.insert(n);
+                        if let Some((head, rest)) = buf.split_first_mut() {
+                            *head = mcap::records::op::CHUNK;
+                            if let Some((len, payload)) = rest.split_at_mut_checked(8) {
+                                for (d, s) in len.iter_mut().zip((body.len() as u64).to_le_bytes()) {
+                                    *d = s;
+                                }
+                                for (d, s) in payload.iter_mut().zip(body) {
+                                    *d = *s;
+                                }
+                            }
+                        }
+                        r.notify_read(n);
+                        fed = true;
+                    }
+                }
+                Ok(LinearReadEvent::Record { data, opcode }) => match mcap::parse_record(opcode, data) {
+                    Ok(rec) => recs.extend(Self::owned(rec)),
+                    Err(e) => {
+                        error = Some(e.to_string());
+                        break;
+                    }
+                },
+            }
+        }
+        match error {
+            None => self.pending = recs,
+            Some(e) => self.damage.push(Damage {
+                path: self.path.clone(),
+                offset: start,
+                bytes_skipped: 9 + body.len() as u64,
+                messages_skipped: 0,
+                error: format!("chunk at offset {start} ({} bytes) skipped: {e}", 9 + body.len()),
+            }),
         }
     }
 }
