@@ -585,7 +585,7 @@ impl EgoVelocityEstimator {
                 best = Some((v, s));
             }
         };
-        let pairs = n * (n - 1) / 2;
+        let pairs = n.saturating_mul(n - 1) / 2;
         if pairs <= cfg.ransac_iterations {
             for i in 0..n {
                 for j in (i + 1)..n {

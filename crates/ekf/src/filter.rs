@@ -411,6 +411,9 @@ pub struct Ekf {
     late_predictions: u64,
 }
 
+/// Upper bound on the sub-steps of one prediction (see `predict_internal`).
+const MAX_PREDICT_SUBSTEPS: f64 = 10_000.0;
+
 const SRC_BODY: usize = 0;
 const SRC_YAW: usize = 1;
 const SRC_RATE: usize = 2;
@@ -788,7 +791,11 @@ impl Ekf {
             return;
         }
         let dt_total = (stamp_ns - t0) as f64 * 1e-9;
-        let steps = (dt_total / self.cfg.max_predict_step_s).ceil().clamp(1.0, 1e6) as u32;
+        // At most MAX_PREDICT_SUBSTEPS sub-steps: a gap longer than that many `max_predict_step_s` (a stalled
+        // sensor, a bogus stamp) is integrated in coarser steps rather than stalling the caller.
+        let steps = (dt_total / self.cfg.max_predict_step_s)
+            .ceil()
+            .clamp(1.0, MAX_PREDICT_SUBSTEPS) as u32;
         let dt = dt_total / f64::from(steps);
         for _ in 0..steps {
             self.predict_step(dt);

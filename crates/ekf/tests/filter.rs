@@ -530,3 +530,21 @@ fn nees_run(cfg: EkfConfig) {
         "pose NEES inside its bounds only {inside_pose}"
     );
 }
+
+#[test]
+fn a_huge_time_gap_stays_finite_and_bounded_in_work() {
+    let mut ekf = Ekf::new(EkfConfig::default()).unwrap();
+    ekf.update_yaw(0, 0.0, 1e-4).unwrap();
+    ekf.update_body_velocity(0, [0.2, 0.0], [[1e-4, 0.0], [0.0, 1e-4]])
+        .unwrap();
+    ekf.predict_to(3_600_000_000_000); // one hour without data
+    assert!(ekf.state_vector().iter().all(|v| v.is_finite()));
+    assert!(ekf.covariance().iter().flatten().all(|v| v.is_finite()));
+    assert_covariance_healthy(&ekf);
+    // The filter still takes measurements afterwards.
+    let t = 3_600_010_000_000;
+    assert!(
+        ekf.update_body_velocity(t, [0.2, 0.0], [[1e-4, 0.0], [0.0, 1e-4]])
+            .is_ok()
+    );
+}
