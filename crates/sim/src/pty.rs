@@ -611,6 +611,9 @@ fn data_thread(sh: Arc<Shared>, first: Pty, dir: PathBuf, world: World, opts: Si
         radar.model = opts.model.clone();
         let dets = radar.frame(&world, &body.radar_state(&world.robot), frame_number);
         let bytes = encode_frame(frame_number, &dets, &cfg, &gui, version);
+        if sh.streaming.lock().unwrap_or_else(|e| e.into_inner()).is_none() {
+            continue; // sensorStop arrived while the frame was being computed
+        }
         frame_number = frame_number.wrapping_add(1);
         let f = *sh.data_faults.lock().unwrap_or_else(|e| e.into_inner());
         let out = f.apply(&bytes, &mut rng);
@@ -825,10 +828,10 @@ mod tests {
         cli.write_all(b"sensorStop\n").unwrap();
         let r = read_until(&mut cli, "mmwDemo:/>", Duration::from_secs(5));
         assert!(r.contains("Done"), "{r:?}");
-        std::thread::sleep(Duration::from_millis(300));
+        std::thread::sleep(Duration::from_millis(1000));
         let _ = data.read(&mut buf);
         let before = h.frames_sent();
-        std::thread::sleep(Duration::from_millis(400));
+        std::thread::sleep(Duration::from_millis(1000));
         assert_eq!(h.frames_sent(), before, "no frames after sensorStop");
         // a malformed line is rejected the way the board does
         cli.write_all(b"profileCfg 0 77 banana\n").unwrap();

@@ -47,7 +47,7 @@
 //! | specular glint | `reflectance·specular_fraction·10·exp(−(θ/lobe)²)` | flat smooth plates return far more at normal incidence than diffusely; the 10 dB factor keeps metal plates strong only near normal incidence |
 //! | mirror path weight | `(reflectance·specular_fraction)²` two-way | one reflection out, one back (metal ≈ −0.4 dB, glass ≈ −13 dB, concrete ≈ −22 dB so ignored below −20 dB) |
 //! | second-trip echo | −10 dB board reflection, at 2r | the radar's own board/radome re-reflects a strong plate echo (classic ghost inside metal boxes) |
-//! | floor | σ⁰ = −35 dB at 15° grazing, ∝ sin ψ, 0.2–1.5 m | smooth indoor floor (tile, linoleum) at W band and grazing angles; static, so it passes ego-velocity gating: the map must cope |
+//! | floor | σ⁰ = −40 dB at 15° grazing, ∝ sin ψ, 0.2–1.5 m | smooth indoor floor (tile, linoleum) at W band and grazing angles (use −30 dB for rough concrete); static, so it passes ego-velocity gating: the map must cope |
 //! | CFAR threshold | `cfarCfg` thresholdScale: dB when ≤ 100, else SDK-2-style Q9 log2 units (`raw/512·6.02 dB`) | the thesis's 800 is 9.4 dB (1500 → 17.6, 2500 → 29.4 dB); 15 dB in SDK 3.x profiles |
 //! | CFAR detector | CA/CAGO/CASO over the `cfarCfg` one-sided window beyond the guard cells, in range (non-cyclic) and Doppler (cyclic), averaged in dB like the demo's log-magnitude detection matrix, on the sparse cell powers (empty cells = noise, 0 dB) | strong walls mask weaker echoes in the next range bins, as in the demo; a cell must pass both |
 //! | false alarms | `Pfa = exp(−T_lin)` per range-Doppler cell, uniform | exponential noise statistics of a square-law detector (≈ 2.7 per frame at 9.4 dB over 512×32 cells) |
@@ -418,7 +418,7 @@ impl Default for RadarModel {
             ray_fov_deg: 75.0,
             elevation_half_beam_deg: 20.0,
             glint_gain: 10.0,
-            floor_sigma0_db: Some(-35.0),
+            floor_sigma0_db: Some(-40.0),
             floor_range_m: (0.2, 1.5),
             min_mirror_db: -20.0,
             second_trip_db: Some(-10.0),
@@ -1353,6 +1353,29 @@ mod tests {
             })
             .sum();
         assert!(behind > 0);
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(8))]
+        #[test]
+        fn detections_respect_the_configured_limits(
+            x in -2.0f64..6.0, yaw in -3.1f64..3.1, vx in -1.0f64..1.0, vy in -0.3f64..0.3, seed in 0u64..1000
+        ) {
+            let w = World::builtin("thesis_hallway").unwrap();
+            let sim = RadarSim::new(RadarConfig::thesis(), seed);
+            let st = RadarState { pose: Pose2 { x_m: x, y_m: 1.0, yaw_rad: yaw }, velocity_mps: [vx, vy], height_m: 0.15, t_s: 1.0 };
+            let c = &sim.config;
+            for d in sim.frame(&w, &st, 3) {
+                proptest::prop_assert!(d.range_m <= c.max_range_m.min(c.range_fov_m.1) + 1e-9);
+                proptest::prop_assert!(d.doppler_mps.abs() <= c.max_velocity_mps() + 1e-9);
+                let r2 = d.x_m * d.x_m + d.y_m * d.y_m + d.z_m * d.z_m;
+                proptest::prop_assert!((r2.sqrt() - d.range_m).abs() < 1e-6);
+                let k = d.doppler_mps / c.doppler_step_mps;
+                proptest::prop_assert!((k - k.round()).abs() < 1e-6, "Doppler is quantised");
+                let kr = d.range_m / c.range_step_m;
+                proptest::prop_assert!((kr - kr.round()).abs() < 1e-6, "range is quantised");
+            }
+        }
     }
 
     #[test]

@@ -858,6 +858,23 @@ mod tests {
         assert!(w.plan_toml.contains("straight"));
     }
 
+    proptest::proptest! {
+        #[test]
+        fn arbitrary_text_never_panics(text in "\\PC{0,300}") {
+            let _ = World::from_toml_str(&text, "fuzz.toml");
+        }
+
+        #[test]
+        fn mangled_world_files_give_errors_not_panics(cut in 0usize..3000, byte in proptest::prelude::any::<u8>()) {
+            let src = BUILTIN[0].1.as_bytes();
+            let mut v = src.to_vec();
+            let i = cut % v.len();
+            v[i] = byte;
+            let text = String::from_utf8_lossy(&v);
+            let _ = World::from_toml_str(&text, "fuzz.toml");
+        }
+    }
+
     #[test]
     fn plans_parse_with_servo_pid() {
         for n in World::builtin_names() {
