@@ -26,6 +26,20 @@ fn decode(bytes: &[u8], dec: &mut FrameDecoder) -> (u64, f32) {
     (frames, sum)
 }
 
+/// Decodes and validates frames only (header, TLV walk), without building detections.
+fn frames_only(bytes: &[u8], dec: &mut FrameDecoder) -> u64 {
+    let mut points = 0;
+    for chunk in bytes.chunks(1024) {
+        dec.decode_all(chunk, |r| {
+            if let Ok(f) = r {
+                points += f.num_points() as u64;
+            }
+        });
+    }
+    dec.finish();
+    points
+}
+
 fn benches(c: &mut Criterion) {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/fixtures/awr1843");
     if !dir.is_dir() {
@@ -45,9 +59,18 @@ fn benches(c: &mut Criterion) {
         let (frames, _) = decode(&bytes, &mut FrameDecoder::new(DecoderConfig::default()));
         println!("{name}: {} bytes, {frames} frames", bytes.len());
         group.throughput(Throughput::Bytes(bytes.len() as u64));
-        group.bench_function(name.split('.').next().unwrap_or(name), |b| {
+        let short = name.split('.').next().unwrap_or(name);
+        group.bench_function(short, |b| {
             b.iter(|| {
                 decode(
+                    black_box(&bytes),
+                    &mut FrameDecoder::new(DecoderConfig::default()),
+                )
+            })
+        });
+        group.bench_function(format!("{short}/frames_only"), |b| {
+            b.iter(|| {
+                frames_only(
                     black_box(&bytes),
                     &mut FrameDecoder::new(DecoderConfig::default()),
                 )

@@ -904,8 +904,9 @@ impl RadarParams {
             return Err(invalid("frameCfg", "numLoops", "is 0"));
         }
         let c = SPEED_OF_LIGHT_MPS;
-        let num_chirps_per_frame =
-            (frame.chirp_end_idx - frame.chirp_start_idx + 1).saturating_mul(frame.num_loops);
+        let num_chirps_per_frame = (frame.chirp_end_idx - frame.chirp_start_idx)
+            .saturating_add(1)
+            .saturating_mul(frame.num_loops);
         let chirps_per_tx = num_chirps_per_frame / num_tx;
         let num_doppler_bins = if chirps_per_tx <= 4 {
             8
@@ -1112,6 +1113,15 @@ mod tests {
                 ..
             }
         ));
+    }
+
+    #[test]
+    fn extreme_chirp_indices_do_not_overflow() {
+        let text = "channelCfg 15 5 0\nprofileCfg 0 77 7 7 200 0 0 20 1 512 2666 0 0 30\n\
+            chirpCfg 0 4294967295 0 0 0 0 0 1\nframeCfg 0 4294967295 4294967295 0 66.667 1 0\n";
+        let p = parse(text).unwrap().params().unwrap();
+        assert_eq!(p.num_chirps_per_frame, u32::MAX);
+        assert_eq!(p.num_tx, 1);
     }
 
     #[test]

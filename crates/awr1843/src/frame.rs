@@ -45,7 +45,9 @@ impl Detection {
             doppler_mps,
         } = point;
         let (snr_db, noise_db) = side.map_or((0.0, 0.0), |s| (s.snr_db(), s.noise_db()));
-        let horizontal = x_m.hypot(y_m);
+        // sqrt rather than hypot: the values are metres (no overflow to guard against) and hypotf is
+        // the decoder's most expensive call per point.
+        let horizontal = (x_m * x_m + y_m * y_m).sqrt();
         Detection {
             x_m,
             y_m,
@@ -53,7 +55,7 @@ impl Detection {
             doppler_mps,
             snr_db,
             noise_db,
-            range_m: horizontal.hypot(z_m),
+            range_m: (x_m * x_m + y_m * y_m + z_m * z_m).sqrt(),
             azimuth_rad: x_m.atan2(y_m),
             elevation_rad: z_m.atan2(horizontal),
         }

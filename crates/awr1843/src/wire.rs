@@ -567,18 +567,11 @@ impl<T: AsRef<[u8]> + AsMut<[u8]>> Tlv<T> {
     }
 }
 
-/// Position of the first magic word in `buf`, if any.
+/// Position of the first magic word in `buf`, if any (SIMD search: this is the decoder's hot loop).
 pub fn find_magic(buf: &[u8]) -> Option<usize> {
-    let mut from = 0;
-    while let Some(rel) = buf.get(from..)?.iter().position(|&b| b == MAGIC[0]) {
-        let i = from + rel;
-        match buf.get(i..i + 8) {
-            Some(w) if w == MAGIC => return Some(i),
-            Some(_) => from = i + 1,
-            None => return None,
-        }
-    }
-    None
+    static FINDER: std::sync::LazyLock<memchr::memmem::Finder<'static>> =
+        std::sync::LazyLock::new(|| memchr::memmem::Finder::new(&MAGIC));
+    FINDER.find(buf)
 }
 
 #[cfg(test)]
