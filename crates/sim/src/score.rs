@@ -377,6 +377,19 @@ mod tests {
     }
 
     #[test]
+    fn map_server_files_round_trip_through_the_scorer() {
+        let w = World::builtin("l_corridor").unwrap();
+        let traj = planned_trajectory(&w);
+        let map = truth_array(&w, &traj, 0.05, &Visibility::default());
+        let dir = tempfile::tempdir().unwrap();
+        let files = ogm::save_map(&map, &dir.path().join("truth"), ogm::MapSaverFlavor::Ros1).unwrap();
+        let s = score_map_files(&files.yaml, &w, None, &ScoreOptions::default()).unwrap();
+        assert!(s.f1 > 0.999, "{s:?}");
+        let missing = score_map_files(&dir.path().join("nope.yaml"), &w, None, &ScoreOptions::default());
+        assert!(missing.is_err());
+    }
+
+    #[test]
     fn ghosts_and_missing_walls_lower_the_scores() {
         let w = World::builtin("thesis_hallway").unwrap();
         let traj = planned_trajectory(&w);
