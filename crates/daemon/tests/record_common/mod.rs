@@ -46,10 +46,25 @@ fn walls() -> Vec<[f64; 2]> {
     v
 }
 
-/// One radar packet at time `t_s` into the run (robot at x = SPEED * t, y = 0, yaw 0; radar 0.1 m ahead).
+/// Seconds of one leg down (or back up) the corridor.
+pub const LEG_S: f64 = 50.0;
+
+/// Robot x and forward velocity at `t_s`: SPEED down the corridor for LEG_S, then back (reversing, yaw 0).
+pub fn robot_x(t_s: f64) -> (f64, f64) {
+    let leg = (t_s / LEG_S).floor();
+    let into = t_s - leg * LEG_S;
+    if (leg as i64) % 2 == 0 {
+        (SPEED_MPS * into, SPEED_MPS)
+    } else {
+        (SPEED_MPS * (LEG_S - into), -SPEED_MPS)
+    }
+}
+
+/// One radar packet at time `t_s` into the run (robot at x = [`robot_x`], y = 0, yaw 0; radar 0.1 m ahead).
 pub fn radar_packet(frame_number: u32, t_s: f64, rng_seed: u64) -> Vec<u8> {
     let mut rng = Lcg(rng_seed ^ u64::from(frame_number).wrapping_mul(0x9E37_79B9));
-    let p = [SPEED_MPS * t_s + 0.1, 0.0];
+    let (x, v) = robot_x(t_s);
+    let p = [x + 0.1, 0.0];
     let mut points = Vec::new();
     let mut side = Vec::new();
     for (i, w) in walls().iter().enumerate() {
@@ -62,7 +77,7 @@ pub fn radar_packet(frame_number: u32, t_s: f64, rng_seed: u64) -> Vec<u8> {
             continue;
         }
         // Static: range rate = -v . r_hat (positive = moving away).
-        let doppler = -(SPEED_MPS * dx / r);
+        let doppler = -(v * dx / r);
         points.push(awr1843::Point {
             x_m: (-dy) as f32 + 0.01 * rng.next_f32(),
             y_m: dx as f32 + 0.01 * rng.next_f32(),
@@ -115,29 +130,59 @@ pub fn imu_sample(stamp_ns: u64, rng: &mut u64) -> bno055::Sample {
 
 /// The raw inputs of `seconds` of driving, in time order, numbered by `seq`.
 pub fn synthetic_inputs(seconds: f64, seed: u64) -> Vec<(u64, CoreInput)> {
+    synthetic_stream(seconds, seed).collect()
+}
+
+/// As [`synthetic_inputs`], generated as they are consumed.
+pub fn synthetic_stream(seconds: f64, seed: u64) -> impl Iterator<Item = (u64, CoreInput)> {
     let end = T0_NS + (seconds * 1e9) as u64;
-    let mut out = Vec::new();
     let (mut t_imu, mut t_radar) = (T0_NS, T0_NS + 3_000_000);
     let mut frame = 1u32;
     let mut rng = seed;
-    while t_imu < end || t_radar < end {
-        if t_imu <= t_radar {
-            out.push((out.len() as u64, CoreInput::Imu(imu_sample(t_imu, &mut rng))));
+    let mut seq = 0u64;
+    std::iter::from_fn(move || {
+        if t_imu >= end && t_radar >= end {
+            return None;
+        }
+        let input = if t_imu <= t_radar {
+            let s = CoreInput::Imu(imu_sample(t_imu, &mut rng));
             t_imu += IMU_PERIOD_NS;
+            s
         } else {
             let t_s = (t_radar - T0_NS) as f64 * 1e-9;
-            out.push((
-                out.len() as u64,
-                CoreInput::Radar {
-                    stamp_ns: t_radar,
-                    packet: radar_packet(frame, t_s, seed),
-                },
-            ));
+            let r = CoreInput::Radar {
+                stamp_ns: t_radar,
+                packet: radar_packet(frame, t_s, seed),
+            };
             frame += 1;
             t_radar += RADAR_PERIOD_NS;
-        }
+            r
+        };
+        seq += 1;
+        Some((seq - 1, input))
+    })
+}
+
+/// Writes a log of the raw inputs of `seconds` of driving into `dir` (rotating every 10 minutes, as the
+/// daemon does by default) and returns the recorder's summary.
+pub fn write_raw_log(dir: &Path, seconds: f64, seed: u64) -> radarmap::record::Summary {
+    let mut cfg = recorder_config(dir, CONFIG_TOML);
+    cfg.segment_max_ns = 600_000_000_000;
+    let mut rec = radarmap::record::Recorder::create_at(&cfg, T0_NS).expect("recorder");
+    for (seq, input) in synthetic_stream(seconds, seed) {
+        let t = input.stamp_ns();
+        let ev = match input {
+            CoreInput::Radar { stamp_ns, packet } => RecordEvent::RadarRaw {
+                seq,
+                stamp_ns,
+                packet,
+            },
+            CoreInput::Imu(sample) => RecordEvent::ImuRaw { seq, sample },
+        };
+        rec.record(&ev).expect("record");
+        rec.tick(t).expect("tick");
     }
-    out
+    rec.finish().expect("finish")
 }
 
 /// A control tick.
