@@ -494,6 +494,14 @@ impl<'a> FrameView<'a> {
         self.tlv(TlvType::DetectedPointsSideInfo).is_some()
     }
 
+    /// The raw TLV 7 entries (SNR and noise in 0.1 dB), empty when TLV 7 is absent.
+    pub fn side_info(&self) -> impl Iterator<Item = SideInfo> + 'a {
+        self.tlv(TlvType::DetectedPointsSideInfo)
+            .unwrap_or(&[])
+            .chunks_exact(SIDE_INFO_LEN)
+            .map(side_at)
+    }
+
     /// The detections: TLV 1 points merged with TLV 7 side info (zeros where TLV 7 is absent).
     pub fn detections(&self) -> impl ExactSizeIterator<Item = Detection> + 'a {
         let points = self.tlv(TlvType::DetectedPoints).unwrap_or(&[]);

@@ -8,6 +8,7 @@
 //! - [`cfg`]: the `.cfg` parser and the derived [`RadarParams`] (range/velocity resolution, ...);
 //! - [`cli`]: a CLI session over any `Read + Write` port (send a `.cfg`, `sensorStart`, `version`);
 //! - [`emulator`]: a byte-level model of the board's CLI, for tests and the simulator;
+//! - [`integrity`]: the demo's exact range, angle and Doppler grids, which catch corrupted payload bytes;
 //! - [`port`]: opening the two serial ports.
 //!
 //! Decoding a capture:
@@ -40,6 +41,7 @@ pub mod cli;
 pub mod decoder;
 pub mod emulator;
 pub mod frame;
+pub mod integrity;
 pub mod port;
 pub mod wire;
 
@@ -50,5 +52,6 @@ pub use emulator::CliEmulator;
 pub use frame::{
     Complex16, Detection, Frame, FrameView, Padding, Point, SideInfo, Stats, Temperature, TlvRepr,
 };
+pub use integrity::{IntegrityError, Quantisation};
 pub use port::{open_cli_port, open_data_port};
 pub use wire::{HeaderRepr, TlvType, WireError};

@@ -16,7 +16,9 @@
 //! the same code.
 
 use awr1843::{Detection, FrameView};
-use ekf::{EgoVelocity, EgoVelocityConfig, EgoVelocityEstimator, Ekf, EkfConfig, Mount, PointClass, RadarPoint};
+use ekf::{
+    EgoVelocity, EgoVelocityConfig, EgoVelocityEstimator, Ekf, EkfConfig, Mount, PointClass, RadarPoint,
+};
 use ogm::{GridConfig, OccupancyGrid, RadarHit, RadarModelConfig, SensorModel};
 use serde::{Deserialize, Serialize};
 
@@ -113,6 +115,12 @@ pub struct CoreConfig {
     pub imu: ImuFusionConfig,
     /// Mapping.
     pub mapping: MappingConfig,
+    /// Drop frames whose points are off the radar's range, angle and Doppler grids (corrupted payload bytes;
+    /// see `awr1843::integrity`). Default true.
+    pub check_integrity: bool,
+    /// The grids, from the radar `.cfg` (set by the config loader, not by the file).
+    #[serde(skip)]
+    pub quantisation: Option<awr1843::Quantisation>,
 }
 
 impl Default for CoreConfig {
@@ -125,6 +133,8 @@ impl Default for CoreConfig {
             ekf: EkfConfig::default(),
             imu: ImuFusionConfig::default(),
             mapping: MappingConfig::default(),
+            check_integrity: true,
+            quantisation: None,
         }
     }
 }
@@ -146,14 +156,23 @@ pub struct MountConfig {
 
 impl Default for MountConfig {
     fn default() -> Self {
-        Self { x_m: 0.1, y_m: 0.0, z_m: 0.15, yaw_rad: 0.0 }
+        Self {
+            x_m: 0.1,
+            y_m: 0.0,
+            z_m: 0.15,
+            yaw_rad: 0.0,
+        }
     }
 }
 
 impl MountConfig {
     /// As the estimator's type.
     pub fn to_mount(self) -> Mount {
-        Mount { x_m: self.x_m, y_m: self.y_m, yaw_rad: self.yaw_rad }
+        Mount {
+            x_m: self.x_m,
+            y_m: self.y_m,
+            yaw_rad: self.yaw_rad,
+        }
     }
 }
 
@@ -220,7 +239,11 @@ pub enum StepReport {
     /// A radar packet could not be decoded (counted; nothing reaches the map).
     RadarRejected { stamp_ns: u64, reason: String },
     /// An IMU sample was fused.
-    Imu { stamp_ns: u64, yaw_outcome: Option<String>, yaw_rate_outcome: Option<String> },
+    Imu {
+        stamp_ns: u64,
+        yaw_outcome: Option<String>,
+        yaw_rate_outcome: Option<String>,
+    },
 }
 
 /// Counters of the core.
@@ -228,8 +251,10 @@ pub enum StepReport {
 pub struct CoreStats {
     /// Radar packets processed.
     pub radar_frames: u64,
-    /// Radar packets that did not decode.
+    /// Radar packets that did not decode, or failed the integrity check.
     pub radar_rejected: u64,
+    /// Of those, packets that decoded but whose points were off the radar's grids (corrupted bytes).
+    pub radar_corrupt: u64,
     /// Frames without an ego-velocity estimate.
     pub ego_refused: u64,
     /// Detections mapped.
@@ -330,12 +355,19 @@ impl Core {
             }
         });
         let yaw_rate_outcome = imu.use_yaw_rate.then(|| {
-            match self.ekf.update_yaw_rate(t, f64::from(s.yaw_rate_rps), imu.yaw_rate_var_rad2ps2) {
+            match self
+                .ekf
+                .update_yaw_rate(t, f64::from(s.yaw_rate_rps), imu.yaw_rate_var_rad2ps2)
+            {
                 Ok(o) => format!("{o:?}"),
                 Err(e) => e.to_string(),
             }
         });
-        StepReport::Imu { stamp_ns: t, yaw_outcome, yaw_rate_outcome }
+        StepReport::Imu {
+            stamp_ns: t,
+            yaw_outcome,
+            yaw_rate_outcome,
+        }
     }
 
     fn step_radar(&mut self, stamp_ns: u64, packet: &[u8]) -> StepReport {
@@ -343,9 +375,23 @@ impl Core {
             Ok(f) => f,
             Err(e) => {
                 self.stats.radar_rejected += 1;
-                return StepReport::RadarRejected { stamp_ns, reason: e.to_string() };
+                return StepReport::RadarRejected {
+                    stamp_ns,
+                    reason: e.to_string(),
+                };
             }
         };
+        if self.cfg.check_integrity
+            && let Some(q) = &self.cfg.quantisation
+            && let Err(e) = frame.check_integrity(q)
+        {
+            self.stats.radar_rejected += 1;
+            self.stats.radar_corrupt += 1;
+            return StepReport::RadarRejected {
+                stamp_ns,
+                reason: format!("integrity: {e}"),
+            };
+        }
         self.stats.radar_frames += 1;
         let t = stamp_ns.saturating_sub(self.cfg.radar_latency_ns);
         let detections: Vec<Detection> = frame.detections().collect();
@@ -363,7 +409,10 @@ impl Core {
             frame_number: frame.frame_number(),
             time_cpu_cycles: frame.header().time_cpu_cycles,
             detections: Vec::new(),
-            ego: Err(ekf::EgoVelocityError::TooFewPoints { valid: 0, required: 0 }),
+            ego: Err(ekf::EgoVelocityError::TooFewPoints {
+                valid: 0,
+                required: 0,
+            }),
             body_velocity: None,
             ekf_outcome: None,
             mapped: vec![false; detections.len()],
@@ -377,8 +426,10 @@ impl Core {
             Ok(v) => {
                 let yaw_rate = self.ekf.state().yaw_rate_rps;
                 let body = v.to_body(yaw_rate, &self.mount);
-                let outcome =
-                    self.ekf.update_body_velocity(t, body.velocity_mps, body.covariance_m2ps2).map_err(|e| e.to_string());
+                let outcome = self
+                    .ekf
+                    .update_body_velocity(t, body.velocity_mps, body.covariance_m2ps2)
+                    .map_err(|e| e.to_string());
                 report.body_velocity = Some(body);
                 report.ekf_outcome = Some(outcome);
                 true
@@ -439,7 +490,9 @@ impl Core {
                 }
             }
             let stats = match m.sensor_model {
-                SensorModel::Radar => self.grid.insert_radar_scan(sensor_pose, &self.hits, &m.radar_model),
+                SensorModel::Radar => self
+                    .grid
+                    .insert_radar_scan(sensor_pose, &self.hits, &m.radar_model),
                 SensorModel::Octomap => self.grid.insert_scan_octomap(
                     [sensor_pose.x_m as f32, sensor_pose.y_m as f32],
                     &self.points_xy,

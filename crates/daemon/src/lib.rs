@@ -3,9 +3,14 @@
 //!
 //! The binary (`src/main.rs`) is thin: it parses arguments and calls into these modules.
 
+/// How the daemon turns its grid into published and saved maps: `round(100·p)` with -1 unknown, so that
+/// map_saver's thresholds (0.65 / 0.25) decide occupied and free, and a single weak hit stays unknown.
+pub const MAP_CELL_VALUES: ogm::CellValues = ogm::CellValues::Probability;
+
 pub mod clock;
 pub mod config;
 pub mod core;
+pub mod demo;
 pub mod live;
 pub mod record;
 pub mod share;

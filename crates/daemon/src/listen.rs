@@ -63,7 +63,11 @@ pub fn run(args: &ListenArgs) -> Result<(), ListenError> {
         if let Some(map) = sub.latest_map()? {
             let latency_ms = monotonic_ns().saturating_sub(map.header.stamp_ns) as f64 / 1e6;
             maps += 1;
-            let missed = if last_seq > 0 { map.header.seq.saturating_sub(last_seq + 1) } else { 0 };
+            let missed = if last_seq > 0 {
+                map.header.seq.saturating_sub(last_seq + 1)
+            } else {
+                0
+            };
             last_seq = map.header.seq;
             let rate_hz = maps as f64 / started.elapsed().as_secs_f64().max(1e-9);
             println!(
@@ -77,7 +81,11 @@ pub fn run(args: &ListenArgs) -> Result<(), ListenError> {
                 share::frame_name(&map.header.frame_id),
                 latency_ms,
                 rate_hz,
-                if missed > 0 { format!(", {missed} skipped") } else { String::new() }
+                if missed > 0 {
+                    format!(", {missed} skipped")
+                } else {
+                    String::new()
+                }
             );
             if let Some(out) = &args.out {
                 write_map(out, &map)?;
@@ -108,5 +116,8 @@ pub fn run(args: &ListenArgs) -> Result<(), ListenError> {
 
 fn write_map(out: &std::path::Path, map: &share::ReceivedMap) -> Result<(), ListenError> {
     let grid = crate::maps::from_shared(map);
-    crate::maps::write_all(out, &grid).map_err(|e| ListenError::Write { path: out.to_path_buf(), reason: e.to_string() })
+    crate::maps::write_all(out, &grid).map_err(|e| ListenError::Write {
+        path: out.to_path_buf(),
+        reason: e.to_string(),
+    })
 }

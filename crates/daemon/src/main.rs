@@ -6,6 +6,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod demo_cmd;
 mod inspect;
 mod listen;
 mod maps;
@@ -22,6 +23,8 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// The main job on a machine with no robot: the daemon against a simulated world on pseudo-terminals.
+    Demo(demo_cmd::DemoArgs),
     /// Run the daemon: configure the radar and IMU, estimate, map, drive, record, publish.
     Run(run_cmd::RunArgs),
     /// Validate a config file and print the effective configuration with every default filled in.
@@ -40,11 +43,31 @@ enum Command {
     Replay(replay::ReplayArgs),
 }
 
+/// Structured logs: to the journal when systemd started us (it sets `JOURNAL_STREAM`), else to stderr.
+/// `RUST_LOG` filters (default `info`).
+fn init_tracing() {
+    use tracing_subscriber::prelude::*;
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let journald = std::env::var_os("JOURNAL_STREAM").and_then(|_| tracing_journald::layer().ok());
+    let registry = tracing_subscriber::registry().with(filter);
+    match journald {
+        Some(layer) => registry.with(layer).init(),
+        None => registry
+            .with(tracing_subscriber::fmt::layer().with_writer(std::io::stderr))
+            .init(),
+    }
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    init_tracing();
     let result = match cli.command {
+        Command::Demo(args) => demo_cmd::run(&args).map_err(|e| e.to_string()),
         Command::Run(args) => run_cmd::run(&args).map_err(|e| e.to_string()),
-        Command::CheckConfig { file, preset } => run_cmd::check_config(&file, preset).map_err(|e| e.to_string()),
+        Command::CheckConfig { file, preset } => {
+            run_cmd::check_config(&file, preset).map_err(|e| e.to_string())
+        }
         Command::Inspect(args) => inspect::run(&args).map_err(|e| e.to_string()),
         Command::Listen(args) => listen::run(&args).map_err(|e| e.to_string()),
         Command::Replay(args) => replay::run(&args).map_err(|e| e.to_string()),

@@ -65,7 +65,8 @@ pub fn run(args: &ReplayArgs) -> Result<(), ReplayError> {
     let (config, source) = record::replay_config(&args.logs, args.config.as_deref(), args.preset)?;
     let tty = std::io::stderr().is_terminal();
     let mut last_print = Instant::now();
-    let (core, stats) = record::replay_core(&args.logs, config.core_config(), |inputs| {
+    let core_config = record::replay_core_config(&args.logs, &config)?;
+    let (core, stats) = record::replay_core(&args.logs, core_config, |inputs| {
         if tty && last_print.elapsed() >= Duration::from_millis(200) {
             last_print = Instant::now();
             let (done, total) = inputs.progress_bytes();
@@ -92,7 +93,7 @@ pub fn run(args: &ReplayArgs) -> Result<(), ReplayError> {
             stats.read.runs
         );
     }
-    let map = core.grid().to_occupancy_array(ogm::CellValues::Trinary);
+    let map = core.grid().to_occupancy_array(radarmap::MAP_CELL_VALUES);
     let files = record::write_map_files(&map, &args.out)?;
     let c = &stats.core;
     println!(

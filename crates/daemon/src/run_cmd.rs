@@ -86,6 +86,7 @@ pub fn run(args: &RunArgs) -> Result<(), RunCmdError> {
         max_duration: (args.duration_s > 0.0).then(|| std::time::Duration::from_secs_f64(args.duration_s)),
         shutdown: Arc::new(AtomicBool::new(false)),
         handle_signals: true,
+        collect_trajectory: false,
     })?;
     let s = summary.core.stats();
     tracing::info!(

@@ -155,10 +155,19 @@ pub enum ShareError {
     Port { service: &'static str, reason: String },
     /// Sending or receiving failed.
     #[error("iceoryx2 {op} on {service}: {reason}")]
-    Io { service: &'static str, op: &'static str, reason: String },
+    Io {
+        service: &'static str,
+        op: &'static str,
+        reason: String,
+    },
     /// The received map's payload does not match its header.
     #[error("map sample seq {seq}: {len} cells for a {width} x {height} header")]
-    BadMap { seq: u64, len: usize, width: u32, height: u32 },
+    BadMap {
+        seq: u64,
+        len: usize,
+        width: u32,
+        height: u32,
+    },
 }
 
 fn iox_config(cfg: &ShareConfig) -> Result<Config, ShareError> {
@@ -204,7 +213,9 @@ fn file_path(path: &Path) -> Result<FilePath, ShareError> {
 /// nodes (a daemon killed with SIGKILL).
 pub fn create_node(name: &str, cfg: &ShareConfig) -> Result<Node<ipc::Service>, ShareError> {
     let config = iox_config(cfg)?;
-    let node_name: NodeName = name.try_into().map_err(|e| ShareError::Node(format!("name {name:?}: {e:?}")))?;
+    let node_name: NodeName = name
+        .try_into()
+        .map_err(|e| ShareError::Node(format!("name {name:?}: {e:?}")))?;
     NodeBuilder::new()
         .name(&node_name)
         .config(&config)
@@ -250,7 +261,10 @@ fn with_cleanup<T, E: std::fmt::Debug>(
             }
         }
     }
-    Err(ShareError::Service { service, reason: last })
+    Err(ShareError::Service {
+        service,
+        reason: last,
+    })
 }
 
 /// Opens or creates `radarmap/map` with its one QoS.
@@ -341,15 +355,21 @@ impl Publisher {
             .initial_max_slice_len(INITIAL_MAP_CELLS)
             .allocation_strategy(AllocationStrategy::PowerOfTwo)
             .create()
-            .map_err(|e| ShareError::Port { service: MAP_SERVICE, reason: format!("{e:?}") })?;
+            .map_err(|e| ShareError::Port {
+                service: MAP_SERVICE,
+                reason: format!("{e:?}"),
+            })?;
         let pose = pose_svc
             .publisher_builder()
             .create()
-            .map_err(|e| ShareError::Port { service: POSE_SERVICE, reason: format!("{e:?}") })?;
-        let notifier = ev_svc
-            .notifier_builder()
-            .create()
-            .map_err(|e| ShareError::Port { service: MAP_EVENT_SERVICE, reason: format!("{e:?}") })?;
+            .map_err(|e| ShareError::Port {
+                service: POSE_SERVICE,
+                reason: format!("{e:?}"),
+            })?;
+        let notifier = ev_svc.notifier_builder().create().map_err(|e| ShareError::Port {
+            service: MAP_EVENT_SERVICE,
+            reason: format!("{e:?}"),
+        })?;
         Ok(Self {
             node,
             map,
@@ -381,7 +401,10 @@ impl Publisher {
             op,
             reason: format!("{e:?}"),
         };
-        let mut sample = self.map.loan_slice_uninit(cells.len()).map_err(|e| io("loan", &e))?;
+        let mut sample = self
+            .map
+            .loan_slice_uninit(cells.len())
+            .map_err(|e| io("loan", &e))?;
         *sample.user_header_mut() = header;
         let sample = sample.write_from_slice(cells);
         sample.send().map_err(|e| io("send", &e))?;
@@ -511,17 +534,29 @@ impl Subscriber {
             .subscriber_builder()
             .history_request(1)
             .create()
-            .map_err(|e| ShareError::Port { service: MAP_SERVICE, reason: format!("{e:?}") })?;
+            .map_err(|e| ShareError::Port {
+                service: MAP_SERVICE,
+                reason: format!("{e:?}"),
+            })?;
         let pose = pose_svc
             .subscriber_builder()
             .history_request(1)
             .create()
-            .map_err(|e| ShareError::Port { service: POSE_SERVICE, reason: format!("{e:?}") })?;
-        let listener = ev_svc
-            .listener_builder()
-            .create()
-            .map_err(|e| ShareError::Port { service: MAP_EVENT_SERVICE, reason: format!("{e:?}") })?;
-        Ok(Self { _node: node, map, pose, listener, _services: (map_svc, pose_svc, ev_svc) })
+            .map_err(|e| ShareError::Port {
+                service: POSE_SERVICE,
+                reason: format!("{e:?}"),
+            })?;
+        let listener = ev_svc.listener_builder().create().map_err(|e| ShareError::Port {
+            service: MAP_EVENT_SERVICE,
+            reason: format!("{e:?}"),
+        })?;
+        Ok(Self {
+            _node: node,
+            map,
+            pose,
+            listener,
+            _services: (map_svc, pose_svc, ev_svc),
+        })
     }
 
     /// The newest map waiting, if any (older ones waiting are skipped).
@@ -545,7 +580,10 @@ impl Subscriber {
                     height: header.height,
                 });
             }
-            latest = Some(ReceivedMap { header, cells: cells.to_vec() });
+            latest = Some(ReceivedMap {
+                header,
+                cells: cells.to_vec(),
+            });
         }
         Ok(latest)
     }
@@ -568,7 +606,11 @@ impl Subscriber {
         let mut woke = false;
         self.listener
             .timed_wait(|_activation| woke = true, timeout)
-            .map_err(|e| ShareError::Io { service: MAP_EVENT_SERVICE, op: "wait", reason: format!("{e:?}") })?;
+            .map_err(|e| ShareError::Io {
+                service: MAP_EVENT_SERVICE,
+                op: "wait",
+                reason: format!("{e:?}"),
+            })?;
         Ok(woke)
     }
 }

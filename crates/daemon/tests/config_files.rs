@@ -10,12 +10,16 @@ fn config_dir() -> PathBuf {
 
 #[test]
 fn shipped_config_loads_and_matches_the_default_preset_where_it_sets_defaults() {
-    let loaded = radarmap::config::load(&config_dir().join("radarmap.toml"), None).expect("config/radarmap.toml loads");
+    let loaded = radarmap::config::load(&config_dir().join("radarmap.toml"), None)
+        .expect("config/radarmap.toml loads");
     assert_eq!(loaded.config.preset, radarmap::config::Preset::Default);
     // The file documents the defaults; only deployment choices differ from the built-in ones.
     let mut expected = radarmap::config::Config::default();
     expected.share.iceoryx2_config = Some("/etc/iceoryx2/iceoryx2.toml".into());
-    assert_eq!(loaded.config, expected, "config/radarmap.toml drifted from the built-in defaults");
+    assert_eq!(
+        loaded.config, expected,
+        "config/radarmap.toml drifted from the built-in defaults"
+    );
     assert_eq!(loaded.radar_params.num_tx, 2);
 }
 
@@ -29,7 +33,11 @@ fn every_key_line_of_the_shipped_config_has_a_comment_above_it() {
             continue;
         }
         let above = lines.get(i.wrapping_sub(1)).map(|l| l.trim()).unwrap_or("");
-        assert!(above.starts_with('#'), "config/radarmap.toml line {}: `{t}` is not documented", i + 1);
+        assert!(
+            above.starts_with('#'),
+            "config/radarmap.toml line {}: `{t}` is not documented",
+            i + 1
+        );
     }
 }
 
@@ -41,7 +49,11 @@ fn both_presets_of_the_shipped_config_check() {
         .output()
         .expect("run radarmap check-config");
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(stdout.contains("sensor_model = \"octomap\""), "{stdout}");
     assert!(stdout.contains("azimuth resolution 14."), "{stdout}");
 }
@@ -52,7 +64,11 @@ fn check_config_names_file_key_and_line_of_a_bad_value() {
     std::fs::copy(config_dir().join("radar.cfg"), dir.path().join("radar.cfg")).expect("copy cfg");
     let bad = dir.path().join("bad.toml");
     std::fs::write(&bad, "preset = \"default\"\n\n[imu]\nrate_hz = -5.0\n").expect("write");
-    let out = Command::new(env!("CARGO_BIN_EXE_radarmap")).arg("check-config").arg(&bad).output().expect("run");
+    let out = Command::new(env!("CARGO_BIN_EXE_radarmap"))
+        .arg("check-config")
+        .arg(&bad)
+        .output()
+        .expect("run");
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
     assert!(stderr.contains("bad.toml:4"), "{stderr}");
@@ -75,7 +91,14 @@ fn systemd_unit_passes_systemd_analyze_verify() {
     let dir = tempfile::tempdir().expect("tempdir");
     let path = dir.path().join("radarmap.service");
     std::fs::write(&path, unit).expect("write unit");
-    let out = Command::new("systemd-analyze").arg("verify").arg(&path).output().expect("run verify");
+    let out = Command::new("systemd-analyze")
+        .arg("verify")
+        .arg(&path)
+        .output()
+        .expect("run verify");
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success() && !stderr.contains("radarmap.service:"), "systemd-analyze verify: {stderr}");
+    assert!(
+        out.status.success() && !stderr.contains("radarmap.service:"),
+        "systemd-analyze verify: {stderr}"
+    );
 }

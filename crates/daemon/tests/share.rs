@@ -51,7 +51,10 @@ fn child_publisher() {
     if std::env::var_os("RADARMAP_SHARE_CHILD").is_none() {
         return;
     }
-    let generation: u8 = std::env::var("RADARMAP_SHARE_GEN").ok().and_then(|s| s.parse().ok()).unwrap_or(0);
+    let generation: u8 = std::env::var("RADARMAP_SHARE_GEN")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(0);
     let cfg = ShareConfig {
         iceoryx2_config: None,
         root_path: std::env::var_os("RADARMAP_SHARE_ROOT").map(PathBuf::from),
@@ -64,7 +67,9 @@ fn child_publisher() {
         let mut h = header(0, 40, 30);
         // The generation travels in the origin so the subscriber can tell who sent it.
         h.origin_yaw_rad = generation as f32;
-        publisher.publish_map(h, &pattern(generation, seq, 40, 30)).expect("publish");
+        publisher
+            .publish_map(h, &pattern(generation, seq, 40, 30))
+            .expect("publish");
         for _ in 0..4 {
             publisher.update_connections();
             std::thread::sleep(Duration::from_millis(10));
@@ -77,7 +82,10 @@ fn spawn_child(cfg: &ShareConfig, generation: u8) -> Child {
         .args(["--exact", "child_publisher", "--nocapture", "--test-threads=1"])
         .env("RADARMAP_SHARE_CHILD", "1")
         .env("RADARMAP_SHARE_GEN", generation.to_string())
-        .env("RADARMAP_SHARE_ROOT", cfg.root_path.as_deref().unwrap_or(Path::new("/")))
+        .env(
+            "RADARMAP_SHARE_ROOT",
+            cfg.root_path.as_deref().unwrap_or(Path::new("/")),
+        )
         .env("RADARMAP_SHARE_PREFIX", cfg.prefix.as_deref().unwrap_or("iox2_"))
         .stdout(Stdio::null())
         .stderr(Stdio::null())
@@ -85,7 +93,11 @@ fn spawn_child(cfg: &ShareConfig, generation: u8) -> Child {
         .expect("spawn child publisher")
 }
 
-fn receive_generation(sub: &share::Subscriber, generation: u8, within: Duration) -> Option<share::ReceivedMap> {
+fn receive_generation(
+    sub: &share::Subscriber,
+    generation: u8,
+    within: Duration,
+) -> Option<share::ReceivedMap> {
     let t0 = Instant::now();
     while t0.elapsed() < within {
         if let Some(m) = sub.latest_map().expect("receive")
@@ -129,12 +141,19 @@ fn late_listen_process_gets_the_current_map_at_once() {
         if let Some(status) = child.try_wait().expect("wait") {
             break status;
         }
-        assert!(t0.elapsed() < Duration::from_secs(20), "radarmap listen did not finish");
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "radarmap listen did not finish"
+        );
         std::thread::sleep(Duration::from_millis(10));
     };
     let output = child.wait_with_output().expect("output");
     let stdout = String::from_utf8_lossy(&output.stdout);
-    assert!(status.success(), "listen failed: {stdout}\n{}", String::from_utf8_lossy(&output.stderr));
+    assert!(
+        status.success(),
+        "listen failed: {stdout}\n{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
     assert!(
         stdout.contains(&format!("map seq {} {w}x{h} cells", last.0)),
         "listen did not report the latest map (seq {}): {stdout}",
@@ -153,14 +172,18 @@ fn subscriber_survives_publisher_sigkill_and_receives_the_restarted_one() {
     let m1 = receive_generation(&sub, 1, Duration::from_secs(10));
     assert!(m1.is_some(), "no map from the first publisher");
 
-    nix::sys::signal::kill(nix::unistd::Pid::from_raw(first.id() as i32), nix::sys::signal::Signal::SIGKILL)
-        .expect("kill");
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(first.id() as i32),
+        nix::sys::signal::Signal::SIGKILL,
+    )
+    .expect("kill");
     let _ = first.wait();
 
     let mut second = spawn_child(&cfg, 2);
     let m2 = receive_generation(&sub, 2, Duration::from_secs(15));
     let _ = second.kill();
     let _ = second.wait();
-    let m2 = m2.expect("the subscriber that lived through the crash received nothing from the restarted publisher");
+    let m2 = m2
+        .expect("the subscriber that lived through the crash received nothing from the restarted publisher");
     assert_eq!(m2.cells, pattern(2, m2.header.seq, 40, 30), "payload corrupted");
 }

@@ -263,10 +263,20 @@ impl RadarConfig {
         }
         let bw = slope_hz_s * samples as f64 / fs;
         let fc_hz = p[1] * 1e9 + bw / 2.0 + p[3] * 1e-6 * slope_hz_s;
-        let range_step_m = C_MPS * fs / (2.0 * slope_hz_s * num_range_bins as f64);
+        // The grids the firmware reports on (range from the front end's truncated slope, Doppler from the
+        // demo's formula): awr1843's integrity check drops frames whose points are off them, so the
+        // simulated board must use exactly the real board's numbers.
+        let firmware = awr1843::cfg::parse(text).ok().and_then(|c| c.params().ok());
+        let range_step_m = match &firmware {
+            Some(fp) => awr1843::Quantisation::from_params(fp).range_step_m,
+            None => C_MPS * fs / (2.0 * slope_hz_s * num_range_bins as f64),
+        };
         let range_resolution_m = C_MPS * fs / (2.0 * slope_hz_s * samples as f64);
         let max_range_m = 0.8 * fs * C_MPS / (2.0 * slope_hz_s);
-        let doppler_step_mps = C_MPS / (2.0 * num_doppler_bins as f64 * num_tx as f64 * fc_hz * tc_s);
+        let doppler_step_mps = match &firmware {
+            Some(fp) => fp.velocity_resolution_mps,
+            None => C_MPS / (2.0 * num_doppler_bins as f64 * num_tx as f64 * fc_hz * tc_s),
+        };
         let vmax = doppler_step_mps * num_doppler_bins as f64 / 2.0;
         let cfar_db = |c: &Option<Vec<f64>>| c.as_ref().map(|a| cfar_threshold_db(a[7])).unwrap_or(15.0);
         let grouping = |c: &Option<Vec<f64>>| c.as_ref().map(|a| a[8] != 0.0).unwrap_or(true);

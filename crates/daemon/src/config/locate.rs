@@ -20,7 +20,10 @@ pub fn line_col(src: &str, offset: usize) -> (usize, usize) {
     let offset = offset.min(src.len());
     let before = src.get(..offset).unwrap_or(src);
     let line = before.matches('\n').count() + 1;
-    let column = before.rfind('\n').map_or(before.len(), |nl| before.len() - nl - 1) + 1;
+    let column = before
+        .rfind('\n')
+        .map_or(before.len(), |nl| before.len() - nl - 1)
+        + 1;
     (line, column)
 }
 
@@ -126,7 +129,11 @@ pub fn place_of_key(src: &str, key: &str) -> Option<Place> {
     }
     let span = span?;
     let (line, column) = line_col(src, span.start);
-    Some(Place { key: key.to_string(), line, column })
+    Some(Place {
+        key: key.to_string(),
+        line,
+        column,
+    })
 }
 
 fn split_key(key: &str) -> Vec<(String, Option<usize>)> {

@@ -65,6 +65,9 @@ pub struct RadarSection {
     pub reconnect_max_ms: u64,
     /// With no frame for this long the radar counts as lost and is reconfigured, ms. Default 2000.
     pub frame_timeout_ms: u64,
+    /// Drop frames whose points are off the radar's range, angle and Doppler grids: a corrupted byte on the
+    /// UART that the framing cannot see. Default true.
+    pub check_integrity: bool,
     /// The radar on the robot body.
     pub mount: MountConfig,
 }
@@ -83,6 +86,7 @@ impl Default for RadarSection {
             reconnect_initial_ms: 250,
             reconnect_max_ms: 4000,
             frame_timeout_ms: 2000,
+            check_integrity: true,
             mount: MountConfig::default(),
         }
     }
@@ -137,8 +141,14 @@ impl DriveKind {
     /// As the servo crate's output selection.
     pub fn to_output(self) -> servo_pid::OutputConfig {
         match self {
-            DriveKind::Rppal => servo_pid::OutputConfig::RppalPwm { left_channel: 0, right_channel: 1 },
-            DriveKind::Soft => servo_pid::OutputConfig::RppalSoftPwm { left_pin: 12, right_pin: 13 },
+            DriveKind::Rppal => servo_pid::OutputConfig::RppalPwm {
+                left_channel: 0,
+                right_channel: 1,
+            },
+            DriveKind::Soft => servo_pid::OutputConfig::RppalSoftPwm {
+                left_pin: 12,
+                right_pin: 13,
+            },
             DriveKind::Sim => servo_pid::OutputConfig::Sim,
             DriveKind::None => servo_pid::OutputConfig::None,
         }
@@ -157,7 +167,10 @@ pub struct DriveSection {
 
 impl Default for DriveSection {
     fn default() -> Self {
-        Self { output: servo_pid::OutputConfig::default(), rate_hz: 50.0 }
+        Self {
+            output: servo_pid::OutputConfig::default(),
+            rate_hz: 50.0,
+        }
     }
 }
 
@@ -213,7 +226,13 @@ pub struct ShareSection {
 
 impl Default for ShareSection {
     fn default() -> Self {
-        Self { enabled: true, map_rate_hz: 15.0, iceoryx2_config: None, root_path: None, prefix: None }
+        Self {
+            enabled: true,
+            map_rate_hz: 15.0,
+            iceoryx2_config: None,
+            root_path: None,
+            prefix: None,
+        }
     }
 }
 
@@ -227,7 +246,9 @@ pub struct HealthSection {
 
 impl Default for HealthSection {
     fn default() -> Self {
-        Self { status_interval_s: 5.0 }
+        Self {
+            status_interval_s: 5.0,
+        }
     }
 }
 
@@ -281,7 +302,10 @@ impl Config {
             ekf: ekf::EkfConfig::default(),
             mapping: MappingConfig::default(),
             control: servo_pid::ControllerConfig::default(),
-            plan: servo_pid::Plan { mode: servo_pid::PlanMode::Manual, steps: Vec::new() },
+            plan: servo_pid::Plan {
+                mode: servo_pid::PlanMode::Manual,
+                steps: Vec::new(),
+            },
             drive: DriveSection::default(),
             log: LogSection::default(),
             share: ShareSection::default(),
@@ -313,6 +337,8 @@ impl Config {
             ekf: self.ekf.clone(),
             imu: self.fusion.clone(),
             mapping: self.mapping.clone(),
+            check_integrity: self.radar.check_integrity,
+            quantisation: None,
         }
     }
 
@@ -330,16 +356,35 @@ pub enum ConfigError {
     Read { file: PathBuf, source: std::io::Error },
     /// Not TOML, an unknown key or a wrong type.
     #[error("{file}:{line}:{column}: key `{key}`: {message}")]
-    Parse { file: PathBuf, line: usize, column: usize, key: String, message: String },
+    Parse {
+        file: PathBuf,
+        line: usize,
+        column: usize,
+        key: String,
+        message: String,
+    },
     /// A value out of range.
     #[error("{file}:{line}: key `{key}`: {message}")]
-    Invalid { file: PathBuf, line: usize, key: String, message: String },
+    Invalid {
+        file: PathBuf,
+        line: usize,
+        key: String,
+        message: String,
+    },
     /// A value out of range that the file does not set (it comes from the preset).
     #[error("{file}: key `{key}` (from the preset): {message}")]
-    InvalidPreset { file: PathBuf, key: String, message: String },
+    InvalidPreset {
+        file: PathBuf,
+        key: String,
+        message: String,
+    },
     /// A referenced file (the radar `.cfg`) is bad.
     #[error("{file}: key `{key}`: {message}")]
-    Referenced { file: PathBuf, key: String, message: String },
+    Referenced {
+        file: PathBuf,
+        key: String,
+        message: String,
+    },
     /// Internal: the effective config could not be written as TOML.
     #[error("cannot write the effective config: {0}")]
     Serialize(String),
@@ -365,20 +410,30 @@ pub struct Loaded {
 }
 
 impl Loaded {
-    /// The core's configuration: the file's, with the radar's own numbers taken from its `.cfg` (the Doppler
-    /// bin width sets the ego-velocity inlier threshold; the virtual array's azimuth resolution sets the
-    /// radar model's beam width).
+    /// The core's configuration: see [`core_config_for_radar`].
     pub fn core_config(&self) -> CoreConfig {
-        let mut c = self.config.core_config();
-        c.ego_velocity.velocity_resolution_mps = self.radar_params.velocity_resolution_mps;
-        c.mapping.radar_model.azimuth_resolution_rad = self.radar_params.azimuth_resolution_rad as f32;
-        c
+        core_config_for_radar(&self.config, &self.radar_params)
     }
+}
+
+/// The core's configuration: the file's, with the radar's own numbers taken from its `.cfg` (the Doppler bin
+/// width sets the ego-velocity inlier threshold; the virtual array's azimuth resolution sets the radar model's
+/// beam width; the range, angle and Doppler grids drive the integrity check). Replay passes the `.cfg` that
+/// was recorded with the data.
+pub fn core_config_for_radar(config: &Config, radar: &awr1843::RadarParams) -> CoreConfig {
+    let mut c = config.core_config();
+    c.ego_velocity.velocity_resolution_mps = radar.velocity_resolution_mps;
+    c.mapping.radar_model.azimuth_resolution_rad = radar.azimuth_resolution_rad as f32;
+    c.quantisation = Some(awr1843::Quantisation::from_params(radar));
+    c
 }
 
 /// Loads and validates a config file; `preset` overrides the file's `preset` key.
 pub fn load(path: &Path, preset: Option<Preset>) -> Result<Loaded, ConfigError> {
-    let source = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { file: path.into(), source })?;
+    let source = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+        file: path.into(),
+        source,
+    })?;
     let config = parse(path, &source, preset)?;
     let dir = path.parent().unwrap_or(Path::new("."));
     let radar_cfg_path = dir.join(&config.radar.cfg_file);
@@ -397,7 +452,15 @@ pub fn load(path: &Path, preset: Option<Preset>) -> Result<Loaded, ConfigError> 
         key: "radar.cfg_file".into(),
         message: e.to_string(),
     })?;
-    Ok(Loaded { config, path: path.into(), source, radar_cfg_path, radar_cfg_text, radar_cfg, radar_params })
+    Ok(Loaded {
+        config,
+        path: path.into(),
+        source,
+        radar_cfg_path,
+        radar_cfg_text,
+        radar_cfg,
+        radar_params,
+    })
 }
 
 /// Parses and validates config text (`file` is only for messages).
@@ -409,7 +472,11 @@ pub fn parse(file: &Path, source: &str, preset: Option<Preset>) -> Result<Config
             file: file.into(),
             line: place.line,
             column: place.column,
-            key: if place.key.is_empty() { "(document)".into() } else { place.key },
+            key: if place.key.is_empty() {
+                "(document)".into()
+            } else {
+                place.key
+            },
             message: e.message().trim().to_string(),
         }
     };
@@ -447,8 +514,17 @@ pub fn parse(file: &Path, source: &str, preset: Option<Preset>) -> Result<Config
         message: e.to_string(),
     })?;
     validate(&config).map_err(|(key, message)| match locate::place_of_key(source, &key) {
-        Some(p) => ConfigError::Invalid { file: file.into(), line: p.line, key, message },
-        None => ConfigError::InvalidPreset { file: file.into(), key, message },
+        Some(p) => ConfigError::Invalid {
+            file: file.into(),
+            line: p.line,
+            key,
+            message,
+        },
+        None => ConfigError::InvalidPreset {
+            file: file.into(),
+            key,
+            message,
+        },
     })?;
     Ok(config)
 }
@@ -504,16 +580,26 @@ pub fn preset_defining_keys(preset: Preset) -> Vec<String> {
         match v {
             serde_json::Value::Object(m) => {
                 for (k, v) in m {
-                    let key = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
+                    let key = if prefix.is_empty() {
+                        k.clone()
+                    } else {
+                        format!("{prefix}.{k}")
+                    };
                     walk(v, &key, out);
                 }
             }
             _ => out.push(prefix.to_string()),
         }
     }
-    let other = if preset == Preset::Default { Preset::Thesis } else { Preset::Default };
-    let (Ok(a), Ok(b)) = (serde_json::to_value(Config::preset(preset)), serde_json::to_value(Config::preset(other)))
-    else {
+    let other = if preset == Preset::Default {
+        Preset::Thesis
+    } else {
+        Preset::Default
+    };
+    let (Ok(a), Ok(b)) = (
+        serde_json::to_value(Config::preset(preset)),
+        serde_json::to_value(Config::preset(other)),
+    ) else {
         return Vec::new();
     };
     let mut out = Vec::new();
@@ -525,7 +611,11 @@ pub fn preset_defining_keys(preset: Preset) -> Vec<String> {
 }
 
 fn positive(key: &str, v: f64) -> Result<(), (String, String)> {
-    if v.is_finite() && v > 0.0 { Ok(()) } else { Err((key.into(), format!("must be a positive number, got {v}"))) }
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err((key.into(), format!("must be a positive number, got {v}")))
+    }
 }
 
 /// Checks ranges; the error is (dotted key, message).
@@ -540,10 +630,16 @@ fn validate(c: &Config) -> Result<(), (String, String)> {
         return Err(("radar.latency_ms".into(), "must be within 0..=1000 ms".into()));
     }
     if !(64..=1 << 20).contains(&r.max_packet_len) {
-        return Err(("radar.max_packet_len".into(), "must be within 64..=1048576 bytes".into()));
+        return Err((
+            "radar.max_packet_len".into(),
+            "must be within 64..=1048576 bytes".into(),
+        ));
     }
     if r.reconnect_initial_ms == 0 || r.reconnect_max_ms < r.reconnect_initial_ms {
-        return Err(("radar.reconnect_max_ms".into(), "must be >= reconnect_initial_ms > 0".into()));
+        return Err((
+            "radar.reconnect_max_ms".into(),
+            "must be >= reconnect_initial_ms > 0".into(),
+        ));
     }
     for (key, v) in [
         ("radar.mount.x_m", r.mount.x_m),
@@ -557,28 +653,50 @@ fn validate(c: &Config) -> Result<(), (String, String)> {
     }
     positive("imu.rate_hz", c.imu.rate_hz)?;
     if c.imu.rate_hz > 200.0 {
-        return Err(("imu.rate_hz".into(), "the BNO055 fuses at 100 Hz; more than 200 Hz is not possible".into()));
+        return Err((
+            "imu.rate_hz".into(),
+            "the BNO055 fuses at 100 Hz; more than 200 Hz is not possible".into(),
+        ));
     }
     if c.imu.baud != 115_200 {
-        return Err(("imu.baud".into(), "the BNO055 UART runs at 115200 baud only".into()));
+        return Err((
+            "imu.baud".into(),
+            "the BNO055 UART runs at 115200 baud only".into(),
+        ));
     }
     positive("fusion.yaw_var_rad2", c.fusion.yaw_var_rad2)?;
     positive("fusion.yaw_rate_var_rad2ps2", c.fusion.yaw_rate_var_rad2ps2)?;
-    c.ego_velocity.validate().map_err(|e| prefixed("ego_velocity", &e.to_string()))?;
+    c.ego_velocity
+        .validate()
+        .map_err(|e| prefixed("ego_velocity", &e.to_string()))?;
     c.ekf.validate().map_err(|e| prefixed("ekf", &e.to_string()))?;
-    c.mapping.grid.validate().map_err(|e| prefixed("mapping.grid", &e.to_string()))?;
+    c.mapping
+        .grid
+        .validate()
+        .map_err(|e| prefixed("mapping.grid", &e.to_string()))?;
     if !(0.02..=0.20).contains(&c.mapping.grid.resolution_m) {
-        return Err(("mapping.grid.resolution_m".into(), "radarmap supports 0.02 to 0.20 m cells".into()));
+        return Err((
+            "mapping.grid.resolution_m".into(),
+            "radarmap supports 0.02 to 0.20 m cells".into(),
+        ));
     }
     positive("mapping.octomap_max_range_m", c.mapping.octomap_max_range_m)?;
-    c.control.validate().map_err(|e| prefixed("control", &e.to_string()))?;
+    c.control
+        .validate()
+        .map_err(|e| prefixed("control", &e.to_string()))?;
     positive("drive.rate_hz", c.drive.rate_hz)?;
     positive("log.grid_rate_hz", c.log.grid_rate_hz)?;
     if c.log.flush_interval_ms == 0 || c.log.flush_interval_ms > 10_000 {
-        return Err(("log.flush_interval_ms".into(), "must be within 1..=10000 ms".into()));
+        return Err((
+            "log.flush_interval_ms".into(),
+            "must be within 1..=10000 ms".into(),
+        ));
     }
     if c.log.segment_max_mb == 0 || c.log.segment_max_s == 0 {
-        return Err(("log.segment_max_mb".into(), "segments need a positive size and age".into()));
+        return Err((
+            "log.segment_max_mb".into(),
+            "segments need a positive size and age".into(),
+        ));
     }
     positive("share.map_rate_hz", c.share.map_rate_hz)?;
     positive("health.status_interval_s", c.health.status_interval_s)?;
@@ -612,7 +730,9 @@ mod tests {
 
     #[test]
     fn unknown_key_names_file_key_and_line() {
-        let err = p("[radar]\ncli_port = \"/dev/x\"\nbogus = 3\n").unwrap_err().to_string();
+        let err = p("[radar]\ncli_port = \"/dev/x\"\nbogus = 3\n")
+            .unwrap_err()
+            .to_string();
         assert!(err.starts_with("test.toml:3:"), "{err}");
         assert!(err.contains("bogus"), "{err}");
     }
@@ -626,7 +746,9 @@ mod tests {
 
     #[test]
     fn out_of_range_value_names_the_key_and_line() {
-        let err = p("\n[mapping.grid]\nresolution_m = 0.5\n").unwrap_err().to_string();
+        let err = p("\n[mapping.grid]\nresolution_m = 0.5\n")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("test.toml:3"), "{err}");
         assert!(err.contains("mapping.grid.resolution_m"), "{err}");
     }

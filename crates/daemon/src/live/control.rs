@@ -33,8 +33,27 @@ pub fn run(
     let mut guard = DriveGuard::new(output);
     let mut ticks = 0u64;
     let mut output_errors = 0u64;
-    let mut next = Instant::now();
     let mut last_mode = None;
+    // The plan starts once both devices deliver: before that the wheels hold still (stop pulses), and the
+    // controller's stale-heading guard is not armed by a bring-up that takes a second.
+    let mut waiting_logged = false;
+    while !shared.shutdown.load(Ordering::SeqCst)
+        && !(shared.heading().is_some() && shared.radar_state() == super::DeviceState::Streaming)
+    {
+        if !waiting_logged {
+            shared.log_info(
+                "control",
+                "waiting for the IMU heading and the radar before starting the plan".into(),
+            );
+            waiting_logged = true;
+        }
+        if let Err(e) = guard.apply(servo_pid::OutputAction::Stop) {
+            output_errors += 1;
+            shared.log_warn("control", format!("drive output: {e}"));
+        }
+        std::thread::sleep(period);
+    }
+    let mut next = Instant::now();
     while !shared.shutdown.load(Ordering::SeqCst) {
         let input = ControlInput {
             stamp_ns: monotonic_ns(),
@@ -49,7 +68,13 @@ pub fn run(
             controller.request_stop(format!("drive output failed: {e}"));
         }
         if last_mode != Some(cmd.status.mode) {
-            shared.log_info("control", format!("controller {:?} (step {:?})", cmd.status.mode, cmd.status.step_index));
+            shared.log_info(
+                "control",
+                format!(
+                    "controller {:?} (step {:?})",
+                    cmd.status.mode, cmd.status.step_index
+                ),
+            );
             last_mode = Some(cmd.status.mode);
         }
         if matches!(controller.stop_reason(), Some(StopReason::PlanComplete)) {
@@ -75,5 +100,9 @@ pub fn run(
         output_errors += 1;
         shared.log_warn("control", format!("stopping the wheels: {e}"));
     }
-    ControlSummary { ticks, stop_reason: controller.stop_reason().cloned(), output_errors }
+    ControlSummary {
+        ticks,
+        stop_reason: controller.stop_reason().cloned(),
+        output_errors,
+    }
 }

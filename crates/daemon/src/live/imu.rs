@@ -56,7 +56,10 @@ fn session(cfg: &ImuTaskConfig, shared: &Arc<Shared>) -> Result<(), String> {
     let report = imu.bring_up(&cfg.chip).map_err(|e| format!("bring-up: {e}"))?;
     shared.log_info(
         "imu",
-        format!("BNO055 up (software 0x{:04x}, calibration {:?})", report.sw_rev, report.calibration),
+        format!(
+            "BNO055 up (software 0x{:04x}, calibration {:?})",
+            report.sw_rev, report.calibration
+        ),
     );
     shared.set_imu_state(DeviceState::Streaming);
     let mut failures = 0u32;
@@ -80,7 +83,9 @@ fn session(cfg: &ImuTaskConfig, shared: &Arc<Shared>) -> Result<(), String> {
                     if let Some(path) = &cfg.chip.calibration_file {
                         // Reading the offsets needs CONFIG mode for ~30 ms; the stale guard allows 200 ms.
                         match imu.save_calibration(path) {
-                            Ok(_) => shared.log_info("imu", format!("calibration saved to {}", path.display())),
+                            Ok(_) => {
+                                shared.log_info("imu", format!("calibration saved to {}", path.display()))
+                            }
                             Err(e) => shared.log_warn("imu", format!("calibration not saved: {e}")),
                         }
                     }

@@ -159,10 +159,17 @@ impl Shared {
 
     fn log(&self, level: LogLevel, target: &str, message: String) {
         match level {
-            LogLevel::Warning | LogLevel::Error | LogLevel::Fatal => tracing::warn!(target: "radarmap", task = target, "{message}"),
+            LogLevel::Warning | LogLevel::Error | LogLevel::Fatal => {
+                tracing::warn!(target: "radarmap", task = target, "{message}")
+            }
             _ => tracing::info!(target: "radarmap", task = target, "{message}"),
         }
-        self.record(RecordEvent::Log { stamp_ns: monotonic_ns(), level, target: target.to_string(), message });
+        self.record(RecordEvent::Log {
+            stamp_ns: monotonic_ns(),
+            level,
+            target: target.to_string(),
+            message,
+        });
     }
 
     /// Logs (tracing and the MCAP `/log` channel).
@@ -259,7 +266,11 @@ impl Shared {
     pub fn diagnostics(&self, interval: Duration) -> Diagnostics {
         let radar = self.radar_packets.load(Ordering::Relaxed);
         let imu = self.imu_samples.load(Ordering::Relaxed);
-        let (r0, i0) = self.rate_marks.lock().map(|mut g| std::mem::replace(&mut *g, (radar, imu))).unwrap_or((0, 0));
+        let (r0, i0) = self
+            .rate_marks
+            .lock()
+            .map(|mut g| std::mem::replace(&mut *g, (radar, imu)))
+            .unwrap_or((0, 0));
         let secs = interval.as_secs_f64().max(1e-3);
         let dec = self.decoder_stats();
         Diagnostics {
@@ -295,6 +306,8 @@ pub struct RunOptions {
     pub shutdown: Arc<AtomicBool>,
     /// Stop on SIGINT/SIGTERM.
     pub handle_signals: bool,
+    /// Keep the estimated trajectory in the summary.
+    pub collect_trajectory: bool,
 }
 
 /// Why `run` could not run.
@@ -344,16 +357,28 @@ fn spawn<T: Send + 'static>(
     name: &'static str,
     f: impl FnOnce() -> T + Send + 'static,
 ) -> Result<JoinHandle<T>, RunError> {
-    std::thread::Builder::new().name(name.into()).spawn(f).map_err(|e| RunError::Thread(name, e))
+    std::thread::Builder::new()
+        .name(name.into())
+        .spawn(f)
+        .map_err(|e| RunError::Thread(name, e))
 }
 
 /// Runs the daemon until a signal, the external shutdown flag, the end of the plan (if asked) or the time
 /// limit.
 pub fn run(opts: RunOptions) -> Result<RunSummary, RunError> {
-    let RunOptions { loaded, sim_sink, stop_after_plan, max_duration, shutdown: external, handle_signals } = opts;
+    let RunOptions {
+        loaded,
+        sim_sink,
+        stop_after_plan,
+        max_duration,
+        shutdown: external,
+        handle_signals,
+        collect_trajectory,
+    } = opts;
     let cfg = loaded.config.clone();
     let core = Core::new(loaded.core_config())?;
-    let controller = servo_pid::Controller::new(cfg.plan.clone(), cfg.control).map_err(|e| RunError::Control(e.to_string()))?;
+    let controller = servo_pid::Controller::new(cfg.plan.clone(), cfg.control)
+        .map_err(|e| RunError::Control(e.to_string()))?;
     // Open the wheels first: choosing rppal off a Pi must fail before anything else starts.
     let output = cfg.drive.output.open(&cfg.control.calibration, sim_sink)?;
 
@@ -422,9 +447,12 @@ pub fn run(opts: RunOptions) -> Result<RunSummary, RunError> {
         map_rate_hz: cfg.share.map_rate_hz,
         grid_rate_hz: cfg.log.grid_rate_hz,
         status_interval: Duration::from_secs_f64(cfg.health.status_interval_s),
+        collect_trajectory,
     };
     let sh = shared.clone();
-    let pipeline_thread = spawn("pipeline", move || pipeline::run(core, pcfg, sh, input_rx, share_tx))?;
+    let pipeline_thread = spawn("pipeline", move || {
+        pipeline::run(core, pcfg, sh, input_rx, share_tx)
+    })?;
 
     // Control.
     let sh = shared.clone();
@@ -467,7 +495,14 @@ pub fn run(opts: RunOptions) -> Result<RunSummary, RunError> {
         Some(handle) => Some(recording::finish(handle).map_err(RunError::Record)?),
         None => None,
     };
-    Ok(RunSummary { core, pipeline: pstats, control, diagnostics, recording, shared_maps })
+    Ok(RunSummary {
+        core,
+        pipeline: pstats,
+        control,
+        diagnostics,
+        recording,
+        shared_maps,
+    })
 }
 
 /// The pipeline sends to the publisher thread through std's sync channel (the publisher's receiver is a std
@@ -524,7 +559,8 @@ async fn supervise(s: Supervise) -> Result<String, RunError> {
             return Ok("requested".into());
         }
         if !ready
-            && ((s.shared.radar_state() == DeviceState::Streaming && s.shared.imu_state() == DeviceState::Streaming)
+            && ((s.shared.radar_state() == DeviceState::Streaming
+                && s.shared.imu_state() == DeviceState::Streaming)
                 || s.started.elapsed() > READY_DEADLINE)
         {
             health::ready();

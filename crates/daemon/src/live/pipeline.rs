@@ -29,6 +29,9 @@ pub struct PipelineConfig {
     pub grid_rate_hz: f64,
     /// STATUS= period.
     pub status_interval: Duration,
+    /// Keep the pose after every radar frame in [`PipelineStats::trajectory`] (the demo scores it; a daemon
+    /// that runs for days leaves it off).
+    pub collect_trajectory: bool,
 }
 
 /// What the pipeline measured.
@@ -48,6 +51,8 @@ pub struct PipelineStats {
     pub map_latency_ns: Vec<u64>,
     /// Maps published.
     pub maps_published: u64,
+    /// The pose after every radar frame, when collected.
+    pub trajectory: Vec<PoseRecord>,
 }
 
 #[derive(PartialEq, Eq, PartialOrd, Ord)]
@@ -86,7 +91,10 @@ pub fn run(
         // Take what arrived.
         match inputs.recv_timeout(Duration::from_millis(10)) {
             Ok(input) => {
-                let p = Pending { stamp_ns: input_stamp(&input), arrival };
+                let p = Pending {
+                    stamp_ns: input_stamp(&input),
+                    arrival,
+                };
                 arrival += 1;
                 let slot = match free.pop() {
                     Some(i) => {
@@ -100,7 +108,10 @@ pub fn run(
                 };
                 heap.push(Reverse((p, slot)));
                 while let Ok(input) = inputs.try_recv() {
-                    let p = Pending { stamp_ns: input_stamp(&input), arrival };
+                    let p = Pending {
+                        stamp_ns: input_stamp(&input),
+                        arrival,
+                    };
                     arrival += 1;
                     let slot = match free.pop() {
                         Some(i) => {
@@ -119,20 +130,32 @@ pub fn run(
             Err(RecvTimeoutError::Disconnected) => closed = true,
         }
         let now_ns = monotonic_ns();
-        let release_before = if closed { u64::MAX } else { now_ns.saturating_sub(REORDER_WINDOW_NS) };
+        let release_before = if closed {
+            u64::MAX
+        } else {
+            now_ns.saturating_sub(REORDER_WINDOW_NS)
+        };
         while let Some(Reverse((p, _))) = heap.peek() {
             if p.stamp_ns > release_before {
                 break;
             }
-            let Some(Reverse((_, slot))) = heap.pop() else { break };
-            let Some(input) = slots.get_mut(slot).and_then(Option::take) else { continue };
+            let Some(Reverse((_, slot))) = heap.pop() else {
+                break;
+            };
+            let Some(input) = slots.get_mut(slot).and_then(Option::take) else {
+                continue;
+            };
             free.push(slot);
             seq += 1;
             stats.inputs += 1;
             let core_input = match input {
                 Input::Radar { stamp_ns, packet } => {
                     newest_radar_stamp = stamp_ns;
-                    shared.record(RecordEvent::RadarRaw { seq, stamp_ns, packet: packet.clone() });
+                    shared.record(RecordEvent::RadarRaw {
+                        seq,
+                        stamp_ns,
+                        packet: packet.clone(),
+                    });
                     CoreInput::Radar { stamp_ns, packet }
                 }
                 Input::Imu(sample) => {
@@ -161,6 +184,9 @@ pub fn run(
                         result: r.ego.clone().map_err(|e| e.to_string()),
                     });
                     shared.record(RecordEvent::Pose(pose));
+                    if cfg.collect_trajectory {
+                        stats.trajectory.push(pose);
+                    }
                 }
                 StepReport::RadarRejected { .. } => {}
                 StepReport::Imu { .. } => {
@@ -184,12 +210,17 @@ pub fn run(
 
         // Map out: over shared memory when it changed, into the log at the grid rate.
         let version = core.map_version();
-        let want_pub = share_tx.is_some() && version != published_version && last_map_pub.elapsed() >= map_period;
+        let want_pub =
+            share_tx.is_some() && version != published_version && last_map_pub.elapsed() >= map_period;
         let want_rec = version != recorded_version && last_grid_rec.elapsed() >= grid_period;
         if want_pub || want_rec {
-            let array = core.grid().to_occupancy_array(ogm::CellValues::Probability);
-            shared.map_known_cells.store(core.grid().known_cell_count() as u64, Ordering::Relaxed);
-            shared.map_bytes.store(core.grid().memory_bytes() as u64, Ordering::Relaxed);
+            let array = core.grid().to_occupancy_array(crate::MAP_CELL_VALUES);
+            shared
+                .map_known_cells
+                .store(core.grid().known_cell_count() as u64, Ordering::Relaxed);
+            shared
+                .map_bytes
+                .store(core.grid().memory_bytes() as u64, Ordering::Relaxed);
             if want_pub && let Some(tx) = &share_tx {
                 let header = MapHeader {
                     seq: 0,
@@ -202,11 +233,16 @@ pub fn run(
                     origin_yaw_rad: 0.0,
                     frame_id: share::frame_id("map"),
                 };
-                let msg = ShareMsg::Map(MapMsg { header, cells: array.data.clone() });
+                let msg = ShareMsg::Map(MapMsg {
+                    header,
+                    cells: array.data.clone(),
+                });
                 match tx.try_send(msg) {
                     Ok(()) => {
                         stats.maps_published += 1;
-                        stats.map_latency_ns.push(monotonic_ns().saturating_sub(newest_radar_stamp));
+                        stats
+                            .map_latency_ns
+                            .push(monotonic_ns().saturating_sub(newest_radar_stamp));
                     }
                     Err(_) => {
                         shared.drops_share.fetch_add(1, Ordering::Relaxed);
@@ -216,7 +252,10 @@ pub fn run(
                 last_map_pub = Instant::now();
             }
             if want_rec {
-                shared.record(RecordEvent::Grid { stamp_ns: newest_radar_stamp, map: array });
+                shared.record(RecordEvent::Grid {
+                    stamp_ns: newest_radar_stamp,
+                    map: array,
+                });
                 recorded_version = version;
                 last_grid_rec = Instant::now();
             }
@@ -230,7 +269,10 @@ pub fn run(
         if last_status.elapsed() >= cfg.status_interval {
             let status = shared.diagnostics(last_status.elapsed());
             super::health::status(&status);
-            shared.record(RecordEvent::Diagnostics { stamp_ns: monotonic_ns(), status });
+            shared.record(RecordEvent::Diagnostics {
+                stamp_ns: monotonic_ns(),
+                status,
+            });
             last_status = Instant::now();
         }
         if closed && heap.is_empty() {

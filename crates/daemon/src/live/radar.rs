@@ -63,7 +63,10 @@ enum SessionEnd {
 /// Runs the radar task until shutdown.
 pub fn run(cfg: RadarTaskConfig, shared: Arc<Shared>) {
     let mut backoff = cfg.reconnect_initial;
-    let mut decoder = FrameDecoder::new(DecoderConfig { max_packet_len: cfg.max_packet_len, ..Default::default() });
+    let mut decoder = FrameDecoder::new(DecoderConfig {
+        max_packet_len: cfg.max_packet_len,
+        ..Default::default()
+    });
     while !shared.shutdown.load(Ordering::SeqCst) {
         shared.set_radar_state(DeviceState::Configuring);
         let started = Instant::now();
@@ -72,7 +75,10 @@ pub fn run(cfg: RadarTaskConfig, shared: Arc<Shared>) {
             Err(e) => {
                 shared.radar_sessions_failed.fetch_add(1, Ordering::Relaxed);
                 shared.set_radar_state(DeviceState::Lost);
-                shared.log_warn("radar", format!("radar session ended: {e}; retrying in {backoff:?}"));
+                shared.log_warn(
+                    "radar",
+                    format!("radar session ended: {e}; retrying in {backoff:?}"),
+                );
                 // A session that streamed for a while resets the backoff.
                 if started.elapsed() > Duration::from_secs(10) {
                     backoff = cfg.reconnect_initial;
@@ -86,7 +92,11 @@ pub fn run(cfg: RadarTaskConfig, shared: Arc<Shared>) {
     shared.set_radar_state(DeviceState::Stopped);
 }
 
-fn session(cfg: &RadarTaskConfig, shared: &Arc<Shared>, decoder: &mut FrameDecoder) -> Result<(), SessionEnd> {
+fn session(
+    cfg: &RadarTaskConfig,
+    shared: &Arc<Shared>,
+    decoder: &mut FrameDecoder,
+) -> Result<(), SessionEnd> {
     let cli_port = awr1843::port::open_cli_port(&cfg.cli_port, cfg.cli_baud)?;
     // Open the data port before starting the sensor, so the first frame is not lost.
     let mut data_port = awr1843::port::open_data_port(&cfg.data_port, cfg.data_baud)?;
@@ -151,7 +161,11 @@ fn session(cfg: &RadarTaskConfig, shared: &Arc<Shared>, decoder: &mut FrameDecod
                 }
                 shared.update_decoder_stats(decoder.stats());
             }
-            Err(e) if matches!(e.kind(), std::io::ErrorKind::TimedOut | std::io::ErrorKind::WouldBlock) => {}
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::TimedOut | std::io::ErrorKind::WouldBlock
+                ) => {}
             Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
             Err(e) => break Err(SessionEnd::Io(e)),
         }

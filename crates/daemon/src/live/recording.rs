@@ -1,28 +1,46 @@
-//! Glue between the pipeline and the MCAP recorder thread.
+//! Glue between the pipeline and the MCAP recorder thread ([`crate::record`]).
 
 use std::thread::JoinHandle;
 
 use crossbeam_channel::Receiver;
 
 use crate::config::Loaded;
-use crate::record::RecordEvent;
+use crate::record::{self, RecordError, RecordEvent, RecorderConfig, RecorderStats};
 
 /// The recorder thread.
 pub struct RecorderHandle {
-    thread: JoinHandle<u64>,
+    thread: JoinHandle<Result<RecorderStats, RecordError>>,
 }
 
-/// Starts the recorder on its own thread.
-pub fn start(_loaded: &Loaded, rx: Receiver<RecordEvent>) -> Result<RecorderHandle, String> {
-    let thread = std::thread::Builder::new()
-        .name("recorder".into())
-        .spawn(move || rx.iter().count() as u64)
-        .map_err(|e| e.to_string())?;
+/// Starts the recorder on its own thread: it first recovers `.part` files a crash left, then records until
+/// every sender of `rx` is dropped, then finishes and renames the open segment.
+pub fn start(loaded: &Loaded, rx: Receiver<RecordEvent>) -> Result<RecorderHandle, String> {
+    let thread =
+        record::spawn_recorder(RecorderConfig::from_loaded(loaded), rx).map_err(|e| e.to_string())?;
     Ok(RecorderHandle { thread })
 }
 
-/// Waits for the recorder to finish (its channel must be closed).
+/// Waits for the recorder to finish (its channel must be closed) and summarises what it wrote.
 pub fn finish(h: RecorderHandle) -> Result<String, String> {
-    let n = h.thread.join().map_err(|_| "the recorder thread panicked".to_string())?;
-    Ok(format!("{n} events"))
+    let stats = h
+        .thread
+        .join()
+        .map_err(|_| "the recorder thread panicked".to_string())?
+        .map_err(|e| e.to_string())?;
+    for r in &stats.recovered {
+        tracing::info!(target: "radarmap::record", "{r}");
+    }
+    let segments: Vec<String> = stats
+        .summary
+        .segments
+        .iter()
+        .map(|s| s.path.display().to_string())
+        .collect();
+    Ok(format!(
+        "{} events, {} not written, {} messages in {}",
+        stats.events,
+        stats.failed_events,
+        stats.summary.total_messages(),
+        segments.join(", ")
+    ))
 }

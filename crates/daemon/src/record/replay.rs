@@ -115,14 +115,26 @@ pub fn replay_core(
     Ok((core, stats))
 }
 
+/// The core configuration for re-mapping `paths` with `config`: the radar numbers (resolutions, grids) come
+/// from the radar `.cfg` recorded with the data, since that is the configuration that produced it.
+pub fn replay_core_config(paths: &[PathBuf], config: &Config) -> Result<CoreConfig, ReplayError> {
+    let radar = reader::recorded_config(paths)?
+        .and_then(|rc| awr1843::cfg::parse(&rc.radar_cfg).ok())
+        .and_then(|cfg| cfg.params().ok());
+    Ok(match radar {
+        Some(p) => crate::config::core_config_for_radar(config, &p),
+        None => config.core_config(),
+    })
+}
+
 /// Replays `paths` with `config` and returns the map as the daemon saves it (trinary cells, cropped to the
 /// known part). The lead's `radarmap demo` and the tests call this.
 pub fn replay_to_map(
     paths: &[PathBuf],
     config: &Config,
 ) -> Result<(ogm::OccupancyArray, ReplayStats), ReplayError> {
-    let (core, stats) = replay_core(paths, config.core_config(), |_| {})?;
-    Ok((core.grid().to_occupancy_array(ogm::CellValues::Trinary), stats))
+    let (core, stats) = replay_core(paths, replay_core_config(paths, config)?, |_| {})?;
+    Ok((core.grid().to_occupancy_array(crate::MAP_CELL_VALUES), stats))
 }
 
 /// Writes `MAP.pgm`, `MAP.yaml` (ROS1 map_saver) and `MAP.png` for `out` (`MAP.pgm` or a stem).

@@ -271,7 +271,7 @@ pub fn live_run(inputs: &[(u64, CoreInput)], cfg: CoreConfig, grid_every_s: f64)
         if t >= next_grid {
             events.push(RecordEvent::Grid {
                 stamp_ns: t,
-                map: core.grid().to_occupancy_array(ogm::CellValues::Trinary),
+                map: core.grid().to_occupancy_array(radarmap::MAP_CELL_VALUES),
             });
             next_grid += grid_period;
         }

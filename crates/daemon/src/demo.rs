@@ -1,0 +1,397 @@
+//! `radarmap demo`: the whole daemon against the simulated world, on real pseudo-terminals.
+//!
+//! The simulated radar (its CLI and data port), the BNO055 and the robot's servos are served by
+//! [`sim::pty::SimWorld`]; the daemon opens the ports by path exactly as on a Pi, configures the radar, brings
+//! the IMU up, runs the world's motion plan through the heading PID into the simulated servos, maps, records,
+//! publishes, and stops when the plan is complete. Then it writes the map, the true map and trajectory, and
+//! the scores of both presets (the `thesis` preset re-maps the same recorded run).
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::time::Duration;
+
+use serde::Serialize;
+use sim::world::{PlanStep, World};
+
+use crate::clock::monotonic_ns;
+use crate::config::{self, Config, Loaded, Preset};
+use crate::live::{self, RunOptions};
+
+/// The radar configuration the demo sends (the one shipped for the robot).
+pub const DEMO_RADAR_CFG: &str = include_str!("../../../config/radar.cfg");
+
+/// How to run the demo.
+#[derive(Debug, Clone)]
+pub struct DemoOptions {
+    /// A built-in world name or a world `.toml` file.
+    pub world: String,
+    /// Output directory.
+    pub out: PathBuf,
+    /// Seed of the simulation.
+    pub seed: u64,
+    /// Cell size, m.
+    pub resolution_m: f64,
+    /// Sim faults to inject from the start.
+    pub faults: sim::pty::Faults,
+    /// Stop after this long even if the plan is not done.
+    pub max_duration: Duration,
+    /// Publish over iceoryx2 (with this config).
+    pub share: Option<crate::share::ShareConfig>,
+    /// Record MCAP.
+    pub record: bool,
+}
+
+impl DemoOptions {
+    /// The defaults for a world.
+    pub fn new(world: &str, out: &Path) -> Self {
+        Self {
+            world: world.into(),
+            out: out.into(),
+            seed: 1,
+            resolution_m: 0.05,
+            faults: sim::pty::Faults::default(),
+            max_duration: Duration::from_secs(180),
+            share: None,
+            record: true,
+        }
+    }
+}
+
+/// Errors of the demo.
+#[derive(Debug, thiserror::Error)]
+pub enum DemoError {
+    #[error("world: {0}")]
+    World(#[from] sim::world::WorldError),
+    #[error("config: {0}")]
+    Config(#[from] config::ConfigError),
+    #[error("simulation: {0}")]
+    Sim(std::io::Error),
+    #[error("daemon: {0}")]
+    Run(#[from] live::RunError),
+    #[error("scoring: {0}")]
+    Score(#[from] sim::score::ScoreError),
+    #[error("writing {path}: {reason}")]
+    Write { path: PathBuf, reason: String },
+}
+
+/// One preset's scores.
+#[derive(Debug, Clone, Serialize)]
+pub struct PresetResult {
+    /// Which pipeline.
+    pub preset: String,
+    /// Map and trajectory scores.
+    pub scores: sim::score::Scores,
+    /// The map files.
+    pub map_pgm: PathBuf,
+}
+
+/// What the demo produced.
+#[derive(Debug, Clone, Serialize)]
+pub struct DemoReport {
+    /// World name.
+    pub world: String,
+    /// Seconds the live run took.
+    pub run_s: f64,
+    /// Radar frames mapped.
+    pub radar_frames: u64,
+    /// IMU samples fused.
+    pub imu_samples: u64,
+    /// Mean CPU time of one radar frame in the core, µs.
+    pub radar_step_us: f64,
+    /// Mean CPU time of one IMU sample in the core, µs.
+    pub imu_step_us: f64,
+    /// The controller's stop reason.
+    pub stop_reason: Option<String>,
+    /// Results per preset (default first).
+    pub results: Vec<PresetResult>,
+    /// The recorded log, if any.
+    pub log_dir: Option<PathBuf>,
+}
+
+/// The world's plan in the servo crate's terms.
+pub fn world_plan(world: &World) -> servo_pid::Plan {
+    let full = world.robot.full_speed_mps.max(1e-6);
+    let steps = world
+        .plan
+        .iter()
+        .map(|s| match *s {
+            PlanStep::Straight {
+                distance_m,
+                duration_s,
+                speed_mps,
+            } => servo_pid::Step::Straight {
+                extent: match (distance_m, duration_s) {
+                    (Some(d), _) => servo_pid::StraightExtent::DistanceM(d),
+                    (None, Some(t)) => servo_pid::StraightExtent::DurationS(t),
+                    (None, None) => servo_pid::StraightExtent::DurationS(0.0),
+                },
+                speed: (speed_mps / full).clamp(0.0, 1.0),
+            },
+            PlanStep::Turn { angle_deg, speed_mps } => servo_pid::Step::Turn {
+                angle_deg,
+                speed: (speed_mps / full).clamp(0.05, 1.0),
+            },
+            PlanStep::Pause { duration_s } => servo_pid::Step::Pause { duration_s },
+        })
+        .collect::<Vec<_>>();
+    if steps.is_empty() {
+        servo_pid::Plan {
+            mode: servo_pid::PlanMode::Manual,
+            steps,
+        }
+    } else {
+        servo_pid::Plan {
+            mode: servo_pid::PlanMode::Sequence,
+            steps,
+        }
+    }
+}
+
+/// The daemon config for a simulated world: the default preset, the world's robot and plan.
+pub fn demo_config(world: &World, preset: Preset, resolution_m: f64) -> Config {
+    let mut c = Config::preset(preset);
+    c.radar.mount.x_m = world.robot.radar_forward_m;
+    c.radar.mount.y_m = world.robot.radar_left_m;
+    c.radar.mount.z_m = world.robot.radar_height_m;
+    c.radar.mount.yaw_rad = world.robot.radar_yaw_deg.to_radians();
+    c.control.full_speed_mps = world.robot.full_speed_mps;
+    c.plan = world_plan(world);
+    c.mapping.grid.resolution_m = resolution_m;
+    c.imu.chip.calibration_file = None;
+    c.drive.output = servo_pid::OutputConfig::Sim;
+    c
+}
+
+/// A `Loaded` for a config built in code, with the demo's radar `.cfg`.
+pub fn loaded_from(config: Config, label: &str) -> Result<Loaded, config::ConfigError> {
+    let source = config.to_toml()?;
+    let radar_cfg = awr1843::cfg::parse(DEMO_RADAR_CFG).map_err(|e| config::ConfigError::Referenced {
+        file: "config/radar.cfg".into(),
+        key: "radar.cfg_file".into(),
+        message: e.to_string(),
+    })?;
+    let radar_params = radar_cfg.params().map_err(|e| config::ConfigError::Referenced {
+        file: "config/radar.cfg".into(),
+        key: "radar.cfg_file".into(),
+        message: e.to_string(),
+    })?;
+    Ok(Loaded {
+        config,
+        path: PathBuf::from(label),
+        source,
+        radar_cfg_path: "config/radar.cfg".into(),
+        radar_cfg_text: DEMO_RADAR_CFG.to_string(),
+        radar_cfg,
+        radar_params,
+    })
+}
+
+fn write_err(path: &Path) -> impl Fn(String) -> DemoError + '_ {
+    move |reason| DemoError::Write {
+        path: path.to_path_buf(),
+        reason,
+    }
+}
+
+/// Writes a map as PGM + YAML + PNG (`stem.pgm`, `stem.yaml`, `stem.png`).
+pub fn write_map(map: &ogm::OccupancyArray, stem: &Path) -> Result<PathBuf, DemoError> {
+    let files =
+        ogm::save_map(map, stem, ogm::MapSaverFlavor::Ros1).map_err(|e| write_err(stem)(e.to_string()))?;
+    let png = stem.with_extension("png");
+    ogm::save_png(map, &png, 4).map_err(|e| write_err(&png)(e.to_string()))?;
+    Ok(files.image)
+}
+
+/// Runs the demo.
+pub fn run(opts: &DemoOptions) -> Result<DemoReport, DemoError> {
+    let world = World::load_named(&opts.world)?;
+    std::fs::create_dir_all(&opts.out).map_err(|e| write_err(&opts.out)(e.to_string()))?;
+    let sim_opts = sim::pty::SimOptions {
+        seed: opts.seed,
+        faults: opts.faults.clone(),
+        link_dir: Some(opts.out.join("dev")),
+        // The shipped radar.cfg is complete for SDK 3.5+, the firmware AWR1843BOOST boards ship with.
+        firmware: awr1843::emulator::Firmware::SDK_3_5,
+        ..sim::pty::SimOptions::default()
+    };
+    let t_start_ns = monotonic_ns();
+    let handle = sim::pty::SimWorld::start(world.clone(), sim_opts).map_err(DemoError::Sim)?;
+    let t_sim_ns = (t_start_ns + monotonic_ns()) / 2;
+
+    let mut cfg = demo_config(&world, Preset::Default, opts.resolution_m);
+    cfg.radar.cli_port = handle.radar_cli_path.clone();
+    cfg.radar.data_port = handle.radar_data_path.clone();
+    cfg.imu.port = handle.imu_path.clone();
+    cfg.log.enabled = opts.record;
+    cfg.log.dir = opts.out.join("log");
+    match &opts.share {
+        Some(s) => {
+            cfg.share.enabled = true;
+            cfg.share.iceoryx2_config = s.iceoryx2_config.clone();
+            cfg.share.root_path = s.root_path.clone();
+            cfg.share.prefix = s.prefix.clone();
+        }
+        None => cfg.share.enabled = false,
+    }
+    let loaded = loaded_from(cfg, "demo")?;
+    let run = live::run(RunOptions {
+        loaded: loaded.clone(),
+        sim_sink: Some(handle.drive_sink()),
+        stop_after_plan: Some(Duration::from_millis(500)),
+        max_duration: Some(opts.max_duration),
+        shutdown: Arc::new(AtomicBool::new(false)),
+        handle_signals: true,
+        collect_trajectory: true,
+    })?;
+    let truth = handle.truth();
+    handle.stop();
+    let run_s = monotonic_ns().saturating_sub(t_start_ns) as f64 / 1e9;
+
+    // The estimate on the simulation's clock.
+    let estimate: Vec<sim::truth::TimedPose> = run
+        .pipeline
+        .trajectory
+        .iter()
+        .map(|p| sim::truth::TimedPose {
+            t_s: (p.stamp_ns as f64 - t_sim_ns as f64) / 1e9,
+            x_m: p.x_m,
+            y_m: p.y_m,
+            yaw_rad: p.yaw_rad,
+        })
+        .collect();
+    write_trajectories(&opts.out.join("trajectory.csv"), &truth, &estimate)?;
+
+    let score_opts = sim::score::ScoreOptions::default();
+    let truth_map = sim::score::truth_array(&world, &truth, opts.resolution_m, &score_opts.visibility);
+    write_map(&truth_map, &opts.out.join("truth"))?;
+
+    let map = run.core.grid().to_occupancy_array(crate::MAP_CELL_VALUES);
+    let pgm = write_map(&map, &opts.out.join("map_default"))?;
+    let scores = sim::score::score_run(&map, &world, &truth, Some(&estimate), &score_opts)?;
+    let mut results = vec![PresetResult {
+        preset: "default".into(),
+        scores,
+        map_pgm: pgm,
+    }];
+
+    // The thesis pipeline on the same recorded inputs.
+    if let Some(thesis) = remap_thesis(&opts.out, &world, opts.resolution_m)? {
+        let (map, est) = thesis;
+        let pgm = write_map(&map, &opts.out.join("map_thesis"))?;
+        let est: Vec<sim::truth::TimedPose> = est
+            .iter()
+            .map(|p| sim::truth::TimedPose {
+                t_s: (p.stamp_ns as f64 - t_sim_ns as f64) / 1e9,
+                x_m: p.x_m,
+                y_m: p.y_m,
+                yaw_rad: p.yaw_rad,
+            })
+            .collect();
+        let scores = sim::score::score_run(&map, &world, &truth, Some(&est), &score_opts)?;
+        results.push(PresetResult {
+            preset: "thesis".into(),
+            scores,
+            map_pgm: pgm,
+        });
+    }
+
+    let s = run.core.stats();
+    let p = &run.pipeline;
+    let report = DemoReport {
+        world: world.name.clone(),
+        run_s,
+        radar_frames: s.radar_frames,
+        imu_samples: s.imu_samples,
+        radar_step_us: p.radar_step_ns as f64 / p.radar_steps.max(1) as f64 / 1e3,
+        imu_step_us: p.imu_step_ns as f64 / p.imu_steps.max(1) as f64 / 1e3,
+        stop_reason: run.control.and_then(|c| c.stop_reason).map(|r| r.to_string()),
+        results,
+        log_dir: opts.record.then(|| opts.out.join("log")),
+    };
+    let json = serde_json::to_string_pretty(&report).map_err(|e| write_err(&opts.out)(e.to_string()))?;
+    let path = opts.out.join("scores.json");
+    std::fs::write(&path, json).map_err(|e| write_err(&path)(e.to_string()))?;
+    let path = opts.out.join("scores.md");
+    std::fs::write(&path, scores_markdown(&report)).map_err(|e| write_err(&path)(e.to_string()))?;
+    Ok(report)
+}
+
+/// The thesis preset over the recorded inputs of the run in `out/log` (None when nothing was recorded): the
+/// same raw radar packets and IMU samples, in the same order, through the thesis pipeline.
+fn remap_thesis(
+    out: &Path,
+    world: &World,
+    resolution_m: f64,
+) -> Result<Option<(ogm::OccupancyArray, Vec<crate::record::PoseRecord>)>, DemoError> {
+    let log = out.join("log");
+    if !log.is_dir() {
+        return Ok(None);
+    }
+    let paths = vec![log];
+    let replay_err = |e: crate::record::ReplayError| DemoError::Write {
+        path: out.join("log"),
+        reason: e.to_string(),
+    };
+    let cfg = demo_config(world, Preset::Thesis, resolution_m);
+    let core_cfg = crate::record::replay_core_config(&paths, &cfg).map_err(replay_err)?;
+    let mut core = crate::core::Core::new(core_cfg).map_err(live::RunError::from)?;
+    let mut inputs = crate::record::read_inputs(&paths).map_err(|e| DemoError::Write {
+        path: out.join("log"),
+        reason: e.to_string(),
+    })?;
+    let mut trajectory = Vec::new();
+    while let Some(item) = inputs.next() {
+        let (_seq, input) = item.map_err(|e| DemoError::Write {
+            path: out.join("log"),
+            reason: e.to_string(),
+        })?;
+        if let crate::core::StepReport::Radar(_) = core.step(&input) {
+            trajectory.push(crate::live::pipeline::pose_record(&core, input.stamp_ns()));
+        }
+    }
+    Ok(Some((
+        core.grid().to_occupancy_array(crate::MAP_CELL_VALUES),
+        trajectory,
+    )))
+}
+
+fn write_trajectories(
+    path: &Path,
+    truth: &[sim::truth::TimedPose],
+    estimate: &[sim::truth::TimedPose],
+) -> Result<(), DemoError> {
+    let mut s = String::from("source,t_s,x_m,y_m,yaw_rad\n");
+    for (name, traj) in [("truth", truth), ("estimate", estimate)] {
+        for p in traj {
+            s += &format!("{name},{:.4},{:.4},{:.4},{:.5}\n", p.t_s, p.x_m, p.y_m, p.yaw_rad);
+        }
+    }
+    std::fs::write(path, s).map_err(|e| write_err(path)(e.to_string()))
+}
+
+/// The scores of every preset side by side.
+pub fn scores_markdown(r: &DemoReport) -> String {
+    let mut s = format!(
+        "# {} ({:.0} s live run, {} radar frames)\n\n",
+        r.world, r.run_s, r.radar_frames
+    );
+    s += "| preset | F1 | precision | recall | ghost ratio | free on wall | ATE (m) | drift / distance |\n";
+    s += "|---|---|---|---|---|---|---|---|\n";
+    for p in &r.results {
+        let sc = &p.scores;
+        s += &format!(
+            "| {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {} | {} |\n",
+            p.preset,
+            sc.f1,
+            sc.precision,
+            sc.recall,
+            sc.ghost_ratio,
+            sc.free_on_wall_ratio,
+            sc.ate_rmse_m.map_or("-".into(), |v| format!("{v:.3}")),
+            sc.final_drift_ratio
+                .map_or("-".into(), |v| format!("{:.2} %", v * 100.0)),
+        );
+    }
+    s
+}

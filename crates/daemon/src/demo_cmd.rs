@@ -1,0 +1,55 @@
+//! `radarmap demo`: the main job on a machine with no robot.
+
+use std::path::PathBuf;
+
+use radarmap::demo::{self, DemoOptions};
+
+/// Arguments of `radarmap demo`.
+#[derive(Debug, clap::Args)]
+pub struct DemoArgs {
+    /// The simulated world: a built-in name (thesis_hallway, thesis_box, l_corridor, office, hallway_people)
+    /// or a world .toml file.
+    #[arg(long, default_value = "thesis_hallway")]
+    pub world: String,
+    /// Output directory (map, true map, trajectories, scores, the MCAP log).
+    #[arg(long, default_value = "out/demo")]
+    pub out: PathBuf,
+    /// Seed of the simulation.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Cell size, m.
+    #[arg(long, default_value_t = 0.05)]
+    pub resolution_m: f64,
+    /// Give up after this many seconds if the plan has not completed.
+    #[arg(long, default_value_t = 180.0)]
+    pub max_s: f64,
+    /// Do not record an MCAP log (then the thesis preset cannot re-map the run).
+    #[arg(long)]
+    pub no_log: bool,
+}
+
+/// Runs `radarmap demo`.
+pub fn run(args: &DemoArgs) -> Result<(), demo::DemoError> {
+    let mut opts = DemoOptions::new(&args.world, &args.out);
+    opts.seed = args.seed;
+    opts.resolution_m = args.resolution_m;
+    opts.max_duration = std::time::Duration::from_secs_f64(args.max_s.max(1.0));
+    opts.record = !args.no_log;
+    eprintln!(
+        "radarmap demo: simulating {} on pseudo-terminals (real time)...",
+        args.world
+    );
+    let report = demo::run(&opts)?;
+    println!("{}", demo::scores_markdown(&report));
+    println!(
+        "core CPU: {:.1} µs per radar frame, {:.1} µs per IMU sample; controller: {}",
+        report.radar_step_us,
+        report.imu_step_us,
+        report.stop_reason.as_deref().unwrap_or("running")
+    );
+    println!(
+        "wrote {}/: map_default.{{pgm,yaml,png}}, truth.*, trajectory.csv, scores.{{md,json}}",
+        args.out.display()
+    );
+    Ok(())
+}
