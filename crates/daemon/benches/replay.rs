@@ -2,12 +2,8 @@
 //! six 10-minute segments), generated once into `$TMPDIR/radarmap-hour-log`: reading the raw inputs alone,
 //! and the whole replay into a 5 cm map.
 //!
-//! Needs `[[bench]] name = "replay"  harness = false` in the crate's Cargo.toml. Peak memory is measured on
+//! Peak memory is measured on
 //! the binary: `/usr/bin/time -v radarmap replay $TMPDIR/radarmap-hour-log --out /tmp/hour.pgm`.
-
-// Without `harness = false` this file builds as an empty test harness (`cfg(test)`), so clippy and
-// `cargo test --all-targets` stay clean either way.
-#![cfg_attr(test, allow(dead_code, unused_imports))]
 
 #[path = "../tests/record_common/mod.rs"]
 mod record_common;
@@ -64,5 +60,4 @@ fn bench_replay(c: &mut Criterion) {
 
 criterion_group!(benches, bench_replay);
 
-#[cfg(not(test))]
 criterion::criterion_main!(benches);

@@ -114,10 +114,13 @@ pub fn run(args: &ListenArgs) -> Result<(), ListenError> {
     }
 }
 
+/// Writes a received map as PGM + YAML (map_saver) + PNG, exactly as `radarmap replay` writes a map.
 fn write_map(out: &std::path::Path, map: &share::ReceivedMap) -> Result<(), ListenError> {
-    let grid = crate::maps::from_shared(map);
-    crate::maps::write_all(out, &grid).map_err(|e| ListenError::Write {
-        path: out.to_path_buf(),
-        reason: e.to_string(),
-    })
+    let array = share::to_occupancy_array(map);
+    radarmap::record::write_map_files(&array, out)
+        .map(|_| ())
+        .map_err(|e| ListenError::Write {
+            path: out.to_path_buf(),
+            reason: e.to_string(),
+        })
 }

@@ -9,7 +9,6 @@ use clap::{Parser, Subcommand};
 mod demo_cmd;
 mod inspect;
 mod listen;
-mod maps;
 mod replay;
 mod run_cmd;
 

@@ -514,6 +514,18 @@ pub struct ReceivedMap {
     pub cells: Vec<i8>,
 }
 
+/// A received map as the grid crate's array (for export).
+pub fn to_occupancy_array(map: &ReceivedMap) -> ogm::OccupancyArray {
+    ogm::OccupancyArray {
+        width: map.header.width,
+        height: map.header.height,
+        resolution_m: f64::from(map.header.resolution_m),
+        origin_x_m: f64::from(map.header.origin_x_m),
+        origin_y_m: f64::from(map.header.origin_y_m),
+        data: map.cells.clone(),
+    }
+}
+
 /// A client: subscribes to maps and poses, waits on the map event.
 pub struct Subscriber {
     _node: Node<ipc::Service>,
