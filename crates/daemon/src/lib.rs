@@ -11,6 +11,7 @@ pub mod clock;
 pub mod config;
 pub mod core;
 pub mod demo;
+pub mod eval;
 pub mod live;
 pub mod record;
 pub mod share;

@@ -7,6 +7,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod demo_cmd;
+mod eval_cmd;
 mod inspect;
 mod listen;
 mod replay;
@@ -24,6 +25,8 @@ struct Cli {
 enum Command {
     /// The main job on a machine with no robot: the daemon against a simulated world on pseudo-terminals.
     Demo(demo_cmd::DemoArgs),
+    /// Map quality against ground truth: offline simulated runs through every preset, scored, side by side.
+    Eval(eval_cmd::EvalArgs),
     /// Run the daemon: configure the radar and IMU, estimate, map, drive, record, publish.
     Run(run_cmd::RunArgs),
     /// Validate a config file and print the effective configuration with every default filled in.
@@ -63,6 +66,7 @@ fn main() -> ExitCode {
     init_tracing();
     let result = match cli.command {
         Command::Demo(args) => demo_cmd::run(&args).map_err(|e| e.to_string()),
+        Command::Eval(args) => eval_cmd::run(&args).map_err(|e| e.to_string()),
         Command::Run(args) => run_cmd::run(&args).map_err(|e| e.to_string()),
         Command::CheckConfig { file, preset } => {
             run_cmd::check_config(&file, preset).map_err(|e| e.to_string())

@@ -1,0 +1,447 @@
+//! `radarmap eval`: map quality against ground truth, faster than real time.
+//!
+//! For every (world, seed) the simulated sensors generate the raw log offline ([`sim::offline::generate`]:
+//! byte-exact radar packets from the awr1843 encoder and IMU samples from the real bno055 driver); the log is
+//! then replayed into one fresh [`Core`] per (preset, resolution), exactly as the live daemon would step it.
+//! Every map is scored against the truth ([`sim::score::score_run`]) and the scores are averaged over seeds.
+//!
+//! ```no_run
+//! let opts = radarmap::eval::EvalOptions::new(std::path::Path::new("out/eval"));
+//! let report = radarmap::eval::run(&opts).unwrap();
+//! println!("{}", radarmap::eval::table_markdown(&report));
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+use sim::world::World;
+
+use crate::config::{self, Preset};
+use crate::core::{Core, CoreInput, StepReport};
+use crate::demo::{DEMO_RADAR_CFG, demo_config, loaded_from};
+
+/// What to evaluate.
+#[derive(Debug, Clone)]
+pub struct EvalOptions {
+    /// Built-in world names or world `.toml` files.
+    pub worlds: Vec<String>,
+    /// Presets to map with.
+    pub presets: Vec<Preset>,
+    /// Cell sizes, m.
+    pub resolutions_m: Vec<f64>,
+    /// Seeds 1..=seeds.
+    pub seeds: u64,
+    /// Output directory (None: write nothing, only return the report).
+    pub out: Option<PathBuf>,
+}
+
+impl EvalOptions {
+    /// Every built-in world, both presets, 5 cm and 2 cm, 5 seeds, written to `out`.
+    pub fn new(out: &Path) -> Self {
+        Self {
+            worlds: World::builtin_names().into_iter().map(String::from).collect(),
+            presets: vec![Preset::Default, Preset::Thesis],
+            resolutions_m: vec![0.05, 0.02],
+            seeds: 5,
+            out: Some(out.to_path_buf()),
+        }
+    }
+}
+
+/// Errors of the evaluation.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    #[error("world {world}: {source}")]
+    World {
+        world: String,
+        source: sim::world::WorldError,
+    },
+    #[error("world {world}, seed {seed}: offline generation: {source}")]
+    Generate {
+        world: String,
+        seed: u64,
+        source: sim::offline::OfflineError,
+    },
+    #[error("config: {0}")]
+    Config(#[from] config::ConfigError),
+    #[error("core: {0}")]
+    Core(#[from] crate::core::CoreError),
+    #[error("world {world}: scoring: {source}")]
+    Score {
+        world: String,
+        source: sim::score::ScoreError,
+    },
+    #[error("writing {path}: {reason}")]
+    Write { path: PathBuf, reason: String },
+    #[error("nothing to evaluate: {0} is empty")]
+    Empty(&'static str),
+}
+
+/// The mean scores of one (world, preset, resolution) over the seeds.
+#[derive(Debug, Clone, Serialize)]
+pub struct EvalRow {
+    /// World name.
+    pub world: String,
+    /// Preset name (`default`, `thesis`).
+    pub preset: String,
+    /// Cell size, m.
+    pub resolution_m: f64,
+    /// Seeds averaged.
+    pub seeds: u64,
+    /// F1 of occupied cells.
+    pub f1: f64,
+    /// Precision of occupied cells.
+    pub precision: f64,
+    /// Recall of observable wall cells.
+    pub recall: f64,
+    /// Occupied cells more than 0.3 m from any wall, over occupied cells.
+    pub ghost_ratio: f64,
+    /// True wall cells mapped free, over observable wall cells.
+    pub free_on_wall_ratio: f64,
+    /// Trajectory ATE (RMSE), m.
+    pub ate_rmse_m: f64,
+    /// ATE over the distance travelled.
+    pub ate_ratio: f64,
+    /// Final drift over the distance travelled.
+    pub final_drift_ratio: f64,
+    /// Mean CPU time of one radar frame in the core (thread CPU clock), µs.
+    pub radar_step_us: f64,
+    /// Radar frame period, ms (CPU per frame over this is the real-time load).
+    pub frame_period_ms: f64,
+}
+
+/// What the evaluation produced.
+#[derive(Debug, Clone, Serialize)]
+pub struct EvalReport {
+    /// One row per (world, preset, resolution).
+    pub rows: Vec<EvalRow>,
+    /// The side-by-side pictures written, one per world.
+    pub pictures: Vec<PathBuf>,
+}
+
+/// CPU time of this thread, ns (the eval's own measurement; never used by the mapping code).
+fn thread_cpu_ns() -> u64 {
+    match nix::time::clock_gettime(nix::time::ClockId::CLOCK_THREAD_CPUTIME_ID) {
+        Ok(t) => (t.tv_sec() as u64)
+            .saturating_mul(1_000_000_000)
+            .saturating_add(t.tv_nsec() as u64),
+        Err(_) => 0,
+    }
+}
+
+/// The result of replaying one offline run through one preset.
+#[derive(Debug, Clone)]
+pub struct MapRun {
+    /// The map.
+    pub map: ogm::OccupancyArray,
+    /// The estimated trajectory on the sim clock.
+    pub estimate: Vec<sim::truth::TimedPose>,
+    /// Radar frames stepped.
+    pub radar_frames: u64,
+    /// Total thread CPU time of the radar steps, ns.
+    pub radar_cpu_ns: u64,
+}
+
+/// Replays an offline run into a fresh core built for `world`, `preset` and `resolution_m`.
+pub fn map_run(
+    world: &World,
+    run: &sim::offline::OfflineRun,
+    preset: Preset,
+    resolution_m: f64,
+) -> Result<MapRun, EvalError> {
+    let loaded = loaded_from(demo_config(world, preset, resolution_m), "eval")?;
+    let mut core = Core::new(loaded.core_config())?;
+    let mut estimate = Vec::new();
+    let (mut radar_frames, mut radar_cpu_ns) = (0u64, 0u64);
+    for ev in &run.events {
+        match ev {
+            sim::offline::Event::Radar { stamp_ns, bytes, .. } => {
+                let input = CoreInput::Radar {
+                    stamp_ns: *stamp_ns,
+                    packet: bytes.clone(),
+                };
+                let t0 = thread_cpu_ns();
+                let rep = core.step(&input);
+                radar_cpu_ns += thread_cpu_ns().saturating_sub(t0);
+                radar_frames += 1;
+                if let StepReport::Radar(_) = rep {
+                    let p = crate::live::pipeline::pose_record(&core, *stamp_ns);
+                    // Offline stamps are sim time in ns.
+                    estimate.push(sim::truth::TimedPose {
+                        t_s: *stamp_ns as f64 / 1e9,
+                        x_m: p.x_m,
+                        y_m: p.y_m,
+                        yaw_rad: p.yaw_rad,
+                    });
+                }
+            }
+            sim::offline::Event::Imu { sample } => {
+                core.step(&CoreInput::Imu(sample.clone()));
+            }
+        }
+    }
+    Ok(MapRun {
+        map: core.grid().to_occupancy_array(crate::MAP_CELL_VALUES),
+        estimate,
+        radar_frames,
+        radar_cpu_ns,
+    })
+}
+
+/// Generates the offline run of `world` with `seed`, with the radar `.cfg` the daemon ships.
+pub fn generate(world: &World, seed: u64) -> Result<sim::offline::OfflineRun, EvalError> {
+    let opts = sim::offline::OfflineOptions {
+        seed,
+        cfg_text: DEMO_RADAR_CFG.to_string(),
+        ..sim::offline::OfflineOptions::default()
+    };
+    sim::offline::generate(world, &opts).map_err(|source| EvalError::Generate {
+        world: world.name.clone(),
+        seed,
+        source,
+    })
+}
+
+fn preset_name(p: Preset) -> &'static str {
+    match p {
+        Preset::Default => "default",
+        Preset::Thesis => "thesis",
+    }
+}
+
+fn write_err(path: &Path) -> impl Fn(String) -> EvalError + '_ {
+    move |reason| EvalError::Write {
+        path: path.to_path_buf(),
+        reason,
+    }
+}
+
+#[derive(Default, Clone, Copy)]
+struct Acc {
+    n: f64,
+    f1: f64,
+    precision: f64,
+    recall: f64,
+    ghost: f64,
+    free_on_wall: f64,
+    ate: f64,
+    ate_ratio: f64,
+    drift: f64,
+    cpu_ns: f64,
+    frames: f64,
+}
+
+/// Runs the evaluation.
+pub fn run(opts: &EvalOptions) -> Result<EvalReport, EvalError> {
+    if opts.worlds.is_empty() {
+        return Err(EvalError::Empty("worlds"));
+    }
+    if opts.presets.is_empty() {
+        return Err(EvalError::Empty("presets"));
+    }
+    if opts.resolutions_m.is_empty() {
+        return Err(EvalError::Empty("resolutions"));
+    }
+    if let Some(out) = &opts.out {
+        std::fs::create_dir_all(out).map_err(|e| write_err(out)(e.to_string()))?;
+    }
+    let seeds = opts.seeds.max(1);
+    let score_opts = sim::score::ScoreOptions::default();
+    let mut rows = Vec::new();
+    let mut pictures = Vec::new();
+    for name in &opts.worlds {
+        let world = World::load_named(name).map_err(|source| EvalError::World {
+            world: name.clone(),
+            source,
+        })?;
+        let mut acc = vec![Acc::default(); opts.presets.len() * opts.resolutions_m.len()];
+        let mut picture_maps: Vec<(Preset, ogm::OccupancyArray)> = Vec::new();
+        let mut picture_truth = None;
+        let mut frame_period_ms = 0.0;
+        for seed in 1..=seeds {
+            let run = generate(&world, seed)?;
+            frame_period_ms = run.radar.frame_period_s * 1e3;
+            for (ip, &preset) in opts.presets.iter().enumerate() {
+                for (ir, &res) in opts.resolutions_m.iter().enumerate() {
+                    let m = map_run(&world, &run, preset, res)?;
+                    let sc = sim::score::score_run(&m.map, &world, &run.truth, Some(&m.estimate), &score_opts)
+                        .map_err(|source| EvalError::Score {
+                            world: world.name.clone(),
+                            source,
+                        })?;
+                    if let Some(a) = acc.get_mut(ip * opts.resolutions_m.len() + ir) {
+                        let ate = sc.ate_rmse_m.unwrap_or(0.0);
+                        a.n += 1.0;
+                        a.f1 += sc.f1;
+                        a.precision += sc.precision;
+                        a.recall += sc.recall;
+                        a.ghost += sc.ghost_ratio;
+                        a.free_on_wall += sc.free_on_wall_ratio;
+                        a.ate += ate;
+                        a.ate_ratio += if sc.distance_m > 0.0 { ate / sc.distance_m } else { 0.0 };
+                        a.drift += sc.final_drift_ratio.unwrap_or(0.0);
+                        a.cpu_ns += m.radar_cpu_ns as f64;
+                        a.frames += m.radar_frames as f64;
+                    }
+                    if seed == 1 && ir == 0 {
+                        if picture_truth.is_none() {
+                            picture_truth = Some(sim::score::truth_array(
+                                &world,
+                                &run.truth,
+                                res,
+                                &score_opts.visibility,
+                            ));
+                        }
+                        picture_maps.push((preset, m.map));
+                    }
+                }
+            }
+        }
+        for (ip, &preset) in opts.presets.iter().enumerate() {
+            for (ir, &res) in opts.resolutions_m.iter().enumerate() {
+                let a = acc
+                    .get(ip * opts.resolutions_m.len() + ir)
+                    .copied()
+                    .unwrap_or_default();
+                let n = a.n.max(1.0);
+                rows.push(EvalRow {
+                    world: world.name.clone(),
+                    preset: preset_name(preset).into(),
+                    resolution_m: res,
+                    seeds,
+                    f1: a.f1 / n,
+                    precision: a.precision / n,
+                    recall: a.recall / n,
+                    ghost_ratio: a.ghost / n,
+                    free_on_wall_ratio: a.free_on_wall / n,
+                    ate_rmse_m: a.ate / n,
+                    ate_ratio: a.ate_ratio / n,
+                    final_drift_ratio: a.drift / n,
+                    radar_step_us: a.cpu_ns / a.frames.max(1.0) / 1e3,
+                    frame_period_ms,
+                });
+            }
+        }
+        if let (Some(out), Some(truth)) = (&opts.out, picture_truth) {
+            // truth | thesis | default (whichever of them were evaluated)
+            let mut panels = vec![&truth];
+            for want in [Preset::Thesis, Preset::Default] {
+                if let Some((_, m)) = picture_maps.iter().find(|(p, _)| *p == want) {
+                    panels.push(m);
+                }
+            }
+            let path = out.join(format!("{}.png", world.name));
+            write_side_by_side(&panels, &path)?;
+            pictures.push(path);
+        }
+    }
+    let report = EvalReport { rows, pictures };
+    if let Some(out) = &opts.out {
+        let path = out.join("eval.json");
+        let json = serde_json::to_string_pretty(&report).map_err(|e| write_err(&path)(e.to_string()))?;
+        std::fs::write(&path, json).map_err(|e| write_err(&path)(e.to_string()))?;
+        let path = out.join("eval.md");
+        std::fs::write(&path, table_markdown(&report)).map_err(|e| write_err(&path)(e.to_string()))?;
+    }
+    Ok(report)
+}
+
+/// The report as a markdown table.
+pub fn table_markdown(r: &EvalReport) -> String {
+    let mut s = String::from(
+        "| world | preset | cell (cm) | seeds | F1 | precision | recall | ghost ratio | free on wall | ATE (m) | ATE / distance | CPU / frame (µs) |\n",
+    );
+    s += "|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+    for row in &r.rows {
+        s += &format!(
+            "| {} | {} | {:.0} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.2} % | {:.0} |\n",
+            row.world,
+            row.preset,
+            row.resolution_m * 100.0,
+            row.seeds,
+            row.f1,
+            row.precision,
+            row.recall,
+            row.ghost_ratio,
+            row.free_on_wall_ratio,
+            row.ate_rmse_m,
+            row.ate_ratio * 100.0,
+            row.radar_step_us,
+        );
+    }
+    s
+}
+
+/// Gray level of a map value: unknown 205, else 254 (free, 0) to 0 (occupied, 100) as map_saver would show it.
+fn gray(v: i8) -> u8 {
+    if v < 0 {
+        205
+    } else {
+        let p = f64::from(v.min(100)) / 100.0;
+        (254.0 * (1.0 - p)).round() as u8
+    }
+}
+
+/// Pixels per metre of the picture.
+const PICTURE_PX_PER_M: f64 = 80.0;
+/// Gap between panels, px.
+const PICTURE_GAP_PX: usize = 8;
+
+/// Writes the maps side by side, all resampled onto one common metric window and pixel size (the union of
+/// their extents), as one grayscale PNG.
+pub fn write_side_by_side(maps: &[&ogm::OccupancyArray], path: &Path) -> Result<(), EvalError> {
+    let nonempty: Vec<&&ogm::OccupancyArray> = maps.iter().filter(|m| m.width > 0 && m.height > 0).collect();
+    let (mut x0, mut y0, mut x1, mut y1) = (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
+    for m in &nonempty {
+        x0 = x0.min(m.origin_x_m);
+        y0 = y0.min(m.origin_y_m);
+        x1 = x1.max(m.origin_x_m + f64::from(m.width) * m.resolution_m);
+        y1 = y1.max(m.origin_y_m + f64::from(m.height) * m.resolution_m);
+    }
+    if !(x1 > x0 && y1 > y0) {
+        (x0, y0, x1, y1) = (0.0, 0.0, 1.0, 1.0);
+    }
+    let pw = (((x1 - x0) * PICTURE_PX_PER_M).ceil() as usize).clamp(1, 4000);
+    let ph = (((y1 - y0) * PICTURE_PX_PER_M).ceil() as usize).clamp(1, 4000);
+    let n = maps.len().max(1);
+    let width = pw * n + PICTURE_GAP_PX * (n - 1);
+    let mut img = vec![255u8; width * ph];
+    for (k, m) in maps.iter().enumerate() {
+        let left = k * (pw + PICTURE_GAP_PX);
+        for py in 0..ph {
+            // row 0 of the image is max y
+            let y = y1 - (py as f64 + 0.5) / PICTURE_PX_PER_M;
+            for px in 0..pw {
+                let x = x0 + (px as f64 + 0.5) / PICTURE_PX_PER_M;
+                let v = cell_at(m, x, y);
+                if let Some(p) = img.get_mut(py * width + left + px) {
+                    *p = gray(v);
+                }
+            }
+        }
+    }
+    let file = std::fs::File::create(path).map_err(|e| write_err(path)(e.to_string()))?;
+    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), width as u32, ph as u32);
+    enc.set_color(png::ColorType::Grayscale);
+    enc.set_depth(png::BitDepth::Eight);
+    let mut w = enc.write_header().map_err(|e| write_err(path)(e.to_string()))?;
+    w.write_image_data(&img)
+        .map_err(|e| write_err(path)(e.to_string()))?;
+    w.finish().map_err(|e| write_err(path)(e.to_string()))
+}
+
+/// The map's value at a metric point (-1 outside).
+fn cell_at(m: &ogm::OccupancyArray, x_m: f64, y_m: f64) -> i8 {
+    if m.resolution_m <= 0.0 {
+        return -1;
+    }
+    let cx = ((x_m - m.origin_x_m) / m.resolution_m).floor();
+    let cy = ((y_m - m.origin_y_m) / m.resolution_m).floor();
+    if cx < 0.0 || cy < 0.0 || cx >= f64::from(m.width) || cy >= f64::from(m.height) {
+        return -1;
+    }
+    m.data
+        .get(cy as usize * m.width as usize + cx as usize)
+        .copied()
+        .unwrap_or(-1)
+}

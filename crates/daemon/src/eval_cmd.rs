@@ -1,0 +1,48 @@
+//! `radarmap eval`: map quality of the presets against ground truth, on offline simulated runs.
+
+use std::path::PathBuf;
+
+use radarmap::config::Preset;
+use radarmap::eval::{self, EvalOptions};
+
+/// Arguments of `radarmap eval`.
+#[derive(Debug, clap::Args)]
+pub struct EvalArgs {
+    /// Worlds, comma separated (built-in names or world .toml files); default: every built-in world.
+    #[arg(long, value_delimiter = ',')]
+    pub worlds: Vec<String>,
+    /// Presets, comma separated.
+    #[arg(long, value_delimiter = ',', value_enum, default_values_t = [Preset::Default, Preset::Thesis])]
+    pub presets: Vec<Preset>,
+    /// Cell sizes in metres, comma separated.
+    #[arg(long, value_delimiter = ',', default_values_t = [0.05, 0.02])]
+    pub resolutions: Vec<f64>,
+    /// Number of seeds (1..=N); scores are means over them.
+    #[arg(long, default_value_t = 5)]
+    pub seeds: u64,
+    /// Output directory (eval.md, eval.json, one WORLD.png per world: truth | thesis | default).
+    #[arg(long, default_value = "out/eval")]
+    pub out: PathBuf,
+}
+
+/// Runs `radarmap eval`.
+pub fn run(args: &EvalArgs) -> Result<(), eval::EvalError> {
+    let mut opts = EvalOptions::new(&args.out);
+    if !args.worlds.is_empty() {
+        opts.worlds = args.worlds.clone();
+    }
+    opts.presets = args.presets.clone();
+    opts.resolutions_m = args.resolutions.clone();
+    opts.seeds = args.seeds;
+    eprintln!(
+        "radarmap eval: {} world(s) x {} seed(s) x {} preset(s) x {} resolution(s)...",
+        opts.worlds.len(),
+        opts.seeds,
+        opts.presets.len(),
+        opts.resolutions_m.len()
+    );
+    let report = eval::run(&opts)?;
+    println!("{}", eval::table_markdown(&report));
+    println!("wrote {}/: eval.md, eval.json, <world>.png", args.out.display());
+    Ok(())
+}
