@@ -264,11 +264,12 @@ pub fn run(opts: &EvalOptions) -> Result<EvalReport, EvalError> {
             for (ip, &preset) in opts.presets.iter().enumerate() {
                 for (ir, &res) in opts.resolutions_m.iter().enumerate() {
                     let m = map_run(&world, &run, preset, res)?;
-                    let sc = sim::score::score_run(&m.map, &world, &run.truth, Some(&m.estimate), &score_opts)
-                        .map_err(|source| EvalError::Score {
-                            world: world.name.clone(),
-                            source,
-                        })?;
+                    let sc =
+                        sim::score::score_run(&m.map, &world, &run.truth, Some(&m.estimate), &score_opts)
+                            .map_err(|source| EvalError::Score {
+                                world: world.name.clone(),
+                                source,
+                            })?;
                     if let Some(a) = acc.get_mut(ip * opts.resolutions_m.len() + ir) {
                         let ate = sc.ate_rmse_m.unwrap_or(0.0);
                         a.n += 1.0;
@@ -278,7 +279,11 @@ pub fn run(opts: &EvalOptions) -> Result<EvalReport, EvalError> {
                         a.ghost += sc.ghost_ratio;
                         a.free_on_wall += sc.free_on_wall_ratio;
                         a.ate += ate;
-                        a.ate_ratio += if sc.distance_m > 0.0 { ate / sc.distance_m } else { 0.0 };
+                        a.ate_ratio += if sc.distance_m > 0.0 {
+                            ate / sc.distance_m
+                        } else {
+                            0.0
+                        };
                         a.drift += sc.final_drift_ratio.unwrap_or(0.0);
                         a.cpu_ns += m.radar_cpu_ns as f64;
                         a.frames += m.radar_frames as f64;
@@ -391,7 +396,8 @@ const PICTURE_GAP_PX: usize = 8;
 /// their extents), as one grayscale PNG.
 pub fn write_side_by_side(maps: &[&ogm::OccupancyArray], path: &Path) -> Result<(), EvalError> {
     let nonempty: Vec<&&ogm::OccupancyArray> = maps.iter().filter(|m| m.width > 0 && m.height > 0).collect();
-    let (mut x0, mut y0, mut x1, mut y1) = (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
+    let (mut x0, mut y0, mut x1, mut y1) =
+        (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
     for m in &nonempty {
         x0 = x0.min(m.origin_x_m);
         y0 = y0.min(m.origin_y_m);
