@@ -160,6 +160,9 @@ pub fn demo_config(world: &World, preset: Preset, resolution_m: f64) -> Config {
     c.mapping.grid.resolution_m = resolution_m;
     c.imu.chip.calibration_file = None;
     c.drive.output = servo_pid::OutputConfig::Sim;
+    // The simulated IMU answers through a pseudo-terminal served by a thread of this process: on a loaded
+    // 2-core machine a scheduling hiccup can hold a sample back past the robot's 200 ms; give the demo 400.
+    c.control.heading_stale_ms = 400.0;
     c
 }
 
@@ -209,7 +212,7 @@ pub fn run(opts: &DemoOptions) -> Result<DemoReport, DemoError> {
     std::fs::create_dir_all(&opts.out).map_err(|e| write_err(&opts.out)(e.to_string()))?;
     let sim_opts = sim::pty::SimOptions {
         seed: opts.seed,
-        faults: opts.faults.clone(),
+        faults: opts.faults,
         link_dir: Some(opts.out.join("dev")),
         // The shipped radar.cfg is complete for SDK 3.5+, the firmware AWR1843BOOST boards ship with.
         firmware: awr1843::emulator::Firmware::SDK_3_5,
@@ -336,12 +339,12 @@ fn remap_thesis(
     let cfg = demo_config(world, Preset::Thesis, resolution_m);
     let core_cfg = crate::record::replay_core_config(&paths, &cfg).map_err(replay_err)?;
     let mut core = crate::core::Core::new(core_cfg).map_err(live::RunError::from)?;
-    let mut inputs = crate::record::read_inputs(&paths).map_err(|e| DemoError::Write {
+    let inputs = crate::record::read_inputs(&paths).map_err(|e| DemoError::Write {
         path: out.join("log"),
         reason: e.to_string(),
     })?;
     let mut trajectory = Vec::new();
-    while let Some(item) = inputs.next() {
+    for item in inputs {
         let (_seq, input) = item.map_err(|e| DemoError::Write {
             path: out.join("log"),
             reason: e.to_string(),

@@ -12,12 +12,16 @@ use radarmap::demo::{self, DemoOptions};
 /// targets; this bar only guards the pipeline end to end).
 const HALLWAY_F1_FLOOR: f64 = 0.25;
 
+/// The simulated world runs in real time: one at a time, or two sims on a 2-core machine miss their deadlines.
+static REAL_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 fn file_bytes(p: &Path) -> Vec<u8> {
     std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
 
 #[test]
 fn daemon_maps_the_simulated_hallway_and_its_log_replays_to_the_same_map() {
+    let _one_at_a_time = REAL_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let out = tempfile::tempdir().expect("tempdir");
     let mut opts = DemoOptions::new("thesis_hallway", out.path());
     opts.max_duration = Duration::from_secs(150);
@@ -26,9 +30,19 @@ fn daemon_maps_the_simulated_hallway_and_its_log_replays_to_the_same_map() {
     assert!(report.radar_frames > 300, "{report:?}");
     let default = &report.results[0];
     assert_eq!(default.preset, "default");
-    assert!(default.scores.f1 >= HALLWAY_F1_FLOOR, "default F1 {} below {HALLWAY_F1_FLOOR}", default.scores.f1);
-    let thesis = report.results.get(1).expect("the thesis preset re-mapped the recorded run");
-    eprintln!("default F1 {:.3}, thesis F1 {:.3}", default.scores.f1, thesis.scores.f1);
+    assert!(
+        default.scores.f1 >= HALLWAY_F1_FLOOR,
+        "default F1 {} below {HALLWAY_F1_FLOOR}",
+        default.scores.f1
+    );
+    let thesis = report
+        .results
+        .get(1)
+        .expect("the thesis preset re-mapped the recorded run");
+    eprintln!(
+        "default F1 {:.3}, thesis F1 {:.3}",
+        default.scores.f1, thesis.scores.f1
+    );
 
     // The recorded log replays, with the recorded config, into the live map, byte for byte.
     let log = out.path().join("log");
@@ -43,12 +57,21 @@ fn daemon_maps_the_simulated_hallway_and_its_log_replays_to_the_same_map() {
         file_bytes(&out.path().join("map_default.pgm")),
         "live and replayed maps differ"
     );
-    let segments: Vec<_> = std::fs::read_dir(&log).expect("log dir").filter_map(Result::ok).collect();
-    assert!(segments.iter().all(|e| !e.path().to_string_lossy().ends_with(".part")), "a segment was not finished");
+    let segments: Vec<_> = std::fs::read_dir(&log)
+        .expect("log dir")
+        .filter_map(Result::ok)
+        .collect();
+    assert!(
+        segments
+            .iter()
+            .all(|e| !e.path().to_string_lossy().ends_with(".part")),
+        "a segment was not finished"
+    );
 }
 
 #[test]
 fn sigterm_stops_the_daemon_with_exit_0_and_a_finished_log() {
+    let _one_at_a_time = REAL_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let out = tempfile::tempdir().expect("tempdir");
     let mut child = Command::new(env!("CARGO_BIN_EXE_radarmap"))
         .args(["demo", "--world", "thesis_hallway", "--out"])
@@ -59,17 +82,26 @@ fn sigterm_stops_the_daemon_with_exit_0_and_a_finished_log() {
         .expect("spawn radarmap demo");
     // Let it come up and map for a while.
     std::thread::sleep(Duration::from_secs(8));
-    nix::sys::signal::kill(nix::unistd::Pid::from_raw(child.id() as i32), nix::sys::signal::Signal::SIGTERM)
-        .expect("SIGTERM");
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(child.id() as i32),
+        nix::sys::signal::Signal::SIGTERM,
+    )
+    .expect("SIGTERM");
     let t0 = Instant::now();
     let status = loop {
         if let Some(s) = child.try_wait().expect("wait") {
             break s;
         }
-        assert!(t0.elapsed() < Duration::from_secs(20), "the daemon did not stop within 20 s of SIGTERM");
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "the daemon did not stop within 20 s of SIGTERM"
+        );
         std::thread::sleep(Duration::from_millis(50));
     };
-    let stderr = child.wait_with_output().map(|o| String::from_utf8_lossy(&o.stderr).into_owned()).unwrap_or_default();
+    let stderr = child
+        .wait_with_output()
+        .map(|o| String::from_utf8_lossy(&o.stderr).into_owned())
+        .unwrap_or_default();
     assert!(status.success(), "exit {status:?}: {stderr}");
     assert!(stderr.contains("stopping: SIGTERM"), "{stderr}");
     let log = out.path().join("log");

@@ -118,7 +118,7 @@ pub fn place_of_key(src: &str, key: &str) -> Option<Place> {
         let mut value = v.get_ref();
         if let Some(i) = index {
             let DeValue::Array(a) = value else { return None };
-            let item = a.iter().nth(*i)?;
+            let item = a.get(*i)?;
             span = Some(item.span());
             value = item.get_ref();
         }

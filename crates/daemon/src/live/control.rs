@@ -37,9 +37,8 @@ pub fn run(
     // The plan starts once both devices deliver: before that the wheels hold still (stop pulses), and the
     // controller's stale-heading guard is not armed by a bring-up that takes a second.
     let mut waiting_logged = false;
-    while !shared.shutdown.load(Ordering::SeqCst)
-        && !(shared.heading().is_some() && shared.radar_state() == super::DeviceState::Streaming)
-    {
+    let devices_up = |s: &Shared| s.heading().is_some() && s.radar_state() == super::DeviceState::Streaming;
+    while !(shared.shutdown.load(Ordering::SeqCst) || devices_up(&shared)) {
         if !waiting_logged {
             shared.log_info(
                 "control",

@@ -510,13 +510,15 @@ pub fn run(opts: RunOptions) -> Result<RunSummary, RunError> {
 pub struct SyncSenderAdapter(std::sync::mpsc::SyncSender<share::ShareMsg>);
 
 impl SyncSenderAdapter {
-    /// Sends without blocking.
-    pub fn try_send(&self, m: share::ShareMsg) -> Result<(), share::ShareMsg> {
-        self.0.try_send(m).map_err(|e| match e {
-            std::sync::mpsc::TrySendError::Full(m) | std::sync::mpsc::TrySendError::Disconnected(m) => m,
-        })
+    /// Sends without blocking; `Err` when the publisher is behind (or gone) and the message was dropped.
+    pub fn try_send(&self, m: share::ShareMsg) -> Result<(), Dropped> {
+        self.0.try_send(m).map_err(|_| Dropped)
     }
 }
+
+/// A message a full channel dropped (counted by the sender).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Dropped;
 
 struct Supervise {
     shared: Arc<Shared>,

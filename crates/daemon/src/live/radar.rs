@@ -65,7 +65,6 @@ pub fn run(cfg: RadarTaskConfig, shared: Arc<Shared>) {
     let mut backoff = cfg.reconnect_initial;
     let mut decoder = FrameDecoder::new(DecoderConfig {
         max_packet_len: cfg.max_packet_len,
-        ..Default::default()
     });
     while !shared.shutdown.load(Ordering::SeqCst) {
         shared.set_radar_state(DeviceState::Configuring);
