@@ -1,0 +1,63 @@
+//! Map quality regression (issue 11): a short seeded evaluation of `thesis_hallway` (one seed, 5 cm cells)
+//! through the full core, scored against ground truth.
+
+use radarmap::config::Preset;
+use radarmap::eval;
+
+/// Just under what the default preset reaches on thesis_hallway, seed 1, 5 cm (see crates/daemon/NOTES.md).
+const DEFAULT_F1_FLOOR: f64 = 0.40;
+/// Issue 11: the default preset beats the thesis preset by at least this much F1.
+const MIN_F1_MARGIN: f64 = 0.25;
+
+#[test]
+fn default_preset_f1_on_thesis_hallway_holds_and_beats_thesis() {
+    let world = sim::world::World::builtin("thesis_hallway").unwrap();
+    let run = eval::generate(&world, 1).unwrap();
+    let opts = sim::score::ScoreOptions::default();
+    let score = |preset| {
+        let m = eval::map_run(&world, &run, preset, 0.05).unwrap();
+        assert!(m.radar_frames > 100, "too few frames: {}", m.radar_frames);
+        sim::score::score_run(&m.map, &world, &run.truth, Some(&m.estimate), &opts).unwrap()
+    };
+    let default = score(Preset::Default);
+    let thesis = score(Preset::Thesis);
+    eprintln!("default: {default:?}\nthesis: {thesis:?}");
+    assert!(
+        default.f1 >= DEFAULT_F1_FLOOR,
+        "default F1 {:.3} < floor {DEFAULT_F1_FLOOR}",
+        default.f1
+    );
+    assert!(
+        default.f1 - thesis.f1 >= MIN_F1_MARGIN,
+        "default F1 {:.3} does not beat thesis F1 {:.3} by {MIN_F1_MARGIN}",
+        default.f1,
+        thesis.f1
+    );
+}
+
+#[test]
+fn side_by_side_picture_is_written_for_each_world() {
+    let dir = tempfile::tempdir().unwrap();
+    let opts = eval::EvalOptions {
+        worlds: vec!["thesis_box".into()],
+        presets: vec![Preset::Default],
+        resolutions_m: vec![0.1],
+        seeds: 1,
+        out: Some(dir.path().to_path_buf()),
+    };
+    let report = eval::run(&opts).unwrap();
+    assert_eq!(report.rows.len(), 1);
+    assert_eq!(report.pictures, vec![dir.path().join("thesis_box.png")]);
+    let md = std::fs::read_to_string(dir.path().join("eval.md")).unwrap();
+    assert!(md.contains("| thesis_box | default | 10 |"), "{md}");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("eval.json")).unwrap()).unwrap();
+    assert_eq!(json["rows"][0]["preset"], "default");
+    let decoder = png::Decoder::new(std::io::BufReader::new(
+        std::fs::File::open(dir.path().join("thesis_box.png")).unwrap(),
+    ));
+    let reader = decoder.read_info().unwrap();
+    let info = reader.info();
+    // two panels (truth | default) with a gap: wider than tall for a square box
+    assert!(info.width > info.height, "{}x{}", info.width, info.height);
+}
