@@ -151,6 +151,14 @@ pub struct RadarModelConfig {
     /// Default 14.5 degrees (0.2531 rad), the AWR1843 with 2 TX / 4 RX. The Gaussian azimuth sigma is
     /// `azimuth_resolution_rad / 2.3548`.
     pub azimuth_resolution_rad: f32,
+    /// How precisely a detection's azimuth is known, as a fraction of the Gaussian beam sigma
+    /// (`azimuth_resolution_rad / 2.3548`). The resolution says how far apart two targets must be to be told
+    /// apart, not how well one target is located: the TI demo takes the peak of a 64-point angle FFT over the
+    /// 8 virtual channels, so a dominant scatterer's azimuth is quantised to 2/64 in sin(az) (1.8 degrees at
+    /// boresight, 0.3 of the 6.2 degree sigma) and, above ~10 dB SNR, noise moves the peak by well under a
+    /// bin. Smearing each hit over the full beam paints arcs that cross a wall seen at a grazing angle (the
+    /// "fishbone"); at 0.3 the map of thesis_hallway goes from F1 0.42 to 0.59 (`radarmap eval`). Default 0.3.
+    pub azimuth_accuracy_ratio: f32,
     /// A hit is spread over +-this many azimuth sigmas. Default 1.5.
     pub azimuth_spread_sigmas: f32,
     /// Range standard deviation, metres. Default 0.04 (the thesis config's range resolution).
@@ -190,7 +198,7 @@ pub struct RadarModelConfig {
     /// Narrowing where repeated hits agree: each cell of a hit's patch has its weight multiplied by
     /// `(p / p_max) ^ attribution_exponent`, where p is the cell's current occupancy probability (0.5 if
     /// unknown) and p_max the largest in the patch: the hit goes to the obstacle already mapped, not to known
-    /// free space. 0 disables it. Default 2.0.
+    /// free space. 0 disables it. Default 4.0 (precision 0.49 -> 0.55 on thesis_hallway over 2.0).
     pub attribution_exponent: f32,
     /// Arc cells whose weight falls below this get no update. Default 0.05.
     pub min_weight: f32,
@@ -202,6 +210,7 @@ impl Default for RadarModelConfig {
             max_range_m: 10.0,
             min_range_m: 0.15,
             azimuth_resolution_rad: 14.5_f32.to_radians(),
+            azimuth_accuracy_ratio: 0.3,
             azimuth_spread_sigmas: 1.5,
             range_sigma_m: 0.04,
             range_spread_sigmas: 1.0,
@@ -214,16 +223,17 @@ impl Default for RadarModelConfig {
             clear_margin_m: 0.1,
             clear_max_lateral_m: 0.6,
             hit_max_lateral_m: 0.6,
-            attribution_exponent: 2.0,
+            attribution_exponent: 4.0,
             min_weight: 0.05,
         }
     }
 }
 
 impl RadarModelConfig {
-    /// Gaussian azimuth standard deviation derived from the resolution (FWHM / 2.3548).
+    /// Gaussian azimuth standard deviation of one detection: the beam sigma (resolution FWHM / 2.3548) times
+    /// `azimuth_accuracy_ratio`.
     pub fn azimuth_sigma_rad(&self) -> f32 {
-        self.azimuth_resolution_rad / 2.354_82
+        self.azimuth_resolution_rad / 2.354_82 * self.azimuth_accuracy_ratio
     }
 
     /// Checks every field; the error names the first bad one.
@@ -248,6 +258,12 @@ impl RadarModelConfig {
             f(self.azimuth_resolution_rad),
             pos(self.azimuth_resolution_rad) && self.azimuth_resolution_rad < 1.5,
             "must be in (0, 1.5) rad",
+        )?;
+        check(
+            "azimuth_accuracy_ratio",
+            f(self.azimuth_accuracy_ratio),
+            pos(self.azimuth_accuracy_ratio) && self.azimuth_accuracy_ratio <= 1.0,
+            "must be in (0, 1]",
         )?;
         check(
             "azimuth_spread_sigmas",

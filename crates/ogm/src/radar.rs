@@ -292,7 +292,11 @@ mod tests {
     #[test]
     fn hit_is_spread_across_azimuth_and_clears_short_of_it() {
         let mut g = grid();
-        let m = RadarModelConfig::default();
+        // the full beam's uncertainty (the default trusts the azimuth estimate 0.3 of it)
+        let m = RadarModelConfig {
+            azimuth_accuracy_ratio: 1.0,
+            ..RadarModelConfig::default()
+        };
         let s = g.insert_radar_scan(P0, &[hit(2.0, 0.0)], &m);
         assert_eq!(s.points_used, 1);
         assert!(g.is_occupied(2.0, 0.0));
@@ -389,7 +393,10 @@ mod tests {
     #[test]
     fn clearing_is_bounded_by_angular_uncertainty() {
         let mut g = grid();
-        let m = RadarModelConfig::default();
+        let m = RadarModelConfig {
+            azimuth_accuracy_ratio: 1.0,
+            ..RadarModelConfig::default()
+        };
         let cap = f64::from(m.clear_max_lateral_m) / f64::from(m.azimuth_sigma_rad()).tan();
         let s = g.insert_radar_scan(P0, &[hit(9.0, 0.0)], &m);
         assert!(g.is_free(cap - 0.3, 0.0));
