@@ -5,7 +5,7 @@ use radarmap::config::Preset;
 use radarmap::eval;
 
 /// Just under what the default preset reaches on thesis_hallway, seed 1, 5 cm (see crates/daemon/NOTES.md).
-const DEFAULT_F1_FLOOR: f64 = 0.40;
+const DEFAULT_F1_FLOOR: f64 = 0.55;
 /// Issue 11: the default preset beats the thesis preset by at least this much F1.
 const MIN_F1_MARGIN: f64 = 0.25;
 
