@@ -176,7 +176,7 @@ pub fn map_run(
                 }
             }
             sim::offline::Event::Imu { sample } => {
-                core.step(&CoreInput::Imu(sample.clone()));
+                core.step(&CoreInput::Imu(*sample));
             }
         }
     }
