@@ -252,17 +252,7 @@ pub fn run(opts: &DemoOptions) -> Result<DemoReport, DemoError> {
     let run_s = monotonic_ns().saturating_sub(t_start_ns) as f64 / 1e9;
 
     // The estimate on the simulation's clock.
-    let estimate: Vec<sim::truth::TimedPose> = run
-        .pipeline
-        .trajectory
-        .iter()
-        .map(|p| sim::truth::TimedPose {
-            t_s: (p.stamp_ns as f64 - t_sim_ns as f64) / 1e9,
-            x_m: p.x_m,
-            y_m: p.y_m,
-            yaw_rad: p.yaw_rad,
-        })
-        .collect();
+    let estimate = on_sim_clock(&run.pipeline.trajectory, t_sim_ns);
     write_trajectories(&opts.out.join("trajectory.csv"), &truth, &estimate)?;
 
     let score_opts = sim::score::ScoreOptions::default();
@@ -282,15 +272,7 @@ pub fn run(opts: &DemoOptions) -> Result<DemoReport, DemoError> {
     if let Some(thesis) = remap_thesis(&opts.out, &world, opts.resolution_m)? {
         let (map, est) = thesis;
         let pgm = write_map(&map, &opts.out.join("map_thesis"))?;
-        let est: Vec<sim::truth::TimedPose> = est
-            .iter()
-            .map(|p| sim::truth::TimedPose {
-                t_s: (p.stamp_ns as f64 - t_sim_ns as f64) / 1e9,
-                x_m: p.x_m,
-                y_m: p.y_m,
-                yaw_rad: p.yaw_rad,
-            })
-            .collect();
+        let est = on_sim_clock(&est, t_sim_ns);
         let scores = sim::score::score_run(&map, &world, &truth, Some(&est), &score_opts)?;
         results.push(PresetResult {
             preset: "thesis".into(),
@@ -357,6 +339,19 @@ fn remap_thesis(
         core.grid().to_occupancy_array(crate::MAP_CELL_VALUES),
         trajectory,
     )))
+}
+
+/// Estimated poses (host monotonic stamps) on the simulation's clock (seconds since it started).
+fn on_sim_clock(poses: &[crate::record::PoseRecord], t_sim_ns: u64) -> Vec<sim::truth::TimedPose> {
+    poses
+        .iter()
+        .map(|p| sim::truth::TimedPose {
+            t_s: (p.stamp_ns as f64 - t_sim_ns as f64) / 1e9,
+            x_m: p.x_m,
+            y_m: p.y_m,
+            yaw_rad: p.yaw_rad,
+        })
+        .collect()
 }
 
 fn write_trajectories(

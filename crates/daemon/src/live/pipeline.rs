@@ -89,41 +89,29 @@ pub fn run(
     let mut closed = false;
     loop {
         // Take what arrived.
+        let mut push = |input: Input| {
+            let p = Pending {
+                stamp_ns: input_stamp(&input),
+                arrival,
+            };
+            arrival += 1;
+            let slot = match free.pop() {
+                Some(i) => {
+                    slots[i] = Some(input);
+                    i
+                }
+                None => {
+                    slots.push(Some(input));
+                    slots.len() - 1
+                }
+            };
+            heap.push(Reverse((p, slot)));
+        };
         match inputs.recv_timeout(Duration::from_millis(10)) {
             Ok(input) => {
-                let p = Pending {
-                    stamp_ns: input_stamp(&input),
-                    arrival,
-                };
-                arrival += 1;
-                let slot = match free.pop() {
-                    Some(i) => {
-                        slots[i] = Some(input);
-                        i
-                    }
-                    None => {
-                        slots.push(Some(input));
-                        slots.len() - 1
-                    }
-                };
-                heap.push(Reverse((p, slot)));
+                push(input);
                 while let Ok(input) = inputs.try_recv() {
-                    let p = Pending {
-                        stamp_ns: input_stamp(&input),
-                        arrival,
-                    };
-                    arrival += 1;
-                    let slot = match free.pop() {
-                        Some(i) => {
-                            slots[i] = Some(input);
-                            i
-                        }
-                        None => {
-                            slots.push(Some(input));
-                            slots.len() - 1
-                        }
-                    };
-                    heap.push(Reverse((p, slot)));
+                    push(input);
                 }
             }
             Err(RecvTimeoutError::Timeout) => {}
