@@ -41,10 +41,11 @@ fn bench_replay(c: &mut Criterion) {
         .warm_up_time(Duration::from_secs(1));
     g.bench_function("read_inputs", |b| {
         b.iter(|| {
-            let n = radarmap::record::read_inputs(&paths)
-                .expect("open")
-                .map(|r| r.expect("input"))
-                .count();
+            let mut n = 0usize;
+            for r in radarmap::record::read_inputs(&paths).expect("open") {
+                r.expect("input");
+                n += 1;
+            }
             assert_eq!(n, 414_000);
         })
     });

@@ -179,7 +179,9 @@ fn rotated_segments_stand_alone_and_replay_as_one() {
             );
         }
         seen_raw += seg.messages.get("/radar/raw").copied().unwrap_or(0);
-        let rc = record::recorded_config(&[seg.path.clone()]).unwrap().unwrap();
+        let rc = record::recorded_config(std::slice::from_ref(&seg.path))
+            .unwrap()
+            .unwrap();
         assert_eq!(rc.segment_index as usize, i);
     }
     assert_eq!(seen_raw, 360);

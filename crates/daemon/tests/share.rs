@@ -127,6 +127,8 @@ fn late_listen_process_gets_the_current_map_at_once() {
     let mut child = Command::new(env!("CARGO_BIN_EXE_radarmap"))
         .arg("listen")
         .arg("--once")
+        .arg("--out")
+        .arg(&out)
         .args(["--timeout-s", "10"])
         .arg("--iceoryx2-root")
         .arg(cfg.root_path.as_ref().expect("root"))
@@ -158,6 +160,18 @@ fn late_listen_process_gets_the_current_map_at_once() {
         stdout.contains(&format!("map seq {} {w}x{h} cells", last.0)),
         "listen did not report the latest map (seq {}): {stdout}",
         last.0
+    );
+    // The PGM it saved is the published map, written as `radarmap replay` writes maps.
+    let expected = out_dir.path().join("expected.pgm");
+    let received = share::ReceivedMap {
+        header: header(last.0, w, h),
+        cells: last.1.clone(),
+    };
+    radarmap::record::write_map_files(&share::to_occupancy_array(&received), &expected)
+        .expect("write expected");
+    assert_eq!(
+        std::fs::read(&out).expect("listen wrote its PGM"),
+        std::fs::read(&expected).expect("expected")
     );
 }
 

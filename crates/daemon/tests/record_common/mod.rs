@@ -68,7 +68,7 @@ pub fn radar_packet(frame_number: u32, t_s: f64, rng_seed: u64) -> Vec<u8> {
     let mut points = Vec::new();
     let mut side = Vec::new();
     for (i, w) in walls().iter().enumerate() {
-        if (i + frame_number as usize) % 3 != 0 {
+        if !(i + frame_number as usize).is_multiple_of(3) {
             continue;
         }
         let (dx, dy) = (w[0] - p[0], w[1] - p[1]);
