@@ -222,7 +222,7 @@ pub struct RadarReport {
     /// Body velocity fused into the EKF (forward, left), m/s, and its covariance.
     pub body_velocity: Option<ekf::BodyVelocity>,
     /// The EKF's verdict on the velocity update.
-    pub ekf_outcome: Option<Result<ekf::UpdateOutcome, String>>,
+    pub ekf_outcome: Option<Result<ekf::UpdateOutcome, ekf::EkfError>>,
     /// Per detection: was it put into the map.
     pub mapped: Vec<bool>,
     /// Pose of the radar in the map frame used for the insertion.
@@ -241,8 +241,8 @@ pub enum StepReport {
     /// An IMU sample was fused.
     Imu {
         stamp_ns: u64,
-        yaw_outcome: Option<String>,
-        yaw_rate_outcome: Option<String>,
+        yaw_outcome: Option<Result<ekf::UpdateOutcome, ekf::EkfError>>,
+        yaw_rate_outcome: Option<Result<ekf::UpdateOutcome, ekf::EkfError>>,
     },
 }
 
@@ -348,20 +348,12 @@ impl Core {
         let t = s.stamp_ns;
         self.ekf.predict_to(t);
         let imu = &self.cfg.imu;
-        let yaw_outcome = (imu.use_yaw && s.calib.sys >= imu.min_sys_calibration).then(|| {
-            match self.ekf.update_yaw(t, f64::from(s.yaw_rad), imu.yaw_var_rad2) {
-                Ok(o) => format!("{o:?}"),
-                Err(e) => e.to_string(),
-            }
-        });
+        // Outcomes stay typed: no formatting on the 100 Hz path.
+        let yaw_outcome = (imu.use_yaw && s.calib.sys >= imu.min_sys_calibration)
+            .then(|| self.ekf.update_yaw(t, f64::from(s.yaw_rad), imu.yaw_var_rad2));
         let yaw_rate_outcome = imu.use_yaw_rate.then(|| {
-            match self
-                .ekf
+            self.ekf
                 .update_yaw_rate(t, f64::from(s.yaw_rate_rps), imu.yaw_rate_var_rad2ps2)
-            {
-                Ok(o) => format!("{o:?}"),
-                Err(e) => e.to_string(),
-            }
         });
         StepReport::Imu {
             stamp_ns: t,
@@ -428,8 +420,7 @@ impl Core {
                 let body = v.to_body(yaw_rate, &self.mount);
                 let outcome = self
                     .ekf
-                    .update_body_velocity(t, body.velocity_mps, body.covariance_m2ps2)
-                    .map_err(|e| e.to_string());
+                    .update_body_velocity(t, body.velocity_mps, body.covariance_m2ps2);
                 report.body_velocity = Some(body);
                 report.ekf_outcome = Some(outcome);
                 true

@@ -267,12 +267,16 @@ fn with_cleanup<T, E: std::fmt::Debug>(
     })
 }
 
+fn service_name(service: &'static str) -> Result<ServiceName, ShareError> {
+    service.try_into().map_err(|e| ShareError::Service {
+        service,
+        reason: format!("{e:?}"),
+    })
+}
+
 /// Opens or creates `radarmap/map` with its one QoS.
 pub fn map_service(node: &Node<ipc::Service>) -> Result<MapService, ShareError> {
-    let name: ServiceName = MAP_SERVICE.try_into().map_err(|e| ShareError::Service {
-        service: MAP_SERVICE,
-        reason: format!("{e:?}"),
-    })?;
+    let name = service_name(MAP_SERVICE)?;
     with_cleanup(node, MAP_SERVICE, || {
         node.service_builder(&name)
             .publish_subscribe::<[i8]>()
@@ -288,10 +292,7 @@ pub fn map_service(node: &Node<ipc::Service>) -> Result<MapService, ShareError> 
 
 /// Opens or creates `radarmap/pose` with its one QoS.
 pub fn pose_service(node: &Node<ipc::Service>) -> Result<PoseService, ShareError> {
-    let name: ServiceName = POSE_SERVICE.try_into().map_err(|e| ShareError::Service {
-        service: POSE_SERVICE,
-        reason: format!("{e:?}"),
-    })?;
+    let name = service_name(POSE_SERVICE)?;
     with_cleanup(node, POSE_SERVICE, || {
         node.service_builder(&name)
             .publish_subscribe::<PoseMsg>()
@@ -306,10 +307,7 @@ pub fn pose_service(node: &Node<ipc::Service>) -> Result<PoseService, ShareError
 
 /// Opens or creates `radarmap/map/updated`.
 pub fn map_event_service(node: &Node<ipc::Service>) -> Result<MapEventService, ShareError> {
-    let name: ServiceName = MAP_EVENT_SERVICE.try_into().map_err(|e| ShareError::Service {
-        service: MAP_EVENT_SERVICE,
-        reason: format!("{e:?}"),
-    })?;
+    let name = service_name(MAP_EVENT_SERVICE)?;
     with_cleanup(node, MAP_EVENT_SERVICE, || {
         node.service_builder(&name)
             .event()

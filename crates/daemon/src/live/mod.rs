@@ -21,7 +21,6 @@ pub mod pipeline;
 pub mod radar;
 pub mod recording;
 
-use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
@@ -582,12 +581,4 @@ async fn supervise(s: Supervise) -> Result<String, RunError> {
             return Ok("time limit".into());
         }
     }
-}
-
-#[allow(dead_code)]
-fn _assert_send() {
-    fn is_send<T: Send>() {}
-    is_send::<Input>();
-    is_send::<RecordEvent>();
-    let _ = PathBuf::new();
 }
