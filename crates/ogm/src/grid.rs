@@ -4,7 +4,7 @@ use std::collections::HashMap;
 use std::hash::{BuildHasherDefault, Hasher};
 
 use crate::config::{ConfigError, GridConfig, logodds};
-use crate::dda::{Dda, key};
+use crate::dda::{Dda, Runs, key};
 
 /// Tiles are `TILE_SIZE x TILE_SIZE` cells (64 x 64: 1.28 m at 2 cm, 3.2 m at 5 cm).
 pub(crate) const TILE_BITS: u32 = 6;
@@ -456,10 +456,74 @@ impl OccupancyGrid {
         })
     }
 
+    /// [`Self::clear_ray`] with the number of cells to visit known in advance ([`Runs::visits`]): the loop
+    /// keeps only the step-axis branch and a counter, without the per-step end-cell and length tests.
+    /// Rays whose count cannot be had safely in closed form (a near tie) take `clear_ray`.
+    #[inline(never)]
+    fn clear_ray_counted(
+        &mut self,
+        dda: &Dda,
+        origin_tile: u32,
+        tag: u32,
+        miss: f32,
+        clamp_min: f32,
+    ) -> usize {
+        let Some(runs) = Runs::new(dda) else {
+            return self.clear_ray(dda, origin_tile, tag, miss, clamp_min);
+        };
+        let Dda {
+            cx,
+            cy,
+            stx,
+            sty,
+            mut tmx,
+            mut tmy,
+            tdx,
+            tdy,
+            ..
+        } = *dda;
+        let (mut lx, mut ly) = (cx & TILE_MASK, cy & TILE_MASK);
+        let mut ti = origin_tile;
+        let mut updated = 0usize;
+        let mut left = runs.visits;
+        let mut cells = &mut *self.tiles[ti as usize].cells;
+        loop {
+            let c = &mut cells[((ly << TILE_BITS) | lx) as usize & (TILE_CELLS - 1)];
+            let fresh = c.stamp != tag;
+            let v = c.lo + if fresh { miss } else { 0.0 };
+            c.lo = if v < clamp_min { clamp_min } else { v };
+            c.stamp = tag;
+            updated += usize::from(fresh);
+            left -= 1;
+            if left == 0 {
+                break;
+            }
+            if tmx < tmy {
+                tmx += tdx;
+                lx += stx;
+                if lx as u32 >= TILE_SIZE as u32 {
+                    lx &= TILE_MASK;
+                    ti = self.link(ti, usize::from(stx < 0));
+                    cells = &mut *self.tiles[ti as usize].cells;
+                }
+            } else {
+                tmy += tdy;
+                ly += sty;
+                if ly as u32 >= TILE_SIZE as u32 {
+                    ly &= TILE_MASK;
+                    ti = self.link(ti, 2 + usize::from(sty < 0));
+                    cells = &mut *self.tiles[ti as usize].cells;
+                }
+            }
+        }
+        updated
+    }
+
     /// Walks one ray from the origin cell (in tile `origin_tile`), applying one clamped miss to every cell
-    /// not yet updated in scan `tag` and stamping it; returns the number of cells updated. The hot loop:
-    /// the step direction is a predicted branch (as in OctoMap), the cell update is branch-free, and tile
-    /// borders are crossed through neighbour links.
+    /// not yet updated in scan `tag` and stamping it; returns the number of cells updated. The exact walk
+    /// with OctoMap's per-step end-cell and length tests, used for rays [`Self::clear_ray_counted`] cannot
+    /// count in closed form: the step direction is a predicted branch (as in OctoMap), and tile borders
+    /// are crossed through neighbour links.
     #[inline(never)]
     fn clear_ray(&mut self, dda: &Dda, origin_tile: u32, tag: u32, miss: f32, clamp_min: f32) -> usize {
         let Dda {
@@ -610,7 +674,7 @@ impl OccupancyGrid {
             let Some(dda) = Dda::new(ox, oy, ex, ey, res, inv_res) else {
                 continue;
             };
-            free_updates += self.clear_ray(&dda, origin_tile, tag, miss, clamp_min);
+            free_updates += self.clear_ray_counted(&dda, origin_tile, tag, miss, clamp_min);
         }
 
         // 3) occupied updates.
