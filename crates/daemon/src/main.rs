@@ -12,6 +12,7 @@ mod inspect;
 mod listen;
 mod replay;
 mod run_cmd;
+mod score_cmd;
 
 /// Indoor mapping with a TI AWR1843 radar, a BNO055 IMU and two servos.
 #[derive(Debug, Parser)]
@@ -43,6 +44,8 @@ enum Command {
     Listen(listen::ListenArgs),
     /// Re-map recorded MCAP logs with the same core as the live daemon and write the map.
     Replay(replay::ReplayArgs),
+    /// Score a saved map (map_server YAML) against a simulated world's ground truth.
+    Score(score_cmd::ScoreArgs),
 }
 
 /// Structured logs: to the journal when systemd started us (it sets `JOURNAL_STREAM`), else to stderr.
@@ -74,6 +77,7 @@ fn main() -> ExitCode {
         Command::Inspect(args) => inspect::run(&args).map_err(|e| e.to_string()),
         Command::Listen(args) => listen::run(&args).map_err(|e| e.to_string()),
         Command::Replay(args) => replay::run(&args).map_err(|e| e.to_string()),
+        Command::Score(args) => score_cmd::run(&args).map_err(|e| e.to_string()),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

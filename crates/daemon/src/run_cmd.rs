@@ -37,6 +37,13 @@ pub struct RunArgs {
     /// Stop by itself this many seconds after the motion plan completes.
     #[arg(long)]
     pub exit_after_plan_s: Option<f64>,
+    /// With `--drive sim`: send the pulses to the simulated robot served on this Unix datagram socket
+    /// (`radarmap::live::sim_link`); without it the simulated output goes nowhere.
+    #[arg(long)]
+    pub sim_drive_socket: Option<PathBuf>,
+    /// At the stop, write the final map as STEM.pgm + STEM.yaml (map_server) and STEM.png.
+    #[arg(long, value_name = "STEM")]
+    pub save_map: Option<PathBuf>,
 }
 
 /// Errors of `radarmap run` and `check-config`.
@@ -46,6 +53,10 @@ pub enum RunCmdError {
     Config(#[from] config::ConfigError),
     #[error("{0}")]
     Run(#[from] live::RunError),
+    #[error("--sim-drive-socket {path}: {source}")]
+    SimDrive { path: PathBuf, source: std::io::Error },
+    #[error("{0}")]
+    SaveMap(#[from] radarmap::demo::DemoError),
 }
 
 /// Loads the config and applies the command-line overrides.
@@ -79,9 +90,18 @@ pub fn run(args: &RunArgs) -> Result<(), RunCmdError> {
         radar_cfg = %loaded.radar_cfg_path.display(),
         "radarmap starting"
     );
+    let sim_sink = match &args.sim_drive_socket {
+        Some(path) => Some(
+            live::sim_link::socket_sink(path).map_err(|source| RunCmdError::SimDrive {
+                path: path.clone(),
+                source,
+            })?,
+        ),
+        None => None,
+    };
     let summary = live::run(RunOptions {
         loaded,
-        sim_sink: None,
+        sim_sink,
         stop_after_plan: args.exit_after_plan_s.map(std::time::Duration::from_secs_f64),
         max_duration: (args.duration_s > 0.0).then(|| std::time::Duration::from_secs_f64(args.duration_s)),
         shutdown: Arc::new(AtomicBool::new(false)),
@@ -89,13 +109,29 @@ pub fn run(args: &RunArgs) -> Result<(), RunCmdError> {
         collect_trajectory: false,
     })?;
     let s = summary.core.stats();
+    let p = &summary.pipeline;
     tracing::info!(
         radar_frames = s.radar_frames,
+        radar_rejected = s.radar_rejected,
         imu_samples = s.imu_samples,
         known_cells = summary.core.grid().known_cell_count(),
         recording = summary.recording.as_deref().unwrap_or("off"),
         "radarmap stopped"
     );
+    tracing::info!(
+        radar_frame_cpu = %p.radar_cpu.summary_us(),
+        radar_iteration_cpu = %p.radar_iteration_cpu.summary_us(),
+        imu_sample_cpu = %p.imu_cpu.summary_us(),
+        merge_wait = %p.merge_wait.summary_us(),
+        handoff_latency = %p.handoff_latency.summary_us(),
+        publish_latency = %summary.publish_latency.summary_us(),
+        "measurements"
+    );
+    if let Some(stem) = &args.save_map {
+        let map = summary.core.grid().to_occupancy_array(radarmap::MAP_CELL_VALUES);
+        let pgm = radarmap::demo::write_map(&map, stem)?;
+        tracing::info!(map = %pgm.display(), "map saved");
+    }
     Ok(())
 }
 

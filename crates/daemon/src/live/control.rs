@@ -17,6 +17,8 @@ use crate::record::RecordEvent;
 pub struct ControlSummary {
     /// Ticks run.
     pub ticks: u64,
+    /// Ticks the wheels were held (a source missing).
+    pub hold_ticks: u64,
     /// Why the controller stopped, if it did.
     pub stop_reason: Option<StopReason>,
     /// Output errors seen.
@@ -32,6 +34,7 @@ pub fn run(
 ) -> ControlSummary {
     let mut guard = DriveGuard::new(output);
     let mut ticks = 0u64;
+    let mut holds = 0u64;
     let mut output_errors = 0u64;
     let mut last_mode = None;
     // The plan starts once both devices deliver: before that the wheels hold still (stop pulses), and the
@@ -52,11 +55,44 @@ pub fn run(
         }
         std::thread::sleep(period);
     }
+    // While a source is missing the wheels hold still and the plan pauses (the controller is not stepped),
+    // and it resumes when the source is back. The hold starts two ticks before the controller's own
+    // stale-heading latch would fire, so a silent IMU stops the wheels within `heading_stale_ms` of its last
+    // sample without ending the plan; the latch stays as the backstop for a stalled control thread.
+    let hold_after_ns = ms_to_ns(controller.config().heading_stale_ms)
+        .saturating_sub(2 * period.as_nanos() as u64)
+        .max(period.as_nanos() as u64);
+    let mut holding: Option<Hold> = None;
     let mut next = Instant::now();
     while !shared.shutdown.load(Ordering::SeqCst) {
+        let now_ns = monotonic_ns();
+        let heading = shared.heading();
+        let hold = hold_reason(&shared, heading, now_ns, hold_after_ns);
+        if hold != holding {
+            match hold {
+                Some(h) => shared.log_warn("control", format!("wheels stopped, plan paused: {}", h.name())),
+                None => shared.log_info("control", "sources back, plan resumed".into()),
+            }
+            holding = hold;
+        }
+        if holding.is_some() {
+            holds += 1;
+            if let Err(e) = guard.apply(servo_pid::OutputAction::Stop) {
+                output_errors += 1;
+                shared.log_warn("control", format!("drive output: {e}"));
+            }
+            next += period;
+            let now = Instant::now();
+            if next > now {
+                std::thread::sleep(next - now);
+            } else {
+                next = now;
+            }
+            continue;
+        }
         let input = ControlInput {
-            stamp_ns: monotonic_ns(),
-            heading: shared.heading(),
+            stamp_ns: now_ns,
+            heading,
             distance_travelled_m: shared.distance(),
         };
         let cmd = controller.step(&input);
@@ -101,7 +137,46 @@ pub fn run(
     }
     ControlSummary {
         ticks,
+        hold_ticks: holds,
         stop_reason: controller.stop_reason().cloned(),
         output_errors,
     }
+}
+
+/// Why the wheels are held.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Hold {
+    /// The radar is not streaming (no velocity, no travelled distance).
+    Radar,
+    /// The newest IMU heading is too old.
+    Imu,
+}
+
+impl Hold {
+    fn name(self) -> &'static str {
+        match self {
+            Hold::Radar => "radar not streaming",
+            Hold::Imu => "IMU heading stale",
+        }
+    }
+}
+
+fn hold_reason(
+    shared: &Shared,
+    heading: Option<servo_pid::HeadingSample>,
+    now_ns: u64,
+    hold_after_ns: u64,
+) -> Option<Hold> {
+    let imu_stale = heading.is_none_or(|h| now_ns.saturating_sub(h.stamp_ns) > hold_after_ns);
+    if imu_stale {
+        Some(Hold::Imu)
+    } else if shared.radar_state() != super::DeviceState::Streaming {
+        Some(Hold::Radar)
+    } else {
+        None
+    }
+}
+
+fn ms_to_ns(ms: f64) -> u64 {
+    (ms.max(0.0) * 1e6) as u64
 }

@@ -69,7 +69,12 @@ fn session(cfg: &ImuTaskConfig, shared: &Arc<Shared>) -> Result<(), String> {
         if shared.shutdown.load(Ordering::SeqCst) {
             return Ok(());
         }
-        match imu.read_sample() {
+        shared.imu_busy();
+        let read = imu.read_sample();
+        if read.is_err() {
+            shared.imu_idle();
+        }
+        match read {
             Ok(sample) => {
                 failures = 0;
                 shared.set_heading(servo_pid::HeadingSample {
@@ -79,6 +84,7 @@ fn session(cfg: &ImuTaskConfig, shared: &Arc<Shared>) -> Result<(), String> {
                 });
                 let fully = sample.calib.is_fully_calibrated();
                 shared.send_input(Input::Imu(sample));
+                shared.imu_idle();
                 if fully && !saved_calibration {
                     if let Some(path) = &cfg.chip.calibration_file {
                         // Reading the offsets needs CONFIG mode for ~30 ms; the stale guard allows 200 ms.

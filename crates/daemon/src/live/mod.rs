@@ -17,9 +17,11 @@
 pub mod control;
 pub mod health;
 pub mod imu;
+pub mod metrics;
 pub mod pipeline;
 pub mod radar;
 pub mod recording;
+pub mod sim_link;
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -108,7 +110,14 @@ pub struct Shared {
     /// Map memory at the last export.
     pub map_bytes: AtomicU64,
     rate_marks: Mutex<(u64, u64)>,
+    /// Watermarks for the pipeline's merge: while a device thread is between taking a stamp and handing the
+    /// input over, the earliest stamp it can still deliver, ns; [`IDLE`] otherwise.
+    radar_busy_since_ns: AtomicU64,
+    imu_busy_since_ns: AtomicU64,
 }
+
+/// A device thread that holds no input back (see [`Shared::watermark_ns`]).
+const IDLE: u64 = u64::MAX;
 
 impl Shared {
     fn new(input_tx: Sender<Input>, record_tx: Sender<RecordEvent>) -> Self {
@@ -135,6 +144,8 @@ impl Shared {
             map_known_cells: AtomicU64::new(0),
             map_bytes: AtomicU64::new(0),
             rate_marks: Mutex::new((0, 0)),
+            radar_busy_since_ns: AtomicU64::new(IDLE),
+            imu_busy_since_ns: AtomicU64::new(IDLE),
         }
     }
 
@@ -147,6 +158,38 @@ impl Shared {
         if self.input_tx.try_send(input).is_err() {
             self.drops_input.fetch_add(1, Ordering::Relaxed);
         }
+    }
+
+    /// The radar thread is about to stamp an input: nothing it delivers until [`Shared::radar_idle`] is
+    /// older than the returned stamp, which it must use (or a later one).
+    pub fn radar_busy(&self) -> u64 {
+        let now = monotonic_ns();
+        self.radar_busy_since_ns.store(now, Ordering::SeqCst);
+        now
+    }
+
+    /// The radar thread handed over everything it stamped.
+    pub fn radar_idle(&self) {
+        self.radar_busy_since_ns.store(IDLE, Ordering::SeqCst);
+    }
+
+    /// The IMU thread starts a read: the sample's stamp (taken at its end) will not be older than now.
+    pub fn imu_busy(&self) {
+        self.imu_busy_since_ns.store(monotonic_ns(), Ordering::SeqCst);
+    }
+
+    /// The IMU thread handed its sample over (or the read failed).
+    pub fn imu_idle(&self) {
+        self.imu_busy_since_ns.store(IDLE, Ordering::SeqCst);
+    }
+
+    /// No device input stamped before the returned time can still arrive, once the channel has been drained
+    /// *after* this call: `now` if both device threads are idle, else the oldest busy mark. `now_ns` must be
+    /// taken before the call.
+    pub fn watermark_ns(&self, now_ns: u64) -> u64 {
+        let r = self.radar_busy_since_ns.load(Ordering::SeqCst);
+        let i = self.imu_busy_since_ns.load(Ordering::SeqCst);
+        now_ns.min(r).min(i)
     }
 
     /// Hands an event to the recorder (dropped and counted when it is full).
@@ -338,8 +381,11 @@ pub struct RunSummary {
     pub diagnostics: Diagnostics,
     /// The recorder's summary line, if recording.
     pub recording: Option<String>,
-    /// Maps the share thread published, by sequence number, with their stamps.
+    /// Maps the share thread published.
     pub shared_maps: u64,
+    /// Per published map: from the last byte of the newest radar frame in it (the data port read that
+    /// completed the frame) to `publish` returning in the share thread, ns.
+    pub publish_latency: metrics::Histogram,
 }
 
 /// Capacity of the device-to-pipeline channel: 2 s of IMU samples and radar frames.
@@ -365,6 +411,16 @@ fn spawn<T: Send + 'static>(
 /// Runs the daemon until a signal, the external shutdown flag, the end of the plan (if asked) or the time
 /// limit.
 pub fn run(opts: RunOptions) -> Result<RunSummary, RunError> {
+    run_with(opts, |_| {})
+}
+
+/// [`run`], handing the tasks' shared state to `on_start` once they are started (tests and measurements
+/// watch device states and counters through it while the daemon runs). It is a weak reference: the
+/// recorder finishes when the last strong one is gone, so an observer must not keep one.
+pub fn run_with(
+    opts: RunOptions,
+    on_start: impl FnOnce(std::sync::Weak<Shared>),
+) -> Result<RunSummary, RunError> {
     let RunOptions {
         loaded,
         sim_sink,
@@ -403,11 +459,14 @@ pub fn run(opts: RunOptions) -> Result<RunSummary, RunError> {
         };
         let sh = shared.clone();
         let t = spawn("share", move || {
-            let r = share::run_publisher(&share_cfg, rx, |_seq, _m| {});
+            let mut latency = metrics::Histogram::default();
+            let r = share::run_publisher(&share_cfg, rx, |_seq, m| {
+                latency.record(monotonic_ns().saturating_sub(m.header.stamp_ns));
+            });
             if let Err(e) = &r {
                 sh.log_warn("share", format!("shared-memory outputs off: {e}"));
             }
-            r.map(|s| s.maps).unwrap_or(0)
+            (r.map(|s| s.maps).unwrap_or(0), latency)
         })?;
         (Some(SyncSenderAdapter(tx)), Some(t))
     } else {
@@ -457,6 +516,7 @@ pub fn run(opts: RunOptions) -> Result<RunSummary, RunError> {
     let sh = shared.clone();
     let period = Duration::from_secs_f64(1.0 / cfg.drive.rate_hz);
     let control_thread = spawn("control", move || control::run(controller, output, period, sh))?;
+    on_start(Arc::downgrade(&shared));
 
     // Wait: signals, the plan, the clock. tokio runs this supervision loop (signals and timers); the
     // device and pipeline work stays on its threads.
@@ -487,7 +547,7 @@ pub fn run(opts: RunOptions) -> Result<RunSummary, RunError> {
         Err(_) => return Err(RunError::Control("the pipeline thread panicked".into())),
     };
     let diagnostics = shared.diagnostics(started.elapsed());
-    let shared_maps = share_thread.and_then(|t| t.join().ok()).unwrap_or(0);
+    let (shared_maps, publish_latency) = share_thread.and_then(|t| t.join().ok()).unwrap_or_default();
     // Dropping the last sender closes the recorder's channel; it finishes the segment.
     drop(shared);
     let recording = match recorder {
@@ -501,6 +561,7 @@ pub fn run(opts: RunOptions) -> Result<RunSummary, RunError> {
         diagnostics,
         recording,
         shared_maps,
+        publish_latency,
     })
 }
 

@@ -10,15 +10,23 @@ use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, RecvTimeoutError};
 
+use super::metrics::{Histogram, thread_cpu_ns};
 use super::{Input, Shared};
 use crate::clock::monotonic_ns;
 use crate::core::{Core, CoreInput, StepReport};
 use crate::record::{PoseRecord, RecordEvent};
 use crate::share::{self, MapHeader, MapMsg, PoseMsg, ShareMsg};
 
-/// Inputs are held back this long so that a radar packet and IMU samples that arrive in the wrong order
-/// (different threads, different ports) still reach the core in stamp order.
+/// The merge of the two device streams: an input is stepped once no input with an earlier stamp can still
+/// arrive. Each device thread delivers in stamp order and marks the moments it holds a stamped input it has
+/// not handed over yet ([`Shared::watermark_ns`]); so a radar frame waits at most for an IMU read in flight
+/// (3.5 ms at 115200 baud), not for a fixed window. An input is never held longer than this, whatever a
+/// stuck device thread claims.
 pub const REORDER_WINDOW_NS: u64 = 30_000_000;
+
+/// Burst allowance of the map publisher's rate limit, maps: frames arrive at about the publish rate with
+/// jitter, and a strict minimum interval would hold every early frame's map back by up to a loop period.
+const MAP_BURST: f64 = 2.0;
 
 /// Pipeline settings.
 #[derive(Debug, Clone)]
@@ -39,16 +47,25 @@ pub struct PipelineConfig {
 pub struct PipelineStats {
     /// Inputs stepped.
     pub inputs: u64,
-    /// CPU-side time spent in `Core::step` for radar frames, ns (sum).
+    /// CPU time of the pipeline thread in `Core::step` for radar frames, ns (sum; thread CPU clock).
     pub radar_step_ns: u64,
     /// Radar frames stepped.
     pub radar_steps: u64,
-    /// Time in `Core::step` for IMU samples, ns (sum).
+    /// CPU time in `Core::step` for IMU samples, ns (sum).
     pub imu_step_ns: u64,
     /// IMU samples stepped.
     pub imu_steps: u64,
-    /// Frame last byte to map handed to the publisher, ns, one per published map.
-    pub map_latency_ns: Vec<u64>,
+    /// CPU time per radar frame in `Core::step`, ns.
+    pub radar_cpu: Histogram,
+    /// CPU time per IMU sample in `Core::step`, ns.
+    pub imu_cpu: Histogram,
+    /// CPU time of the pipeline thread per radar frame, all included (merge, step, records, map export
+    /// and hand-off), ns: the loop iterations that stepped a radar frame.
+    pub radar_iteration_cpu: Histogram,
+    /// Frame last byte to the map handed to the publisher's channel, ns, one per published map.
+    pub handoff_latency: Histogram,
+    /// Frame last byte to the frame stepped by the core (merge wait), ns.
+    pub merge_wait: Histogram,
     /// Maps published.
     pub maps_published: u64,
     /// The pose after every radar frame, when collected.
@@ -75,7 +92,6 @@ pub fn run(
     let mut free: Vec<usize> = Vec::new();
     let mut arrival = 0u64;
     let mut seq = 0u64;
-    let mut last_map_pub = Instant::now() - Duration::from_secs(3600);
     let mut last_grid_rec = Instant::now() - Duration::from_secs(3600);
     let mut published_version = u64::MAX;
     let mut recorded_version = u64::MAX;
@@ -84,10 +100,14 @@ pub fn run(
     let mut last_watchdog = Instant::now();
     let mut prev_pose: Option<(f64, f64)> = None;
     let mut distance_m = 0.0f64;
-    let map_period = Duration::from_secs_f64(1.0 / cfg.map_rate_hz.max(1e-3));
     let grid_period = Duration::from_secs_f64(1.0 / cfg.grid_rate_hz.max(1e-3));
     let mut closed = false;
+    let mut map_tokens = MAP_BURST;
+    let mut last_refill = Instant::now();
+    let map_rate_hz = cfg.map_rate_hz.max(1e-3);
     loop {
+        let iteration_cpu0 = thread_cpu_ns();
+        let mut stepped_radar = false;
         // Take what arrived.
         let mut push = |input: Input| {
             let p = Pending {
@@ -107,7 +127,12 @@ pub fn run(
             };
             heap.push(Reverse((p, slot)));
         };
-        match inputs.recv_timeout(Duration::from_millis(10)) {
+        let received = inputs.recv_timeout(Duration::from_millis(10));
+        // The watermark is read before the channel is drained: whatever a device thread handed over before
+        // it went idle is then in the drain.
+        let now_ns = monotonic_ns();
+        let watermark_ns = shared.watermark_ns(now_ns);
+        match received {
             Ok(input) => {
                 push(input);
                 while let Ok(input) = inputs.try_recv() {
@@ -117,11 +142,10 @@ pub fn run(
             Err(RecvTimeoutError::Timeout) => {}
             Err(RecvTimeoutError::Disconnected) => closed = true,
         }
-        let now_ns = monotonic_ns();
         let release_before = if closed {
             u64::MAX
         } else {
-            now_ns.saturating_sub(REORDER_WINDOW_NS)
+            watermark_ns.max(now_ns.saturating_sub(REORDER_WINDOW_NS))
         };
         while let Some(Reverse((p, _))) = heap.peek() {
             if p.stamp_ns > release_before {
@@ -139,6 +163,8 @@ pub fn run(
             let core_input = match input {
                 Input::Radar { stamp_ns, packet } => {
                     newest_radar_stamp = stamp_ns;
+                    stepped_radar = true;
+                    stats.merge_wait.record(monotonic_ns().saturating_sub(stamp_ns));
                     shared.record(RecordEvent::RadarRaw {
                         seq,
                         stamp_ns,
@@ -151,14 +177,15 @@ pub fn run(
                     CoreInput::Imu(sample)
                 }
             };
-            let t0 = Instant::now();
+            let t0 = thread_cpu_ns();
             let report = core.step(&core_input);
-            let dt = t0.elapsed().as_nanos() as u64;
+            let dt = thread_cpu_ns().saturating_sub(t0);
             let pose = pose_record(&core, core_input.stamp_ns());
             match &report {
                 StepReport::Radar(r) => {
                     stats.radar_step_ns += dt;
                     stats.radar_steps += 1;
+                    stats.radar_cpu.record(dt);
                     shared.record(RecordEvent::Detections {
                         stamp_ns: r.stamp_ns,
                         frame_number: r.frame_number,
@@ -180,6 +207,7 @@ pub fn run(
                 StepReport::Imu { .. } => {
                     stats.imu_step_ns += dt;
                     stats.imu_steps += 1;
+                    stats.imu_cpu.record(dt);
                     shared.record(RecordEvent::Pose(pose));
                     if let Some(tx) = &share_tx {
                         let msg = ShareMsg::Pose(pose_msg(&pose));
@@ -198,8 +226,10 @@ pub fn run(
 
         // Map out: over shared memory when it changed, into the log at the grid rate.
         let version = core.map_version();
-        let want_pub =
-            share_tx.is_some() && version != published_version && last_map_pub.elapsed() >= map_period;
+        let refill_s = last_refill.elapsed().as_secs_f64();
+        last_refill = Instant::now();
+        map_tokens = (map_tokens + refill_s * map_rate_hz).min(MAP_BURST);
+        let want_pub = share_tx.is_some() && version != published_version && map_tokens >= 1.0;
         let want_rec = version != recorded_version && last_grid_rec.elapsed() >= grid_period;
         if want_pub || want_rec {
             let array = core.grid().to_occupancy_array(crate::MAP_CELL_VALUES);
@@ -225,19 +255,19 @@ pub fn run(
                     header,
                     cells: array.data.clone(),
                 });
+                map_tokens -= 1.0;
                 match tx.try_send(msg) {
                     Ok(()) => {
                         stats.maps_published += 1;
                         stats
-                            .map_latency_ns
-                            .push(monotonic_ns().saturating_sub(newest_radar_stamp));
+                            .handoff_latency
+                            .record(monotonic_ns().saturating_sub(newest_radar_stamp));
                     }
                     Err(_) => {
                         shared.drops_share.fetch_add(1, Ordering::Relaxed);
                     }
                 }
                 published_version = version;
-                last_map_pub = Instant::now();
             }
             if want_rec {
                 shared.record(RecordEvent::Grid {
@@ -262,6 +292,11 @@ pub fn run(
                 status,
             });
             last_status = Instant::now();
+        }
+        if stepped_radar {
+            stats
+                .radar_iteration_cpu
+                .record(thread_cpu_ns().saturating_sub(iteration_cpu0));
         }
         if closed && heap.is_empty() {
             break;

@@ -135,7 +135,8 @@ fn session(
         match data_port.read(&mut buf) {
             Ok(0) => {}
             Ok(n) => {
-                let stamp_ns = monotonic_ns();
+                // The stamp of every frame this read completes (its last byte arrived in this read).
+                let stamp_ns = shared.radar_busy();
                 let chunk = buf.get(..n).unwrap_or(&[]);
                 shared.radar_bytes.fetch_add(n as u64, Ordering::Relaxed);
                 let mut rest = chunk;
@@ -158,6 +159,7 @@ fn session(
                         break;
                     }
                 }
+                shared.radar_idle();
                 shared.update_decoder_stats(decoder.stats());
             }
             Err(e)

@@ -1,0 +1,201 @@
+//! End to end on pseudo-terminals with the real daemon command, `radarmap run` (not the demo): a config
+//! file, the simulated world's ports on the command line, the wheels driven by the heading PID through the
+//! simulated output into the simulated robot (`--drive sim --sim-drive-socket`), a short run, and the saved
+//! map scored against the truth of the path the robot really drove. And `radarmap score`.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+use radarmap::config::{Config, Preset};
+use radarmap::demo::{DEMO_RADAR_CFG, demo_config};
+use radarmap::live::sim_link;
+use sim::pty::{SimOptions, SimWorld};
+use sim::score::ScoreOptions;
+use sim::world::World;
+
+/// The simulated world runs in real time: one at a time.
+static REAL_TIME: Mutex<()> = Mutex::new(());
+
+/// Seconds of each run: the plan's first straight (the hallway) or most of it (the L's first leg).
+const RUN_S: f64 = 40.0;
+
+/// F1 bars, just under what the runs reached (thesis_hallway 0.36 to 0.51 and l_corridor 0.43 to 0.56 over
+/// repeated runs on a loaded 2-core machine, 5 cm cells, tolerance 1 cell; see NOTES.md).
+const HALLWAY_F1_BAR: f64 = 0.30;
+const L_CORRIDOR_F1_BAR: f64 = 0.30;
+
+fn write_config(cfg: &Config, dir: &Path) -> PathBuf {
+    let radar_cfg = dir.join("radar.cfg");
+    std::fs::write(&radar_cfg, DEMO_RADAR_CFG).expect("write radar.cfg");
+    let mut cfg = cfg.clone();
+    cfg.radar.cfg_file = radar_cfg;
+    let path = dir.join("radarmap.toml");
+    std::fs::write(&path, cfg.to_toml().expect("toml")).expect("write config");
+    path
+}
+
+struct RunResult {
+    scores: sim::score::Scores,
+    drove_m: f64,
+    stderr: String,
+}
+
+fn run_world(name: &str) -> RunResult {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let world = World::builtin(name).expect("world");
+    let h = SimWorld::start(
+        world.clone(),
+        SimOptions {
+            link_dir: Some(dir.path().join("dev")),
+            firmware: awr1843::emulator::Firmware::SDK_3_5,
+            ..SimOptions::default()
+        },
+    )
+    .expect("sim");
+    // The config file: the world's robot and plan; the ports come from the command line.
+    let mut cfg = demo_config(&world, Preset::Default, 0.05);
+    cfg.share.enabled = false;
+    let config = write_config(&cfg, dir.path());
+    let socket = dir.path().join("drive.sock");
+    let stop = Arc::new(AtomicBool::new(false));
+    let server = sim_link::serve(&socket, h.drive_sink(), stop.clone()).expect("drive socket");
+    let stem = dir.path().join("map");
+    let t0 = Instant::now();
+    let out = Command::new(env!("CARGO_BIN_EXE_radarmap"))
+        .arg("run")
+        .arg("--config")
+        .arg(&config)
+        .arg("--radar-cli")
+        .arg(&h.radar_cli_path)
+        .arg("--radar-data")
+        .arg(&h.radar_data_path)
+        .arg("--imu")
+        .arg(&h.imu_path)
+        .args(["--drive", "sim", "--sim-drive-socket"])
+        .arg(&socket)
+        .arg("--log-dir")
+        .arg(dir.path().join("log"))
+        .args(["--duration-s", &RUN_S.to_string(), "--save-map"])
+        .arg(&stem)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .output()
+        .expect("radarmap run");
+    let took = t0.elapsed();
+    stop.store(true, Ordering::SeqCst);
+    let _ = server.join();
+    let truth = h.truth();
+    h.stop();
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(out.status.success(), "{name}: exit {:?}: {stderr}", out.status);
+    assert!(stderr.contains("stopping: time limit"), "{stderr}");
+    let drove_m = sim::score::path_length(&truth);
+    let scores = sim::score::score_map_files(
+        &stem.with_extension("yaml"),
+        &world,
+        Some(&truth),
+        &ScoreOptions::default(),
+    )
+    .expect("score");
+    eprintln!(
+        "{name}: {took:?}, drove {drove_m:.2} m; F1 {:.3} precision {:.3} recall {:.3} ghost {:.3} free-on-wall {:.3} \
+         ({} occupied cells, {} observable wall cells)",
+        scores.f1,
+        scores.precision,
+        scores.recall,
+        scores.ghost_ratio,
+        scores.free_on_wall_ratio,
+        scores.occupied_cells,
+        scores.observable_wall_cells
+    );
+    RunResult {
+        scores,
+        drove_m,
+        stderr,
+    }
+}
+
+#[test]
+fn radarmap_run_maps_the_thesis_hallway() {
+    let _rt = REAL_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let r = run_world("thesis_hallway");
+    // The PID drove the robot: at ~0.13 m/s for most of the run.
+    assert!(r.drove_m > 2.0, "drove {:.2} m: {}", r.drove_m, r.stderr);
+    assert!(
+        r.scores.f1 >= HALLWAY_F1_BAR,
+        "F1 {:.3} < {HALLWAY_F1_BAR}",
+        r.scores.f1
+    );
+}
+
+#[test]
+fn radarmap_run_maps_the_l_corridor() {
+    let _rt = REAL_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let r = run_world("l_corridor");
+    assert!(r.drove_m > 2.0, "drove {:.2} m: {}", r.drove_m, r.stderr);
+    assert!(
+        r.scores.f1 >= L_CORRIDOR_F1_BAR,
+        "F1 {:.3} < {L_CORRIDOR_F1_BAR}",
+        r.scores.f1
+    );
+}
+
+fn score_cmd(yaml: &Path, world: &str) -> serde_json::Value {
+    let out = Command::new(env!("CARGO_BIN_EXE_radarmap"))
+        .arg("score")
+        .arg(yaml)
+        .args(["--world", world, "--json"])
+        .output()
+        .expect("radarmap score");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).expect("json")
+}
+
+#[test]
+fn radarmap_score_rates_the_true_map_perfect_and_an_empty_one_zero() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let world = World::builtin("thesis_box").expect("world");
+    let planned = sim::score::planned_trajectory(&world);
+    let truth = sim::score::truth_array(&world, &planned, 0.05, &ScoreOptions::default().visibility);
+    let stem = dir.path().join("truth");
+    radarmap::demo::write_map(&truth, &stem).expect("write");
+    let v = score_cmd(&stem.with_extension("yaml"), "thesis_box");
+    let f1 = v["scores"]["f1"].as_f64().expect("f1");
+    assert!(f1 > 0.99, "{v}");
+    assert_eq!(v["world"], "thesis_box");
+    assert_eq!(v["trajectory"], "planned");
+
+    // All free: nothing occupied, nothing recalled, every wall called free.
+    let mut empty = truth.clone();
+    empty.data.iter_mut().for_each(|c| *c = 0);
+    let stem = dir.path().join("empty");
+    radarmap::demo::write_map(&empty, &stem).expect("write");
+    let v = score_cmd(&stem.with_extension("yaml"), "thesis_box");
+    assert_eq!(v["scores"]["f1"].as_f64(), Some(0.0), "{v}");
+    assert_eq!(v["scores"]["recall"].as_f64(), Some(0.0), "{v}");
+    assert!(
+        v["scores"]["free_on_wall_ratio"].as_f64().expect("ratio") > 0.99,
+        "{v}"
+    );
+
+    // The table form, and a useful error for a missing map.
+    let out = Command::new(env!("CARGO_BIN_EXE_radarmap"))
+        .arg("score")
+        .arg(dir.path().join("truth.yaml"))
+        .args(["--world", "thesis_box"])
+        .output()
+        .expect("radarmap score");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success() && text.contains("| F1 |"), "{text}");
+    let out = Command::new(env!("CARGO_BIN_EXE_radarmap"))
+        .arg("score")
+        .arg(dir.path().join("missing.yaml"))
+        .args(["--world", "thesis_box"])
+        .output()
+        .expect("radarmap score");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("missing.yaml"), "{err}");
+}
