@@ -22,10 +22,11 @@ static REAL_TIME: Mutex<()> = Mutex::new(());
 /// Seconds of each run: the plan's first straight (the hallway) or most of it (the L's first leg).
 const RUN_S: f64 = 40.0;
 
-/// F1 bars, just under what the runs reached (thesis_hallway 0.36 to 0.51 and l_corridor 0.43 to 0.56 over
-/// repeated runs on a loaded 2-core machine, 5 cm cells, tolerance 1 cell; see NOTES.md).
-const HALLWAY_F1_BAR: f64 = 0.30;
-const L_CORRIDOR_F1_BAR: f64 = 0.30;
+/// F1 bars, under what the runs reached (thesis_hallway 0.593, l_corridor 0.427, one 40 s run each on a
+/// loaded 2-core machine, 5 cm cells, tolerance 1 cell; see NOTES.md), with room for run-to-run variation
+/// of the real-time simulation.
+const HALLWAY_F1_BAR: f64 = 0.50;
+const L_CORRIDOR_F1_BAR: f64 = 0.35;
 
 fn write_config(cfg: &Config, dir: &Path) -> PathBuf {
     let radar_cfg = dir.join("radar.cfg");
@@ -37,6 +38,16 @@ fn write_config(cfg: &Config, dir: &Path) -> PathBuf {
     path
 }
 
+/// Extra arguments and environment of a run, and what to wrap it in.
+#[derive(Default)]
+struct RunExtras {
+    /// Publish over shared memory (with a private iceoryx2 root and prefix).
+    share: bool,
+    /// Run the daemon under this program (e.g. `/usr/bin/time -v`).
+    wrapper: Vec<String>,
+    duration_s: Option<f64>,
+}
+
 struct RunResult {
     scores: sim::score::Scores,
     drove_m: f64,
@@ -44,6 +55,10 @@ struct RunResult {
 }
 
 fn run_world(name: &str) -> RunResult {
+    run_world_with(name, &RunExtras::default())
+}
+
+fn run_world_with(name: &str, extras: &RunExtras) -> RunResult {
     let dir = tempfile::tempdir().expect("tempdir");
     let world = World::builtin(name).expect("world");
     let h = SimWorld::start(
@@ -57,14 +72,27 @@ fn run_world(name: &str) -> RunResult {
     .expect("sim");
     // The config file: the world's robot and plan; the ports come from the command line.
     let mut cfg = demo_config(&world, Preset::Default, 0.05);
-    cfg.share.enabled = false;
+    cfg.share.enabled = extras.share;
+    if extras.share {
+        cfg.share.root_path = Some(dir.path().join("iox2"));
+        cfg.share.prefix = Some(format!("rme{}_", std::process::id()));
+    }
     let config = write_config(&cfg, dir.path());
     let socket = dir.path().join("drive.sock");
     let stop = Arc::new(AtomicBool::new(false));
     let server = sim_link::serve(&socket, h.drive_sink(), stop.clone()).expect("drive socket");
     let stem = dir.path().join("map");
     let t0 = Instant::now();
-    let out = Command::new(env!("CARGO_BIN_EXE_radarmap"))
+    let duration_s = extras.duration_s.unwrap_or(RUN_S);
+    let mut cmd = match extras.wrapper.split_first() {
+        Some((w, rest)) => {
+            let mut c = Command::new(w);
+            c.args(rest).arg(env!("CARGO_BIN_EXE_radarmap"));
+            c
+        }
+        None => Command::new(env!("CARGO_BIN_EXE_radarmap")),
+    };
+    let out = cmd
         .arg("run")
         .arg("--config")
         .arg(&config)
@@ -78,7 +106,7 @@ fn run_world(name: &str) -> RunResult {
         .arg(&socket)
         .arg("--log-dir")
         .arg(dir.path().join("log"))
-        .args(["--duration-s", &RUN_S.to_string(), "--save-map"])
+        .args(["--duration-s", &duration_s.to_string(), "--save-map"])
         .arg(&stem)
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
@@ -198,4 +226,35 @@ fn radarmap_score_rates_the_true_map_perfect_and_an_empty_one_zero() {
         .expect("radarmap score");
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("missing.yaml"), "{err}");
+}
+
+/// Measurements, not a check (`cargo test -p radarmap --test e2e_run -- --ignored --nocapture`): a 60 s
+/// `radarmap run` on thesis_hallway with shared memory on, under `/usr/bin/time -v`. Prints the daemon's
+/// `measurements` line (CPU per radar frame and IMU sample, frame-to-published-map latency), its peak RSS
+/// and the load average.
+#[test]
+#[ignore]
+fn measure_radarmap_run_on_the_sim() {
+    let _rt = REAL_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let load = || std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    eprintln!("load before: {}", load());
+    let r = run_world_with(
+        "thesis_hallway",
+        &RunExtras {
+            share: true,
+            wrapper: vec!["/usr/bin/time".into(), "-v".into()],
+            duration_s: Some(60.0),
+        },
+    );
+    for line in r.stderr.lines() {
+        if line.contains("measurements")
+            || line.contains("Maximum resident")
+            || line.contains("User time")
+            || line.contains("System time")
+            || line.contains("radarmap stopped")
+        {
+            eprintln!("{}", line.trim());
+        }
+    }
+    eprintln!("load after: {}", load());
 }

@@ -461,7 +461,9 @@ pub fn run_with(
         let t = spawn("share", move || {
             let mut latency = metrics::Histogram::default();
             let r = share::run_publisher(&share_cfg, rx, |_seq, m| {
-                latency.record(monotonic_ns().saturating_sub(m.header.stamp_ns));
+                if m.header.stamp_ns > 0 {
+                    latency.record(monotonic_ns().saturating_sub(m.header.stamp_ns));
+                }
             });
             if let Err(e) = &r {
                 sh.log_warn("share", format!("shared-memory outputs off: {e}"));

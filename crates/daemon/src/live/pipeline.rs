@@ -21,8 +21,10 @@ use crate::share::{self, MapHeader, MapMsg, PoseMsg, ShareMsg};
 /// arrive. Each device thread delivers in stamp order and marks the moments it holds a stamped input it has
 /// not handed over yet ([`Shared::watermark_ns`]); so a radar frame waits at most for an IMU read in flight
 /// (3.5 ms at 115200 baud), not for a fixed window. An input is never held longer than this, whatever a
-/// stuck device thread claims.
-pub const REORDER_WINDOW_NS: u64 = 30_000_000;
+/// device thread claims: an IMU read that times out and retries on a loaded machine would otherwise hold
+/// radar frames for tens of ms (measured: p99 45 ms with a 30 ms cap). What arrives later than this is
+/// applied out of order (the EKF re-runs its short history; counted in `CoreStats::out_of_order`).
+pub const REORDER_WINDOW_NS: u64 = 6_000_000;
 
 /// Burst allowance of the map publisher's rate limit, maps: frames arrive at about the publish rate with
 /// jitter, and a strict minimum interval would hold every early frame's map back by up to a loop period.
@@ -108,6 +110,12 @@ pub fn run(
     loop {
         let iteration_cpu0 = thread_cpu_ns();
         let mut stepped_radar = false;
+        // Poll quickly while inputs wait for their release.
+        let wait = if heap.is_empty() {
+            Duration::from_millis(10)
+        } else {
+            Duration::from_millis(1)
+        };
         // Take what arrived.
         let mut push = |input: Input| {
             let p = Pending {
@@ -127,7 +135,7 @@ pub fn run(
             };
             heap.push(Reverse((p, slot)));
         };
-        let received = inputs.recv_timeout(Duration::from_millis(10));
+        let received = inputs.recv_timeout(wait);
         // The watermark is read before the channel is drained: whatever a device thread handed over before
         // it went idle is then in the drain.
         let now_ns = monotonic_ns();
@@ -229,7 +237,9 @@ pub fn run(
         let refill_s = last_refill.elapsed().as_secs_f64();
         last_refill = Instant::now();
         map_tokens = (map_tokens + refill_s * map_rate_hz).min(MAP_BURST);
-        let want_pub = share_tx.is_some() && version != published_version && map_tokens >= 1.0;
+        // Nothing to publish before the first radar frame (the empty map would carry no frame stamp).
+        let want_pub =
+            share_tx.is_some() && newest_radar_stamp > 0 && version != published_version && map_tokens >= 1.0;
         let want_rec = version != recorded_version && last_grid_rec.elapsed() >= grid_period;
         if want_pub || want_rec {
             let array = core.grid().to_occupancy_array(crate::MAP_CELL_VALUES);
