@@ -168,8 +168,13 @@ pub fn demo_config(world: &World, preset: Preset, resolution_m: f64) -> Config {
 
 /// A `Loaded` for a config built in code, with the demo's radar `.cfg`.
 pub fn loaded_from(config: Config, label: &str) -> Result<Loaded, config::ConfigError> {
+    loaded_with_cfg(config, label, DEMO_RADAR_CFG)
+}
+
+/// [`loaded_from`] with another radar `.cfg` text.
+pub fn loaded_with_cfg(config: Config, label: &str, cfg_text: &str) -> Result<Loaded, config::ConfigError> {
     let source = config.to_toml()?;
-    let radar_cfg = awr1843::cfg::parse(DEMO_RADAR_CFG).map_err(|e| config::ConfigError::Referenced {
+    let radar_cfg = awr1843::cfg::parse(cfg_text).map_err(|e| config::ConfigError::Referenced {
         file: "config/radar.cfg".into(),
         key: "radar.cfg_file".into(),
         message: e.to_string(),
@@ -184,7 +189,7 @@ pub fn loaded_from(config: Config, label: &str) -> Result<Loaded, config::Config
         path: PathBuf::from(label),
         source,
         radar_cfg_path: "config/radar.cfg".into(),
-        radar_cfg_text: DEMO_RADAR_CFG.to_string(),
+        radar_cfg_text: cfg_text.to_string(),
         radar_cfg,
         radar_params,
     })

@@ -18,7 +18,7 @@ use sim::world::World;
 
 use crate::config::{self, Preset};
 use crate::core::{Core, CoreInput, StepReport};
-use crate::demo::{DEMO_RADAR_CFG, demo_config, loaded_from};
+use crate::demo::{DEMO_RADAR_CFG, demo_config};
 
 /// What to evaluate.
 #[derive(Debug, Clone)]
@@ -149,7 +149,17 @@ pub fn map_run(
     preset: Preset,
     resolution_m: f64,
 ) -> Result<MapRun, EvalError> {
-    let loaded = loaded_from(demo_config(world, preset, resolution_m), "eval")?;
+    map_run_with(run, demo_config(world, preset, resolution_m), DEMO_RADAR_CFG)
+}
+
+/// [`map_run`] with a config built by the caller (parameter sweeps: start from
+/// [`demo_config`] and change what is tuned).
+pub fn map_run_with(
+    run: &sim::offline::OfflineRun,
+    config: crate::config::Config,
+    radar_cfg_text: &str,
+) -> Result<MapRun, EvalError> {
+    let loaded = crate::demo::loaded_with_cfg(config, "eval", radar_cfg_text)?;
     let mut core = Core::new(loaded.core_config())?;
     let mut estimate = Vec::new();
     let (mut radar_frames, mut radar_cpu_ns) = (0u64, 0u64);
@@ -190,9 +200,14 @@ pub fn map_run(
 
 /// Generates the offline run of `world` with `seed`, with the radar `.cfg` the daemon ships.
 pub fn generate(world: &World, seed: u64) -> Result<sim::offline::OfflineRun, EvalError> {
+    generate_with_cfg(world, seed, DEMO_RADAR_CFG)
+}
+
+/// [`generate`] with another radar `.cfg` (the simulated radar follows it as the board would).
+pub fn generate_with_cfg(world: &World, seed: u64, cfg_text: &str) -> Result<sim::offline::OfflineRun, EvalError> {
     let opts = sim::offline::OfflineOptions {
         seed,
-        cfg_text: DEMO_RADAR_CFG.to_string(),
+        cfg_text: cfg_text.to_string(),
         ..sim::offline::OfflineOptions::default()
     };
     sim::offline::generate(world, &opts).map_err(|source| EvalError::Generate {

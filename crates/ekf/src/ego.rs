@@ -98,6 +98,9 @@ pub struct EgoVelocityConfig {
     pub thesis_max_azimuth_rad: f64,
     /// Thesis method: points closer than this are dropped, metres. Default 0.01.
     pub thesis_min_range_m: f64,
+    /// Thesis method: report a zero forward variance, as the thesis did (its covariance was never set).
+    /// Default false (the variance of the mean); `EgoVelocityConfig::thesis()` sets it.
+    pub thesis_zero_covariance: bool,
 }
 
 impl Default for EgoVelocityConfig {
@@ -123,6 +126,7 @@ impl Default for EgoVelocityConfig {
             max_sigma_mps: 0.25,
             thesis_max_azimuth_rad: 0.1,
             thesis_min_range_m: 0.01,
+            thesis_zero_covariance: false,
         }
     }
 }
@@ -132,6 +136,7 @@ impl EgoVelocityConfig {
     pub fn thesis() -> Self {
         Self {
             method: EgoVelocityMethod::Thesis,
+            thesis_zero_covariance: true,
             ..Self::default()
         }
     }
@@ -727,8 +732,11 @@ impl EgoVelocityEstimator {
         };
         let quant_var = cfg.velocity_resolution_mps * cfg.velocity_resolution_mps / 12.0;
         let var_mean = sample_var.max(quant_var) / n as f64 + cfg.sigma_offset_mps * cfg.sigma_offset_mps;
+        // The thesis published its twist with the covariance never set (all zero; robot_localization then
+        // floors it at 1e-9 and trusts every frame's mean): `thesis_zero_covariance` reproduces that.
+        let var_forward = if cfg.thesis_zero_covariance { 0.0 } else { var_mean };
         out.velocity_radar_mps = [mean, 0.0];
-        out.covariance_radar_m2ps2 = [[var_mean, 0.0], [0.0, THESIS_LATERAL_VARIANCE_M2PS2]];
+        out.covariance_radar_m2ps2 = [[var_forward, 0.0], [0.0, THESIS_LATERAL_VARIANCE_M2PS2]];
         out.inlier_count = n;
         out.zero_velocity = false;
         out.condition_number = 1.0;

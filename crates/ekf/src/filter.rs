@@ -104,6 +104,14 @@ pub struct EkfConfig {
     /// history, nanoseconds; 0 refuses every late measurement. Default 200 000 000 (200 ms: a radar frame's
     /// processing and UART transfer latency plus margin).
     pub out_of_order_window_ns: u64,
+    /// What happens to a measurement older than `out_of_order_window_ns`: refused ([`EkfError::TooOld`],
+    /// default false) or, with true, applied at the filter time without a prediction ("correct-only", what
+    /// robot_localization does without `smooth_lagged_data`, so the thesis preset behaves as the thesis did).
+    pub late_correct_only: bool,
+    /// A differential drive does not slide sideways: each body-velocity update also fuses "lateral velocity =
+    /// 0" with this standard deviation, m/s (0 = off). Default 0.01 (wheel scrub in turns). The thesis fused no
+    /// such prior (0).
+    pub nonholonomic_lateral_sigma_mps: f64,
     /// Most calls kept in the re-run history (bounds memory and the cost of one re-run). Default 512
     /// (200 ms at 100 Hz IMU with predict + yaw + yaw rate plus 15 Hz radar is about 65).
     pub history_capacity: usize,
@@ -133,6 +141,8 @@ impl Default for EkfConfig {
             yaw_rate_gate_chi2: 10.83,
             gate_lockout_s: 1.0,
             out_of_order_window_ns: 200_000_000,
+            late_correct_only: false,
+            nonholonomic_lateral_sigma_mps: 0.01,
             history_capacity: 512,
             min_variance: 1e-9,
             max_predict_step_s: 0.02,
@@ -144,8 +154,7 @@ impl EkfConfig {
     /// robot_localization's `ekf_localization_node` in `two_d_mode` with its default parameters, as the thesis
     /// ran it (spec mapping.md §3, §6): process noise diag x 0.05, y 0.05, yaw 0.06, vx 0.025, vy 0.025,
     /// vyaw 0.02 (scaled by dt); initial P 1e-9; no Mahalanobis gating (its thresholds default to off); no lagged
-    /// data smoothing (`history_length` 0, so late data are refused here, where robot_localization would apply
-    /// them correct-only); no gyro bias state; measurement variances floored at 1e-9 (the thesis published its
+    /// data smoothing (`history_length` 0: late data are applied correct-only, `late_correct_only`); no gyro bias state; measurement variances floored at 1e-9 (the thesis published its
     /// radar twist with an all-zero covariance, which becomes 1e-9). Differences that remain: robot_localization
     /// runs a constant-acceleration model with acceleration states; the thesis fused no acceleration, so its
     /// accelerations stayed near zero and the constant-velocity model here is the same to first order.
@@ -168,6 +177,8 @@ impl EkfConfig {
             yaw_rate_gate_chi2: 10.83,
             gate_lockout_s: 0.0,
             out_of_order_window_ns: 0,
+            late_correct_only: true,
+            nonholonomic_lateral_sigma_mps: 0.0,
             history_capacity: 512,
             min_variance: 1e-9,
             max_predict_step_s: 0.02,
@@ -229,6 +240,12 @@ impl EkfConfig {
             return Err(EkfError::InvalidConfig {
                 field: "max_predict_step_s",
                 reason: "must be finite and > 0",
+            });
+        }
+        if !(self.nonholonomic_lateral_sigma_mps.is_finite() && self.nonholonomic_lateral_sigma_mps >= 0.0) {
+            return Err(EkfError::InvalidConfig {
+                field: "nonholonomic_lateral_sigma_mps",
+                reason: "must be finite and >= 0",
             });
         }
         if self.history_capacity == 0 {
@@ -341,6 +358,8 @@ pub struct EkfStats {
     pub out_of_order: u64,
     /// Measurements refused as older than the window.
     pub too_old: u64,
+    /// Measurements older than the window applied correct-only (`late_correct_only`).
+    pub late_corrections: u64,
     /// `predict_to` calls earlier than the filter time (ignored).
     pub late_predictions: u64,
 }
@@ -408,6 +427,7 @@ pub struct Ekf {
     history: VecDeque<Entry>,
     out_of_order: u64,
     too_old: u64,
+    late_corrections: u64,
     late_predictions: u64,
 }
 
@@ -447,6 +467,7 @@ impl Ekf {
             history,
             out_of_order: 0,
             too_old: 0,
+            late_corrections: 0,
             late_predictions: 0,
         })
     }
@@ -515,6 +536,7 @@ impl Ekf {
             yaw_rate: c.yaw_rate,
             out_of_order: self.out_of_order,
             too_old: self.too_old,
+            late_corrections: self.late_corrections,
             late_predictions: self.late_predictions,
         }
     }
@@ -575,13 +597,28 @@ impl Ekf {
                 reason: "not positive definite",
             });
         }
-        self.submit(
-            U,
-            stamp_ns,
-            Event::BodyVelocity {
-                v_mps: velocity_body_mps,
-                cov: [[a, b], [b, d]],
-            },
+        let (v_mps, cov) = self.with_nonholonomic_prior(velocity_body_mps, [[a, b], [b, d]]);
+        self.submit(U, stamp_ns, Event::BodyVelocity { v_mps, cov })
+    }
+
+    /// Fuses the "no sideways slip" prior of a differential drive (lateral velocity 0 with
+    /// `nonholonomic_lateral_sigma_mps`) into a body-velocity measurement, in information form. The prior is
+    /// independent of the radar's measurement, so the fused pair is one measurement with the summed information.
+    fn with_nonholonomic_prior(&self, v: [f64; 2], c: [[f64; 2]; 2]) -> ([f64; 2], [[f64; 2]; 2]) {
+        let sigma = self.cfg.nonholonomic_lateral_sigma_mps;
+        if !(sigma > 0.0) {
+            return (v, c);
+        }
+        let det = c[0][0] * c[1][1] - c[0][1] * c[1][0];
+        // Information matrix of the measurement plus the prior's 1/σ² on the lateral axis.
+        let (i00, i01, i11) = (c[1][1] / det, -c[0][1] / det, c[0][0] / det + 1.0 / (sigma * sigma));
+        let idet = i00 * i11 - i01 * i01;
+        let f = [[i11 / idet, -i01 / idet], [-i01 / idet, i00 / idet]];
+        // Information vector: R⁻¹ v (the prior's mean is 0 and adds nothing).
+        let (y0, y1) = ((c[1][1] * v[0] - c[0][1] * v[1]) / det, (c[0][0] * v[1] - c[1][0] * v[0]) / det);
+        (
+            [f[0][0] * y0 + f[0][1] * y1, f[1][0] * y0 + f[1][1] * y1],
+            f,
         )
     }
 
@@ -677,6 +714,11 @@ impl Ekf {
             window_ns: self.cfg.out_of_order_window_ns,
         };
         if late_ns > self.cfg.out_of_order_window_ns {
+            if self.cfg.late_correct_only {
+                // Correct-only at the filter time: `apply` predicts by zero.
+                self.late_corrections += 1;
+                return Ok(self.apply(now, event));
+            }
             self.too_old += 1;
             return Err(too_old);
         }

@@ -320,19 +320,73 @@ fn too_old_measurements_are_refused_and_change_nothing() {
     );
     assert_eq!((ekf.state_vector(), ekf.covariance()), before);
     assert_eq!(ekf.stats().too_old, 1);
-    // The thesis preset keeps no history (robot_localization's history_length 0).
+    // An old predict is ignored and counted.
+    ekf.predict_to(now - 5);
+    assert_eq!(ekf.stats().late_predictions, 1);
+}
+
+/// The thesis preset keeps no history (robot_localization's `history_length` 0) and, like
+/// robot_localization without `smooth_lagged_data`, applies a late measurement correct-only: at the filter
+/// time, without a prediction, instead of refusing it.
+#[test]
+fn thesis_applies_late_measurements_correct_only() {
     let mut thesis = Ekf::new(EkfConfig::thesis()).unwrap();
     for c in calls(1) {
         feed(&mut thesis, c).unwrap();
     }
     let now = thesis.time_ns().unwrap();
+    let v_before = thesis.state().v_forward_mps;
+    let outcome = thesis
+        .update_body_velocity(now - 40_000_000, [v_before + 0.2, 0.0], [[1e-9, 0.0], [0.0, 1e6]])
+        .unwrap();
+    assert!(matches!(outcome, UpdateOutcome::Applied { .. }), "{outcome:?}");
+    assert_eq!(thesis.time_ns(), Some(now), "no prediction, no rewind");
+    assert!((thesis.state().v_forward_mps - (v_before + 0.2)).abs() < 1e-3);
+    assert_eq!(thesis.stats().late_corrections, 1);
+    assert_eq!(thesis.stats().too_old, 0);
+}
+
+/// A differential drive does not slide sideways: with the nonholonomic prior a noisy radar lateral velocity
+/// is pulled to ~0, without it the filter follows the radar.
+#[test]
+fn nonholonomic_prior_pulls_lateral_velocity_to_zero() {
+    let run = |sigma: f64| {
+        let cfg = EkfConfig {
+            nonholonomic_lateral_sigma_mps: sigma,
+            ..EkfConfig::default()
+        };
+        let mut ekf = Ekf::new(cfg).unwrap();
+        ekf.update_yaw(0, 0.0, 1e-6).unwrap();
+        for k in 1..=200u64 {
+            let t = k * IMU_DT_NS;
+            ekf.predict_to(t);
+            ekf.update_yaw_rate(t, 0.0, 1e-6).unwrap();
+            if k % RADAR_EVERY == 0 {
+                // A radar whose lateral component is biased by 4 cm/s (sigma 3 cm/s).
+                ekf.update_body_velocity(t, [0.15, 0.04], [[1e-4, 0.0], [0.0, 9e-4]])
+                    .unwrap();
+            }
+        }
+        ekf.state()
+    };
+    let with = run(0.01);
+    let without = run(0.0);
+    assert!(without.v_lateral_mps > 0.035, "{without:?}");
+    assert!(with.v_lateral_mps.abs() < 0.01, "{with:?}");
+    assert!((with.v_forward_mps - 0.15).abs() < 0.005, "{with:?}");
+    assert!(with.y_m.abs() < 0.3 * without.y_m.abs(), "{with:?} {without:?}");
+    // A negative sigma is a config error naming the field.
+    let bad = EkfConfig {
+        nonholonomic_lateral_sigma_mps: -1.0,
+        ..EkfConfig::default()
+    };
     assert!(matches!(
-        thesis.update_yaw(now - 1, 0.3, 1e-4),
-        Err(EkfError::TooOld { .. })
+        Ekf::new(bad),
+        Err(EkfError::InvalidConfig {
+            field: "nonholonomic_lateral_sigma_mps",
+            ..
+        })
     ));
-    // An old predict is ignored and counted.
-    thesis.predict_to(now - 5);
-    assert_eq!(thesis.stats().late_predictions, 1);
 }
 
 #[test]
@@ -381,10 +435,16 @@ proptest! {
 /// inside its two-sided 95 % chi-square bounds at nearly every sample time.
 #[test]
 fn nees_is_within_its_95_percent_bounds() {
-    nees_run(EkfConfig::default());
+    // The truth here follows the process model, lateral velocity random walk included, so the
+    // nonholonomic prior (a differential drive's "no sideways slip") does not hold and is off.
+    let cfg = EkfConfig {
+        nonholonomic_lateral_sigma_mps: 0.0,
+        ..EkfConfig::default()
+    };
+    nees_run(cfg.clone());
     nees_run(EkfConfig {
         gating: false,
-        ..EkfConfig::default()
+        ..cfg
     });
 }
 

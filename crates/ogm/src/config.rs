@@ -202,6 +202,10 @@ pub struct RadarModelConfig {
     pub attribution_exponent: f32,
     /// Arc cells whose weight falls below this get no update. Default 0.05.
     pub min_weight: f32,
+    /// Hits farther than this have their weight scaled by `hit_range_ref_m / range`: the patch of a far hit
+    /// covers proportionally more cells, and an unscaled far hit would outweigh a near one. 0 disables it.
+    /// Default 0 (off).
+    pub hit_range_ref_m: f32,
 }
 
 impl Default for RadarModelConfig {
@@ -225,12 +229,18 @@ impl Default for RadarModelConfig {
             hit_max_lateral_m: 0.6,
             attribution_exponent: 4.0,
             min_weight: 0.05,
+            hit_range_ref_m: 0.0,
         }
     }
 }
 
 impl RadarModelConfig {
-    /// Gaussian azimuth standard deviation of one detection: the beam sigma (resolution FWHM / 2.3548) times
+    /// Gaussian standard deviation of the beam: the resolution (FWHM) / 2.3548.
+    pub fn beam_sigma_rad(&self) -> f32 {
+        self.azimuth_resolution_rad / 2.354_82
+    }
+
+    /// Gaussian azimuth standard deviation of one detection: [`Self::beam_sigma_rad`] times
     /// `azimuth_accuracy_ratio`.
     pub fn azimuth_sigma_rad(&self) -> f32 {
         self.azimuth_resolution_rad / 2.354_82 * self.azimuth_accuracy_ratio
@@ -349,6 +359,12 @@ impl RadarModelConfig {
             f(self.min_weight),
             nonneg(self.min_weight) && self.min_weight < 1.0,
             "must be in [0, 1)",
+        )?;
+        check(
+            "hit_range_ref_m",
+            f(self.hit_range_ref_m),
+            nonneg(self.hit_range_ref_m),
+            "must be >= 0",
         )?;
         Ok(())
     }

@@ -113,12 +113,19 @@ impl OccupancyGrid {
         let range_sigma = f64::from(model.range_sigma_m);
         let ang_half = f64::from(model.azimuth_spread_sigmas) * sigma;
         let rng_half = (f64::from(model.range_spread_sigmas) * range_sigma).max(0.5 * res);
-        let clear_cap = if sigma > 0.0 {
-            f64::from(model.clear_max_lateral_m) / sigma.tan()
+        // The range caps follow the beam (which target of several the peak belongs to), not the sharper
+        // accuracy of one dominant target's peak: far out, two scatterers a beam apart merge into one point.
+        let beam_sigma = f64::from(model.beam_sigma_rad());
+        let clear_cap = if beam_sigma > 0.0 {
+            f64::from(model.clear_max_lateral_m) / beam_sigma.tan()
         } else {
             f64::INFINITY
         };
-        let hit_cap = f64::from(model.hit_max_lateral_m) / sigma.tan();
+        let hit_cap = if beam_sigma > 0.0 {
+            f64::from(model.hit_max_lateral_m) / beam_sigma.tan()
+        } else {
+            f64::INFINITY
+        };
         let origin = (x_m, y_m);
         let step = 0.7 * res;
 
@@ -142,6 +149,13 @@ impl OccupancyGrid {
             }
             stats.points_used += 1;
             let w_snr = ((snr - model.snr_min_db) / (model.snr_full_db - model.snr_min_db)).clamp(0.0, 1.0);
+            // A far hit spreads over more cells: its weight per cell falls with range beyond the reference,
+            // so one far detection says as much in total as a near one.
+            let w_range = if model.hit_range_ref_m > 0.0 && h.range_m > model.hit_range_ref_m {
+                model.hit_range_ref_m / h.range_m
+            } else {
+                1.0
+            };
             let theta = yaw_rad + az;
             let (sin, cos) = theta.sin_cos();
             let max_range = f64::from(model.max_range_m);
@@ -179,7 +193,7 @@ impl OccupancyGrid {
                         let r = range - rng_half + 2.0 * rng_half * f64::from(ir) / f64::from(n_r);
                         let w_r = gauss((r - range) / range_sigma);
                         for &(s, c, w_a) in &dirs {
-                            let w = (w_r * w_a) as f32 * w_snr;
+                            let w = (w_r * w_a) as f32 * w_snr * w_range;
                             let k = pack(key(inv_res, x_m + c * r), key(inv_res, y_m + s * r));
                             // Neighbouring samples mostly fall in the same cell: merge runs here, the
                             // sort below removes the rest.

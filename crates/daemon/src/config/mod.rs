@@ -315,6 +315,9 @@ impl Config {
             // Spec mapping.md §6: what the thesis code did.
             c.ego_velocity = ekf::EgoVelocityConfig::thesis();
             c.ekf = ekf::EkfConfig::thesis();
+            // bno_python/simpletest.py published orientation variance 2 rad² and gyro variance 1 (rad/s)².
+            c.fusion.yaw_var_rad2 = 2.0;
+            c.fusion.yaw_rate_var_rad2ps2 = 1.0;
             c.mapping.sensor_model = ogm::SensorModel::Octomap;
             c.mapping.grid = ogm::GridConfig::with_resolution(0.05);
             c.mapping.octomap_max_range_m = 1.0;

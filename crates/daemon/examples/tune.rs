@@ -1,0 +1,67 @@
+//! Parameter sweeps for map quality (developer tool): `tune WORLDS SEEDS PRESET RES [CFG_FILE] [JSON_OVERRIDE]...`
+//!
+//! Generates each world's simulated run per seed (with the shipped or the given radar `.cfg`), maps it with
+//! the preset's config plus each JSON override (merged into the config: `{"mapping":{"min_snr_db":8}}`), and
+//! prints the mean scores per override. `-` as CFG_FILE means the shipped `config/radar.cfg`.
+use radarmap::config::{Config, Preset};
+use radarmap::demo::{DEMO_RADAR_CFG, demo_config};
+use radarmap::eval::{generate_with_cfg, map_run_with};
+
+fn merge(base: &mut serde_json::Value, over: &serde_json::Value) {
+    match (base, over) {
+        (serde_json::Value::Object(b), serde_json::Value::Object(o)) => {
+            for (k, v) in o {
+                merge(b.entry(k.clone()).or_insert(serde_json::Value::Null), v);
+            }
+        }
+        (b, o) => *b = o.clone(),
+    }
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    if args.len() < 4 {
+        return Err("usage: tune WORLDS SEEDS PRESET RES [CFG_FILE|-] [JSON_OVERRIDE]...".into());
+    }
+    let worlds: Vec<&str> = args[0].split(',').collect();
+    let seeds: u64 = args[1].parse()?;
+    let preset = if args[2] == "thesis" { Preset::Thesis } else { Preset::Default };
+    let res: f64 = args[3].parse()?;
+    let cfg_text = match args.get(4).map(String::as_str) {
+        None | Some("-") => DEMO_RADAR_CFG.to_string(),
+        Some(p) => std::fs::read_to_string(p)?,
+    };
+    let mut overrides: Vec<String> = args.iter().skip(5).cloned().collect();
+    if overrides.is_empty() {
+        overrides.push("{}".into());
+    }
+    let opts = sim::score::ScoreOptions::default();
+    for world_name in worlds {
+        let world = sim::world::World::load_named(world_name)?;
+        let runs: Vec<_> = (1..=seeds).map(|s| generate_with_cfg(&world, s, &cfg_text)).collect::<Result<_, _>>()?;
+        for ov in &overrides {
+            let over: serde_json::Value = serde_json::from_str(ov)?;
+            let (mut f1, mut p, mut r, mut g, mut fw, mut ate, mut dist) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+            for run in &runs {
+                let mut v = serde_json::to_value(demo_config(&world, preset, res))?;
+                merge(&mut v, &over);
+                let config: Config = serde_json::from_value(v)?;
+                let m = map_run_with(run, config, &cfg_text)?;
+                let sc = sim::score::score_run(&m.map, &world, &run.truth, Some(&m.estimate), &opts)?;
+                f1 += sc.f1;
+                p += sc.precision;
+                r += sc.recall;
+                g += sc.ghost_ratio;
+                fw += sc.free_on_wall_ratio;
+                ate += sc.ate_rmse_m.unwrap_or(0.0);
+                dist += sc.distance_m;
+            }
+            let n = runs.len() as f64;
+            println!(
+                "{world_name:15} F1 {:.3} P {:.3} R {:.3} ghost {:.3} freewall {:.3} ATE {:.3} m ({:.2} %)  {ov}",
+                f1 / n, p / n, r / n, g / n, fw / n, ate / n, 100.0 * ate / dist.max(1e-9)
+            );
+        }
+    }
+    Ok(())
+}
