@@ -611,15 +611,19 @@ impl Ekf {
         }
         let det = c[0][0] * c[1][1] - c[0][1] * c[1][0];
         // Information matrix of the measurement plus the prior's 1/σ² on the lateral axis.
-        let (i00, i01, i11) = (c[1][1] / det, -c[0][1] / det, c[0][0] / det + 1.0 / (sigma * sigma));
+        let (i00, i01, i11) = (
+            c[1][1] / det,
+            -c[0][1] / det,
+            c[0][0] / det + 1.0 / (sigma * sigma),
+        );
         let idet = i00 * i11 - i01 * i01;
         let f = [[i11 / idet, -i01 / idet], [-i01 / idet, i00 / idet]];
         // Information vector: R⁻¹ v (the prior's mean is 0 and adds nothing).
-        let (y0, y1) = ((c[1][1] * v[0] - c[0][1] * v[1]) / det, (c[0][0] * v[1] - c[1][0] * v[0]) / det);
-        (
-            [f[0][0] * y0 + f[0][1] * y1, f[1][0] * y0 + f[1][1] * y1],
-            f,
-        )
+        let (y0, y1) = (
+            (c[1][1] * v[0] - c[0][1] * v[1]) / det,
+            (c[0][0] * v[1] - c[1][0] * v[0]) / det,
+        );
+        ([f[0][0] * y0 + f[0][1] * y1, f[1][0] * y0 + f[1][1] * y1], f)
     }
 
     /// Fuse an absolute yaw from the IMU (any frame, radians, wrapped or not) with its variance (rad²).

@@ -442,10 +442,7 @@ fn nees_is_within_its_95_percent_bounds() {
         ..EkfConfig::default()
     };
     nees_run(cfg.clone());
-    nees_run(EkfConfig {
-        gating: false,
-        ..cfg
-    });
+    nees_run(EkfConfig { gating: false, ..cfg });
 }
 
 fn nees_run(cfg: EkfConfig) {

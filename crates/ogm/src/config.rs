@@ -206,6 +206,11 @@ pub struct RadarModelConfig {
     /// covers proportionally more cells, and an unscaled far hit would outweigh a near one. 0 disables it.
     /// Default 0 (off).
     pub hit_range_ref_m: f32,
+    /// A detection behind a cell at least this probably occupied (on its ray, nearer than
+    /// `range - ghost_margin_m`) is a multipath ghost; unset = `confident_prob`. A lower value catches more
+    /// mirror ghosts behind walls seen only briefly (a metal wall returns only near normal incidence, so
+    /// most of it is never confidently mapped) at the cost of real targets seen through thin walls.
+    pub ghost_block_prob: Option<f64>,
 }
 
 impl Default for RadarModelConfig {
@@ -230,6 +235,7 @@ impl Default for RadarModelConfig {
             attribution_exponent: 4.0,
             min_weight: 0.05,
             hit_range_ref_m: 0.0,
+            ghost_block_prob: None,
         }
     }
 }
@@ -360,6 +366,9 @@ impl RadarModelConfig {
             nonneg(self.min_weight) && self.min_weight < 1.0,
             "must be in [0, 1)",
         )?;
+        if let Some(p) = self.ghost_block_prob {
+            check("ghost_block_prob", p, open(p) && p > 0.5, "must be in (0.5, 1)")?;
+        }
         check(
             "hit_range_ref_m",
             f(self.hit_range_ref_m),

@@ -8,7 +8,7 @@
 //!    `hit_max_lateral_m`, as clearing-only; drops detections that are not finite, nearer than `min_range_m`, or weaker than `snr_min_db`, and
 //!    weights the rest by SNR (0 at `snr_min_db`, 1 at `snr_full_db`);
 //! 2. walks each detection's central ray through the current map: if a *confidently occupied* cell
-//!    (probability >= `confident_prob`) lies nearer than `range - ghost_margin_m`, the detection is a likely
+//!    (probability >= `ghost_block_prob`, by default `confident_prob`) lies nearer than `range - ghost_margin_m`, the detection is a likely
 //!    multipath ghost (a second bounce seen "through" a known wall) and marks nothing occupied;
 //! 3. spreads every other detection over its uncertainty: a patch `+-azimuth_spread_sigmas` sigmas wide in
 //!    azimuth and `+-range_spread_sigmas` sigmas deep in range, each cell weighted by the Gaussians in
@@ -108,6 +108,7 @@ impl OccupancyGrid {
         let p = self.params();
         let sigma = f64::from(model.azimuth_sigma_rad());
         let conf_lo = logodds(model.confident_prob);
+        let ghost_lo = logodds(model.ghost_block_prob.unwrap_or(model.confident_prob));
         let hit_lo = logodds(model.prob_hit);
         let miss_lo = logodds(model.prob_miss);
         let range_sigma = f64::from(model.range_sigma_m);
@@ -170,7 +171,7 @@ impl OccupancyGrid {
                 stats.points_beyond_range += 1;
             } else {
                 let end = (x_m + cos * range, y_m + sin * range);
-                let block = self.first_confident(origin, end, conf_lo, f64::from(model.min_range_m));
+                let block = self.first_confident(origin, end, ghost_lo, f64::from(model.min_range_m));
                 if let Some(d) = block
                     && d < range - f64::from(model.ghost_margin_m)
                 {
