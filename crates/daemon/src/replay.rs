@@ -66,19 +66,17 @@ pub fn run(args: &ReplayArgs) -> Result<(), ReplayError> {
     let tty = std::io::stderr().is_terminal();
     let mut last_print = Instant::now();
     let core_config = record::replay_core_config(&args.logs, &config)?;
-    let (core, stats) = record::replay_core(&args.logs, core_config, |inputs| {
+    let (core, stats) = record::replay_core(&args.logs, core_config, |p| {
         if tty && last_print.elapsed() >= Duration::from_millis(200) {
             last_print = Instant::now();
-            let (done, total) = inputs.progress_bytes();
-            let s = inputs.stats();
-            let pct = if total > 0 {
-                100.0 * done as f64 / total as f64
+            let pct = if p.bytes_total > 0 {
+                100.0 * p.bytes_done as f64 / p.bytes_total as f64
             } else {
                 100.0
             };
             eprint!(
                 "\rreplay: {pct:5.1}%  {} radar frames, {} IMU samples",
-                s.radar_packets, s.imu_samples
+                p.radar_packets, p.imu_samples
             );
             let _ = std::io::stderr().flush();
         }

@@ -7,14 +7,14 @@
 //! |---|---|---|---|
 //! | `radarmap/map` | publish-subscribe | [`MapHeader`] user header + `[i8]` cells (ROS `OccupancyGrid`: -1 unknown, 0..100) | history 1, the slice grows with the map |
 //! | `radarmap/pose` | publish-subscribe | [`PoseMsg`] | history 1 |
-//! | `radarmap/map/updated` | event | event id = low 32 bits of the map's sequence number | - |
+//! | `radarmap/map/updated` | event | event id = the map's sequence number modulo 256 ([`MAP_EVENT_ID_MAX`] + 1) | - |
 //!
 //! A late subscriber gets the latest map at once: the service keeps a history of one and the publisher calls
 //! `update_connections()` every [`UPDATE_CONNECTIONS_PERIOD`] (without that call iceoryx2 never delivers the
 //! history to a subscriber that joins while the publisher is idle).
 //!
 //! The header types are `#[repr(C)]` with stable `#[type_name]`s, so C, C++ and Python clients of iceoryx2
-//! can open the services with structs of the same layout (see `examples/listen_map.py`).
+//! can open the services with structs of the same layout (see `examples/listen_map.py`, a Python client).
 //!
 //! Ports of `ipc::Service` are `!Send`: a [`Publisher`] lives on the thread that created it. The daemon runs it
 //! on a dedicated thread fed by a bounded channel ([`spawn_publisher`]).
@@ -35,6 +35,9 @@ pub const POSE_SERVICE: &str = "radarmap/pose";
 pub const MAP_EVENT_SERVICE: &str = "radarmap/map/updated";
 /// How often the publisher thread pushes history to late subscribers.
 pub const UPDATE_CONNECTIONS_PERIOD: Duration = Duration::from_millis(50);
+/// The largest event id of `radarmap/map/updated` (iceoryx2's default, set explicitly: an id above it makes
+/// `notify` fail, so the event carries the map's sequence number modulo 256).
+pub const MAP_EVENT_ID_MAX: usize = 255;
 /// Subscribers a service accepts.
 pub const MAX_SUBSCRIBERS: usize = 8;
 /// Samples a subscriber buffers before the oldest is overwritten.
@@ -313,6 +316,7 @@ pub fn map_event_service(node: &Node<ipc::Service>) -> Result<MapEventService, S
             .event()
             .max_notifiers(4)
             .max_listeners(MAX_SUBSCRIBERS)
+            .event_id_max_value(MAP_EVENT_ID_MAX)
             .open_or_create()
     })
 }
@@ -407,8 +411,8 @@ impl Publisher {
         let sample = sample.write_from_slice(cells);
         sample.send().map_err(|e| io("send", &e))?;
         self.stats.maps += 1;
-        // The event id carries the low bits of the sequence number: a listener can tell whether it missed one.
-        let id = EventId::new((header.seq & 0xffff_ffff) as usize);
+        // The event id carries the sequence number modulo 256: a listener can tell whether it missed one.
+        let id = EventId::new((header.seq % (MAP_EVENT_ID_MAX as u64 + 1)) as usize);
         if let Err(e) = self.notifier.notify_with_custom_event_id(id) {
             self.stats.errors += 1;
             tracing::warn!(error = ?e, "map event notify failed");
@@ -468,19 +472,60 @@ pub enum ShareMsg {
     Pose(PoseMsg),
 }
 
+/// Environment variable naming a directory into which [`run_publisher`] writes every map it publishes, as
+/// `map-SEQ.pgm` (SEQ zero-padded to 10 digits; the ROS1 map_saver PGM that `radarmap listen --out` and
+/// `radarmap replay` write). For tests and debugging: it costs a file write per map.
+pub const DUMP_DIR_ENV: &str = "RADARMAP_SHARE_DUMP_DIR";
+
+/// The file [`run_publisher`] dumps the map of sequence number `seq` to (see [`DUMP_DIR_ENV`]).
+pub fn dump_path(dir: &Path, seq: u64) -> PathBuf {
+    dir.join(format!("map-{seq:010}.pgm"))
+}
+
+/// Writes one published map into the dump directory, atomically (a reader never sees half a file).
+fn dump_map(dir: &Path, seq: u64, m: &MapMsg) -> std::io::Result<()> {
+    let mut header = m.header;
+    header.seq = seq;
+    let array = to_occupancy_array(&ReceivedMap {
+        header,
+        cells: m.cells.clone(),
+    });
+    let pgm = ogm::map_saver_pgm(&array, ogm::MapSaverFlavor::Ros1);
+    let path = dump_path(dir, seq);
+    let tmp = path.with_extension("pgm.tmp");
+    std::fs::write(&tmp, pgm)?;
+    std::fs::rename(&tmp, &path)
+}
+
 /// Runs a [`Publisher`] on the current thread until the channel closes: the body of the daemon's sharing
-/// thread. `on_published` is told the sequence number of every map sent.
+/// thread. `on_published` is told the sequence number of every map sent. With [`DUMP_DIR_ENV`] set, every
+/// published map is also written there.
 pub fn run_publisher(
     cfg: &ShareConfig,
     rx: Receiver<ShareMsg>,
     mut on_published: impl FnMut(u64, &MapMsg),
 ) -> Result<PublisherStats, ShareError> {
     let mut publisher = Publisher::new(cfg)?;
+    let dump_dir = std::env::var_os(DUMP_DIR_ENV).map(PathBuf::from);
+    if let Some(dir) = &dump_dir {
+        tracing::info!(dir = %dir.display(), "writing every published map ({DUMP_DIR_ENV})");
+        if let Err(e) = std::fs::create_dir_all(dir) {
+            tracing::warn!(dir = %dir.display(), error = %e, "map dump directory");
+        }
+    }
     let mut last_update = Instant::now();
     loop {
         match rx.recv_timeout(UPDATE_CONNECTIONS_PERIOD) {
             Ok(ShareMsg::Map(m)) => match publisher.publish_map(m.header, &m.cells) {
-                Ok(seq) => on_published(seq, &m),
+                Ok(seq) => {
+                    if let Some(dir) = &dump_dir
+                        && let Err(e) = dump_map(dir, seq, &m)
+                    {
+                        publisher.stats.errors += 1;
+                        tracing::warn!(seq, error = %e, "map not dumped");
+                    }
+                    on_published(seq, &m)
+                }
                 Err(e) => {
                     publisher.stats.errors += 1;
                     tracing::warn!(error = %e, "map not published");

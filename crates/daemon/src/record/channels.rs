@@ -314,33 +314,63 @@ pub fn base64_encode(bytes: &[u8]) -> String {
     out
 }
 
+/// Symbol values of standard base64 (`INVALID` for anything else).
+const B64_INVALID: u8 = 0xff;
+const B64_VALUES: [u8; 256] = {
+    let mut t = [B64_INVALID; 256];
+    let mut i = 0;
+    while i < 64 {
+        t[B64[i] as usize] = i as u8;
+        i += 1;
+    }
+    t
+};
+
 /// Decodes standard base64 (padding optional); `None` on a bad symbol.
 pub fn base64_decode(text: &str) -> Option<Vec<u8>> {
-    fn val(c: u8) -> Option<u32> {
-        Some(u32::from(match c {
-            b'A'..=b'Z' => c - b'A',
-            b'a'..=b'z' => c - b'a' + 26,
-            b'0'..=b'9' => c - b'0' + 52,
-            b'+' => 62,
-            b'/' => 63,
-            _ => return None,
-        }))
+    let mut out = Vec::new();
+    base64_decode_into(text.as_bytes(), &mut out).then_some(out)
+}
+
+/// Decodes standard base64 (padding optional) into `out` (cleared first); false on a bad symbol or length.
+/// Table-driven, four symbols at a time: the replay decodes every radar packet with it.
+pub fn base64_decode_into(text: &[u8], out: &mut Vec<u8>) -> bool {
+    out.clear();
+    let mut t = text;
+    while let Some((&b'=', rest)) = t.split_last() {
+        t = rest;
     }
-    let t = text.trim_end_matches('=').as_bytes();
-    let mut out = Vec::with_capacity(t.len() * 3 / 4);
-    for chunk in t.chunks(4) {
-        let mut n = 0u32;
-        for (i, &c) in chunk.iter().enumerate() {
-            n |= val(c)? << (18 - 6 * i as u32);
+    out.reserve(t.len() / 4 * 3 + 2);
+    let mut quads = t.chunks_exact(4);
+    for q in &mut quads {
+        let v = [
+            B64_VALUES[q[0] as usize],
+            B64_VALUES[q[1] as usize],
+            B64_VALUES[q[2] as usize],
+            B64_VALUES[q[3] as usize],
+        ];
+        if (v[0] | v[1] | v[2] | v[3]) & 0xc0 != 0 {
+            return false;
         }
-        match chunk.len() {
-            4 => out.extend_from_slice(&[(n >> 16) as u8, (n >> 8) as u8, n as u8]),
-            3 => out.extend_from_slice(&[(n >> 16) as u8, (n >> 8) as u8]),
-            2 => out.push((n >> 16) as u8),
-            _ => return None,
-        }
+        let n = (u32::from(v[0]) << 18) | (u32::from(v[1]) << 12) | (u32::from(v[2]) << 6) | u32::from(v[3]);
+        out.extend_from_slice(&[(n >> 16) as u8, (n >> 8) as u8, n as u8]);
     }
-    Some(out)
+    let rest = quads.remainder();
+    let mut n = 0u32;
+    for (i, &c) in rest.iter().enumerate() {
+        let v = B64_VALUES[c as usize];
+        if v & 0xc0 != 0 {
+            return false;
+        }
+        n |= u32::from(v) << (18 - 6 * i as u32);
+    }
+    match rest.len() {
+        0 => {}
+        2 => out.push((n >> 16) as u8),
+        3 => out.extend_from_slice(&[(n >> 16) as u8, (n >> 8) as u8]),
+        _ => return false,
+    }
+    true
 }
 
 // ------------------------------------------------------------------------------------------- messages
@@ -375,6 +405,19 @@ pub struct RadarRawMsg {
     pub len: u32,
     /// The packet, base64.
     pub data: String,
+}
+
+/// The fields of `/radar/raw` that replay needs, borrowed from the message bytes (the base64 text is not
+/// copied; the other fields are skipped).
+#[derive(Debug, Deserialize)]
+pub struct RadarRawView<'a> {
+    /// Order in which the core consumed the input.
+    pub seq: u64,
+    /// Host monotonic stamp, ns.
+    pub stamp_ns: u64,
+    /// The packet, base64 (borrowed unless the writer escaped characters).
+    #[serde(borrow)]
+    pub data: std::borrow::Cow<'a, str>,
 }
 
 /// The calibration status of an IMU sample.
@@ -861,6 +904,13 @@ mod tests {
         assert_eq!(base64_encode(b"Man"), "TWFu");
         assert_eq!(base64_encode(b"Ma"), "TWE=");
         assert_eq!(base64_decode("TWE*"), None);
+        assert_eq!(base64_decode("TWFuT"), None, "one symbol left over");
+        assert_eq!(base64_decode("TW").as_deref(), Some(&b"M"[..]));
+        assert_eq!(base64_decode("").as_deref(), Some(&b""[..]));
+        let m: RadarRawView =
+            serde_json::from_str(r#"{"seq":3,"stamp_ns":9,"frame_number":null,"len":3,"data":"TWFu"}"#)
+                .unwrap();
+        assert!(matches!(m.data, std::borrow::Cow::Borrowed("TWFu")));
     }
 
     #[test]

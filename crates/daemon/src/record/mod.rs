@@ -40,8 +40,8 @@ pub use reader::{
 };
 pub use recover::{RecoveryReport, recover_file, recover_leftovers};
 pub use replay::{
-    ConfigSource, ReplayError, ReplayStats, replay_config, replay_core, replay_core_config, replay_to_map,
-    write_map_files,
+    ConfigSource, Progress, ReplayError, ReplayStats, replay_config, replay_core, replay_core_config,
+    replay_to_map, write_map_files,
 };
 pub use writer::{
     Recorder, RecorderConfig, RecorderStats, SegmentInfo, Summary, enforce_quota, spawn_recorder,

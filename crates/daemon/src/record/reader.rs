@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use mcap::records::{MessageHeader, Record};
 use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
-use super::channels::{self, Ch, ConfigMsg, ImuRawMsg, RadarRawMsg};
+use super::channels::{self, Ch, ConfigMsg, ImuRawMsg, RadarRawView};
 use crate::core::CoreInput;
 
 /// Largest record accepted, bytes: a bigger length is damage (a crashed writer leaves `u64::MAX`).
@@ -419,11 +419,13 @@ fn config_from_metadata(path: &Path, m: &mcap::records::Metadata) -> Option<Reco
 fn decode_input(ch: Ch, data: &[u8]) -> Option<Result<(u64, CoreInput), String>> {
     match ch {
         Ch::RadarRaw => Some(
-            serde_json::from_slice::<RadarRawMsg>(data)
+            serde_json::from_slice::<RadarRawView>(data)
                 .map_err(|e| format!("/radar/raw: {e}"))
                 .and_then(|m| {
-                    let packet = channels::base64_decode(&m.data)
-                        .ok_or_else(|| "/radar/raw: bad base64".to_string())?;
+                    let mut packet = Vec::new();
+                    if !channels::base64_decode_into(m.data.as_bytes(), &mut packet) {
+                        return Err("/radar/raw: bad base64".to_string());
+                    }
                     Ok((
                         m.seq,
                         CoreInput::Radar {

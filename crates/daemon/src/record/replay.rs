@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use super::reader::{self, Inputs, ReadError, ReadStats};
 use crate::config::{self, Config, ConfigError, Preset};
-use crate::core::{Core, CoreConfig, CoreError, CoreStats};
+use crate::core::{Core, CoreConfig, CoreError, CoreInput, CoreStats};
 
 /// Why a replay failed.
 #[derive(Debug, thiserror::Error)]
@@ -22,6 +22,12 @@ pub enum ReplayError {
     /// The map could not be written.
     #[error("writing the map: {0}")]
     Export(#[from] ogm::ExportError),
+    /// The reading thread could not be started.
+    #[error("starting the reading thread: {0}")]
+    Thread(std::io::Error),
+    /// The reading thread stopped without an answer (a bug).
+    #[error("the reading thread stopped without finishing")]
+    ReaderPanicked,
     /// `--from-snapshots` but the log has no `/map` message.
     #[error("no grid recorded on /map in the log")]
     NoSnapshot,
@@ -89,27 +95,101 @@ pub struct ReplayStats {
     pub core: CoreStats,
 }
 
+/// Where a replay is, for a progress display.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Progress {
+    /// Bytes of the segments read so far.
+    pub bytes_done: u64,
+    /// Bytes of all segments.
+    pub bytes_total: u64,
+    /// Radar packets read so far.
+    pub radar_packets: u64,
+    /// IMU samples read so far.
+    pub imu_samples: u64,
+}
+
+impl Progress {
+    fn of(inputs: &Inputs) -> Progress {
+        let (bytes_done, bytes_total) = inputs.progress_bytes();
+        let s = inputs.stats();
+        Progress {
+            bytes_done,
+            bytes_total,
+            radar_packets: s.radar_packets,
+            imu_samples: s.imu_samples,
+        }
+    }
+}
+
+/// Inputs handed from the reading thread to the core per message.
+const REPLAY_BATCH: usize = 512;
+/// Batches the reading thread may be ahead of the core (bounds the memory: a few MB).
+const REPLAY_BATCHES_AHEAD: usize = 4;
+
+enum Batch {
+    Inputs(Vec<CoreInput>, Progress),
+    Done(Result<ReadStats, ReadError>),
+}
+
+fn read_batches(mut inputs: Inputs, tx: std::sync::mpsc::SyncSender<Batch>) {
+    let mut batch = Vec::with_capacity(REPLAY_BATCH);
+    while let Some(item) = inputs.next() {
+        match item {
+            Ok((_seq, input)) => {
+                batch.push(input);
+                if batch.len() == REPLAY_BATCH {
+                    let full = std::mem::replace(&mut batch, Vec::with_capacity(REPLAY_BATCH));
+                    if tx.send(Batch::Inputs(full, Progress::of(&inputs))).is_err() {
+                        return;
+                    }
+                }
+            }
+            Err(e) => {
+                let _ = tx.send(Batch::Done(Err(e)));
+                return;
+            }
+        }
+    }
+    let _ = tx.send(Batch::Inputs(batch, Progress::of(&inputs)));
+    let _ = tx.send(Batch::Done(Ok(inputs.stats().clone())));
+}
+
 /// Feeds the raw inputs of `paths` into a new core built from `cfg`, in `seq` order, and returns the core.
-/// `progress` is called every 4096 inputs with the reader (for [`Inputs::progress_bytes`]).
+/// Reading (decompression, decoding) runs on its own thread, a few batches ahead of the core, so that on a
+/// machine with a spare core the replay takes as long as the core alone. `progress` is called every
+/// [`REPLAY_BATCH`] inputs.
 pub fn replay_core(
     paths: &[PathBuf],
     cfg: CoreConfig,
-    mut progress: impl FnMut(&Inputs),
+    mut progress: impl FnMut(&Progress),
 ) -> Result<(Core, ReplayStats), ReplayError> {
     let mut core = Core::new(cfg)?;
-    let mut inputs = reader::read_inputs(paths)?;
-    let mut n = 0u64;
-    while let Some(item) = inputs.next() {
-        let (_seq, input) = item?;
-        core.step(&input);
-        n += 1;
-        if n.is_multiple_of(4096) {
-            progress(&inputs);
+    let inputs = reader::read_inputs(paths)?;
+    let (tx, rx) = std::sync::mpsc::sync_channel::<Batch>(REPLAY_BATCHES_AHEAD);
+    let thread = std::thread::Builder::new()
+        .name("replay-read".into())
+        .spawn(move || read_batches(inputs, tx))
+        .map_err(ReplayError::Thread)?;
+    let mut read = None;
+    for msg in rx.iter() {
+        match msg {
+            Batch::Inputs(batch, p) => {
+                for input in &batch {
+                    core.step(input);
+                }
+                progress(&p);
+            }
+            Batch::Done(r) => {
+                read = Some(r);
+                break;
+            }
         }
     }
-    progress(&inputs);
+    // The thread has sent its last batch (or panicked): joining does not wait.
+    let _ = thread.join();
+    let read = read.ok_or(ReplayError::ReaderPanicked)??;
     let stats = ReplayStats {
-        read: inputs.stats().clone(),
+        read,
         core: core.stats(),
     };
     Ok((core, stats))
@@ -133,7 +213,7 @@ pub fn replay_to_map(
     paths: &[PathBuf],
     config: &Config,
 ) -> Result<(ogm::OccupancyArray, ReplayStats), ReplayError> {
-    let (core, stats) = replay_core(paths, replay_core_config(paths, config)?, |_| {})?;
+    let (core, stats) = replay_core(paths, replay_core_config(paths, config)?, |_: &Progress| {})?;
     Ok((core.grid().to_occupancy_array(crate::MAP_CELL_VALUES), stats))
 }
 
