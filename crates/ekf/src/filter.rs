@@ -606,7 +606,7 @@ impl Ekf {
     /// independent of the radar's measurement, so the fused pair is one measurement with the summed information.
     fn with_nonholonomic_prior(&self, v: [f64; 2], c: [[f64; 2]; 2]) -> ([f64; 2], [[f64; 2]; 2]) {
         let sigma = self.cfg.nonholonomic_lateral_sigma_mps;
-        if !(sigma > 0.0) {
+        if sigma.is_nan() || sigma <= 0.0 {
             return (v, c);
         }
         let det = c[0][0] * c[1][1] - c[0][1] * c[1][0];
