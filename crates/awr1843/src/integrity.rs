@@ -258,15 +258,21 @@ impl FrameView<'_> {
                     bins,
                 });
             }
+            // Index 0 is an exact 0.0 (`idx × step`): a value near 0 but not 0 is a corrupted exponent.
             let half = f64::from(ANGLE_FFT_BINS / 2);
-            for value in [x / r, z / r] {
-                if off_grid(value * half) > ANGLE_TOLERANCE_BINS {
+            for (value, raw) in [(x / r, x), (z / r, z)] {
+                if off_grid(value * half) > ANGLE_TOLERANCE_BINS
+                    || (raw != 0.0 && (value * half).round() == 0.0)
+                {
                     return Err(IntegrityError::Angle { index, value });
                 }
             }
             let vbins = v / q.doppler_step_mps;
             let max_bins = q.max_velocity_mps / q.doppler_step_mps;
-            if vbins.abs() > max_bins + DOPPLER_TOLERANCE_BINS || off_grid(vbins) > DOPPLER_TOLERANCE_BINS {
+            if vbins.abs() > max_bins + DOPPLER_TOLERANCE_BINS
+                || off_grid(vbins) > DOPPLER_TOLERANCE_BINS
+                || (v != 0.0 && vbins.round() == 0.0)
+            {
                 return Err(IntegrityError::Doppler {
                     index,
                     doppler_mps: v,

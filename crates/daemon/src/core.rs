@@ -282,6 +282,8 @@ pub struct Core {
     points: Vec<RadarPoint>,
     hits: Vec<RadarHit>,
     points_xy: Vec<[f32; 2]>,
+    /// Frame number and cycle counter of the previous accepted radar frame (integrity).
+    headers: awr1843::integrity::HeaderContinuity,
 }
 
 impl Core {
@@ -290,6 +292,8 @@ impl Core {
         let ego = EgoVelocityEstimator::new(cfg.ego_velocity.clone())?;
         let ekf = Ekf::new(cfg.ekf.clone())?;
         let grid = OccupancyGrid::new(cfg.mapping.grid.clone())?;
+        let headers =
+            awr1843::integrity::HeaderContinuity::new(cfg.quantisation.map_or(0.0, |q| q.frame_period_s));
         Ok(Self {
             mount: cfg.mount.to_mount(),
             cfg,
@@ -302,6 +306,7 @@ impl Core {
             points: Vec::new(),
             hits: Vec::new(),
             points_xy: Vec::new(),
+            headers,
         })
     }
 
@@ -362,6 +367,29 @@ impl Core {
         }
     }
 
+    /// The integrity checks (`awr1843::integrity`, with `check_integrity` and the `.cfg`'s grids): the
+    /// frame's layout and grids, and its header against the previous accepted frame's (frame number and
+    /// cycle counter); the accepted frame's detections snapped to the grids, so that a corruption below the
+    /// check's tolerance gives the same core input as the clean frame.
+    fn admit(&mut self, frame: &FrameView<'_>) -> Result<Vec<Detection>, awr1843::IntegrityError> {
+        let Some(q) = self.cfg.quantisation.filter(|_| self.cfg.check_integrity) else {
+            return Ok(frame.detections().collect());
+        };
+        match frame
+            .check_integrity(&q)
+            .and_then(|()| self.headers.check(frame.header()))
+        {
+            Ok(_) => {
+                self.headers.accept(frame.header());
+                Ok(frame.canonical_detections(&q).collect())
+            }
+            Err(e) => {
+                self.headers.reject(frame.header());
+                Err(e)
+            }
+        }
+    }
+
     fn step_radar(&mut self, stamp_ns: u64, packet: &[u8]) -> StepReport {
         let frame = match FrameView::parse(packet, self.cfg.max_packet_len) {
             Ok(f) => f,
@@ -373,20 +401,19 @@ impl Core {
                 };
             }
         };
-        if self.cfg.check_integrity
-            && let Some(q) = &self.cfg.quantisation
-            && let Err(e) = frame.check_integrity(q)
-        {
-            self.stats.radar_rejected += 1;
-            self.stats.radar_corrupt += 1;
-            return StepReport::RadarRejected {
-                stamp_ns,
-                reason: format!("integrity: {e}"),
-            };
-        }
+        let detections = match self.admit(&frame) {
+            Ok(d) => d,
+            Err(e) => {
+                self.stats.radar_rejected += 1;
+                self.stats.radar_corrupt += 1;
+                return StepReport::RadarRejected {
+                    stamp_ns,
+                    reason: format!("integrity: {e}"),
+                };
+            }
+        };
         self.stats.radar_frames += 1;
         let t = stamp_ns.saturating_sub(self.cfg.radar_latency_ns);
-        let detections: Vec<Detection> = frame.detections().collect();
         self.points.clear();
         self.points.extend(detections.iter().map(|d| RadarPoint {
             x_m: d.x_m,

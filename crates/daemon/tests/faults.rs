@@ -3,9 +3,8 @@
 //! - the radar (both XDS110 ports) is unplugged for 3 s mid-run: the daemon reopens, re-configures and
 //!   restarts it, frames after the gap reach the core and the same map keeps growing; the wheels hold
 //!   while it is gone;
-//! - 1 % of the data port's bytes corrupted (offline, through the awr1843 decoder, the integrity check and
-//!   `Core`): no accepted frame carries a point displaced beyond the check's resolution; the map against the
-//!   clean run minus the lost frames is measured (it is not equal: see NOTES.md);
+//! - 1 % of the data port's bytes corrupted (offline, through the awr1843 decoder and `Core` with its
+//!   integrity checks): the map equals the clean run's with exactly the lost frames removed;
 //! - the IMU stops answering: the wheels stop, the IMU is re-initialised when it answers again and the
 //!   plan resumes;
 //! - SIGINT and SIGTERM stop `radarmap run` with exit 0 and a finished log, the wheels stopped last.
@@ -395,56 +394,119 @@ fn map_of(
     )
 }
 
-/// How far an accepted corrupted frame is from the clean frame of the same chunk: the largest shift of a
-/// point (m), of a Doppler (m/s) and of an SNR (dB); whether the point count differs, and whether the
-/// corrupted frame has no points at all (a TLV type byte hit: the decoder skips the unknown TLV).
-#[derive(Debug, Default, Clone, Copy)]
-struct Shift {
-    position_m: f64,
-    doppler_mps: f64,
-    snr_db: f64,
-    count_differs: bool,
-    emptied: bool,
+/// What an accepted corrupted frame still carries that its clean frame does not, after the core's snapping
+/// to the grids (`FrameView::canonical_detections`): the kinds of residual the integrity checks cannot see.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+struct Residual {
+    /// Frame number differs (the RANSAC seed).
+    frame_number: bool,
+    /// Point count differs.
+    count: bool,
+    /// Points whose Doppler is negated.
+    doppler_sign: usize,
+    /// Points whose Doppler is otherwise different (still on the grid, in range).
+    doppler_other: usize,
+    /// Points whose x is negated (mirrored).
+    x_sign: usize,
+    /// Points otherwise displaced (still on every grid).
+    position_other: usize,
+    /// Points whose SNR differs.
+    snr: usize,
+    /// Points whose noise only differs (the core does not use it).
+    noise_only: usize,
 }
 
-fn shift(clean: &[u8], bad: &[u8]) -> Shift {
+impl Residual {
+    /// Whether the core's input differs (the noise level is not used by the core).
+    fn reaches_core(&self) -> bool {
+        self.frame_number
+            || self.count
+            || self.doppler_sign + self.doppler_other + self.x_sign + self.position_other + self.snr > 0
+    }
+
+    fn add(&mut self, o: &Residual) {
+        self.frame_number |= o.frame_number;
+        self.count |= o.count;
+        self.doppler_sign += o.doppler_sign;
+        self.doppler_other += o.doppler_other;
+        self.x_sign += o.x_sign;
+        self.position_other += o.position_other;
+        self.snr += o.snr;
+        self.noise_only += o.noise_only;
+    }
+}
+
+fn residual(clean: &[u8], bad: &[u8], q: &awr1843::Quantisation) -> Residual {
     let parse = |b| awr1843::FrameView::parse(b, awr1843::DecoderConfig::default().max_packet_len);
     let (Ok(c), Ok(b)) = (parse(clean), parse(bad)) else {
-        return Shift {
-            count_differs: true,
-            ..Shift::default()
+        return Residual {
+            count: true,
+            ..Residual::default()
         };
     };
-    let (c, b): (Vec<_>, Vec<_>) = (c.detections().collect(), b.detections().collect());
-    let mut s = Shift {
-        count_differs: c.len() != b.len(),
-        emptied: b.is_empty() && !c.is_empty(),
-        ..Shift::default()
+    let (cd, bd): (Vec<_>, Vec<_>) = (
+        c.canonical_detections(q).collect(),
+        b.canonical_detections(q).collect(),
+    );
+    let mut r = Residual {
+        frame_number: c.frame_number() != b.frame_number(),
+        count: cd.len() != bd.len(),
+        ..Residual::default()
     };
-    for (p, q) in c.iter().zip(&b) {
-        let d = |a: f32, b: f32| f64::from((a - b).abs());
-        s.position_m = s
-            .position_m
-            .max(d(p.x_m, q.x_m))
-            .max(d(p.y_m, q.y_m))
-            .max(d(p.z_m, q.z_m));
-        s.doppler_mps = s.doppler_mps.max(d(p.doppler_mps, q.doppler_mps));
-        s.snr_db = s.snr_db.max(d(p.snr_db, q.snr_db));
+    for (p, o) in cd.iter().zip(&bd) {
+        if p.doppler_mps != o.doppler_mps {
+            if p.doppler_mps == -o.doppler_mps {
+                r.doppler_sign += 1;
+            } else {
+                r.doppler_other += 1;
+            }
+        }
+        if (p.y_m, p.z_m) == (o.y_m, o.z_m) && p.x_m == -o.x_m && p.x_m != 0.0 {
+            r.x_sign += 1;
+        } else if (p.x_m, p.y_m, p.z_m) != (o.x_m, o.y_m, o.z_m) {
+            r.position_other += 1;
+        }
+        if p.snr_db != o.snr_db {
+            r.snr += 1;
+        } else if p.noise_db != o.noise_db {
+            r.noise_only += 1;
+        }
     }
-    s
+    r
 }
 
-/// 1 % of the data port's bytes replaced by random ones, offline (the live run is not deterministic): the
-/// same recorded stream clean and corrupted through the streaming decoder, the integrity check and the
-/// pure core. What is asserted is what the protocol allows: no point of any accepted frame is off its clean
-/// position by more than the check's resolution (no ghost reaches the map). The map comparison with the clean
-/// run minus the lost frames is measured and printed, not asserted equal: see NOTES.md ("1 % corrupted
-/// bytes") for why it cannot be equal with this protocol, and what the core would need.
-#[test]
-fn one_percent_corrupted_bytes_put_no_displaced_point_into_the_map() {
-    let world = World::builtin("thesis_hallway").expect("world");
-    let run = radarmap::eval::generate(&world, 1).expect("offline run");
+/// One corrupted run against its clean run (module docs).
+struct CorruptionRun {
+    bytes: usize,
+    changed_bytes: usize,
+    frames: usize,
+    delimited: usize,
+    accepted: usize,
+    /// Accepted frames whose bytes differ from the clean frame's.
+    altered: usize,
+    /// Accepted frames whose core input differs from the clean frame's after snapping.
+    reaching_core: usize,
+    residual: Residual,
+    rejected_by_integrity: u64,
+    decoder: awr1843::DecoderStats,
+    /// Largest raw (before snapping) point shift of an accepted frame, m.
+    worst_raw_shift_m: f64,
+    clean: ogm::OccupancyArray,
+    corrupted: ogm::OccupancyArray,
+    /// The clean run with exactly the frames the corrupted run lost removed.
+    kept: ogm::OccupancyArray,
+    kept_accepted_same: bool,
+    clean_rejected: u64,
+    /// SNR and noise range of the clean run's detections, 0.1 dB.
+    clean_snr_centi_db: (i16, i16),
+    clean_noise_centi_db: (i16, i16),
+}
+
+fn corruption_run(world: &str, sim_seed: u64, rate: f64, corrupt_seed: u64) -> CorruptionRun {
+    let world = World::builtin(world).expect("world");
+    let run = radarmap::eval::generate(&world, sim_seed).expect("offline run");
     let loaded = loaded_from(demo_config(&world, Preset::Default, 0.05), "faults").expect("config");
+    let q = loaded.core_config().quantisation.expect("the radar cfg's grids");
     let chunks: Vec<Vec<u8>> = run
         .events
         .iter()
@@ -454,7 +516,7 @@ fn one_percent_corrupted_bytes_put_no_displaced_point_into_the_map() {
         })
         .collect();
     let stream: Vec<u8> = chunks.concat();
-    let bad_stream = corrupt(&stream, 0.01, 7);
+    let bad_stream = corrupt(&stream, rate, corrupt_seed);
     let changed_bytes = stream.iter().zip(&bad_stream).filter(|(a, b)| a != b).count();
     // The corrupted stream cut where the clean chunks were (the UART delivers the same number of bytes).
     let mut bad_chunks = Vec::new();
@@ -467,33 +529,30 @@ fn one_percent_corrupted_bytes_put_no_displaced_point_into_the_map() {
     let (clean_packets, clean_dec) = delimit(&chunks);
     assert_eq!(clean_packets.len(), chunks.len(), "{clean_dec:?}");
     let (bad_packets, bad_dec) = delimit(&bad_chunks);
-    let (bad_map, bad_accepted, bad_stats) = map_of(&run, &bad_packets, loaded.core_config());
+    let (corrupted, bad_accepted, bad_stats) = map_of(&run, &bad_packets, loaded.core_config());
 
     let clean_by_chunk: std::collections::HashMap<usize, &Vec<u8>> =
         clean_packets.iter().map(|(i, p)| (*i, p)).collect();
-    let mut worst = Shift::default();
-    let mut accepted_altered = 0;
-    let mut emptied = 0;
+    let (mut altered, mut reaching_core, mut worst_raw_shift_m) = (0, 0, 0.0f64);
+    let mut total = Residual::default();
     for (i, p) in &bad_packets {
         if !bad_accepted.contains(i) {
             continue;
         }
         let clean = clean_by_chunk.get(i).expect("a clean frame for every chunk");
-        if *clean != p {
-            accepted_altered += 1;
+        altered += usize::from(*clean != p);
+        let r = residual(clean, p, &q);
+        reaching_core += usize::from(r.reaches_core());
+        total.add(&r);
+        let parse = |b| awr1843::FrameView::parse(b, awr1843::DecoderConfig::default().max_packet_len);
+        if let (Ok(c), Ok(b)) = (parse(clean), parse(p)) {
+            for (u, v) in c.detections().zip(b.detections()) {
+                for (a, b) in [(u.x_m, v.x_m), (u.y_m, v.y_m), (u.z_m, v.z_m)] {
+                    worst_raw_shift_m = worst_raw_shift_m.max(f64::from((a - b).abs()));
+                }
+            }
         }
-        let s = shift(clean, p);
-        assert!(
-            !s.count_differs || s.emptied,
-            "chunk {i}: an accepted frame lost or gained some points"
-        );
-        emptied += usize::from(s.emptied);
-        worst.position_m = worst.position_m.max(s.position_m);
-        worst.doppler_mps = worst.doppler_mps.max(s.doppler_mps);
-        worst.snr_db = worst.snr_db.max(s.snr_db);
     }
-
-    // The clean run with exactly the frames the corrupted run lost removed.
     let kept: std::collections::HashSet<usize> = bad_accepted.iter().copied().collect();
     let kept_packets: Vec<(usize, Vec<u8>)> = clean_packets
         .iter()
@@ -501,48 +560,160 @@ fn one_percent_corrupted_bytes_put_no_displaced_point_into_the_map() {
         .cloned()
         .collect();
     let (kept_map, kept_accepted, _) = map_of(&run, &kept_packets, loaded.core_config());
-    let (clean_map, _, clean_stats) = map_of(&run, &clean_packets, loaded.core_config());
-    assert_eq!(kept_accepted, bad_accepted);
+    let (clean, _, clean_stats) = map_of(&run, &clean_packets, loaded.core_config());
+    let (mut snr, mut noise) = ((i16::MAX, i16::MIN), (i16::MAX, i16::MIN));
+    for (_, p) in &clean_packets {
+        if let Ok(f) = awr1843::FrameView::parse(p, awr1843::DecoderConfig::default().max_packet_len) {
+            for s in f.side_info() {
+                snr = (snr.0.min(s.snr_centi_db), snr.1.max(s.snr_centi_db));
+                noise = (noise.0.min(s.noise_centi_db), noise.1.max(s.noise_centi_db));
+            }
+        }
+    }
+    CorruptionRun {
+        bytes: stream.len(),
+        changed_bytes,
+        frames: chunks.len(),
+        delimited: bad_packets.len(),
+        accepted: bad_accepted.len(),
+        altered,
+        reaching_core,
+        residual: total,
+        rejected_by_integrity: bad_stats.radar_corrupt,
+        decoder: bad_dec,
+        worst_raw_shift_m,
+        clean,
+        corrupted,
+        kept: kept_map,
+        kept_accepted_same: kept_accepted == bad_accepted,
+        clean_rejected: clean_stats.radar_rejected,
+        clean_snr_centi_db: snr,
+        clean_noise_centi_db: noise,
+    }
+}
+
+/// Cells whose value differs, and cells whose trinary state (unknown / free / occupied at 65 %) differs;
+/// `None` when the maps' extents differ.
+fn map_differences(a: &ogm::OccupancyArray, b: &ogm::OccupancyArray) -> Option<(usize, usize)> {
+    let same_extent =
+        (a.width, a.height, a.origin_x_m, a.origin_y_m) == (b.width, b.height, b.origin_x_m, b.origin_y_m);
+    if !same_extent {
+        return None;
+    }
+    let trinary = |v: i8| {
+        if v < 0 {
+            0
+        } else if v >= 65 {
+            2
+        } else {
+            1
+        }
+    };
+    let values = a.data.iter().zip(&b.data).filter(|(x, y)| x != y).count();
+    let states = a
+        .data
+        .iter()
+        .zip(&b.data)
+        .filter(|(x, y)| trinary(**x) != trinary(**y))
+        .count();
+    Some((values, states))
+}
+
+fn report(r: &CorruptionRun) -> String {
     let known = |m: &ogm::OccupancyArray| m.data.iter().filter(|&&v| v >= 0).count();
     let occupied = |m: &ogm::OccupancyArray| m.data.iter().filter(|&&v| v >= 65).count();
-    eprintln!(
-        "{} bytes, {changed_bytes} corrupted; {} frames clean, {} delimited from the corrupted stream, {} accepted \
-         ({accepted_altered} of them altered where the check cannot see, {emptied} emptied; worst shift {:.2e} m, {:.2e} m/s, \
-         {:.1} dB SNR), {} rejected by the integrity check; decoder: {} bytes skipped, {:?}; maps (known / occupied \
-         cells, size): clean {} / {} {}x{}, corrupted {} / {} {}x{}, clean minus lost {} / {} {}x{}; equal: {}",
-        stream.len(),
-        chunks.len(),
-        bad_packets.len(),
-        bad_accepted.len(),
-        worst.position_m,
-        worst.doppler_mps,
-        worst.snr_db,
-        bad_stats.radar_corrupt,
-        bad_dec.bytes_skipped,
-        bad_dec.frames_rejected,
-        known(&clean_map),
-        occupied(&clean_map),
-        clean_map.width,
-        clean_map.height,
-        known(&bad_map),
-        occupied(&bad_map),
-        bad_map.width,
-        bad_map.height,
-        known(&kept_map),
-        occupied(&kept_map),
-        kept_map.width,
-        kept_map.height,
-        bad_map == kept_map,
+    format!(
+        "{} bytes, {} corrupted; {} frames, {} delimited from the corrupted stream, {} accepted ({} of them \
+         altered, {} reaching the core after snapping: {:?}; worst raw shift {:.2e} m), {} rejected by the \
+         integrity checks; decoder: {} bytes skipped, {:?}; maps (known / occupied): clean {} / {}, corrupted \
+         {} / {}, clean minus lost {} / {}; differences (values, trinary) {:?}; clean SNR {:?} noise {:?} (0.1 dB)",
+        r.bytes,
+        r.changed_bytes,
+        r.frames,
+        r.delimited,
+        r.accepted,
+        r.altered,
+        r.reaching_core,
+        r.residual,
+        r.worst_raw_shift_m,
+        r.rejected_by_integrity,
+        r.decoder.bytes_skipped,
+        r.decoder.frames_rejected,
+        known(&r.clean),
+        occupied(&r.clean),
+        known(&r.corrupted),
+        occupied(&r.corrupted),
+        known(&r.kept),
+        occupied(&r.kept),
+        map_differences(&r.corrupted, &r.kept),
+        r.clean_snr_centi_db,
+        r.clean_noise_centi_db,
+    )
+}
+
+/// 1 % of the data port's bytes replaced by random ones, offline (the live run is not deterministic): the
+/// same recorded stream (`sim::offline`, thesis_hallway, seed 1) clean and corrupted (seed 7) through the
+/// streaming decoder and the pure core with its integrity checks (`awr1843::integrity`: grids, layout,
+/// header continuity; accepted points snapped to the grids). The map of the corrupted run equals, cell for
+/// cell and value for value, the map of the clean run with exactly the frames the corrupted run lost
+/// removed. What the checks cannot see (a Doppler or x sign, an SNR low byte) is counted here and measured
+/// over many seeds by `corruption_residual_rate` (NOTES.md).
+#[test]
+fn one_percent_corrupted_bytes_change_no_map_cell_beyond_the_lost_frames() {
+    let r = corruption_run("thesis_hallway", 1, 0.01, 7);
+    eprintln!("{}", report(&r));
+    assert!(r.changed_bytes > r.bytes / 200, "the stream was corrupted");
+    assert!(r.accepted < r.frames, "frames were lost");
+    assert!(r.accepted > 10, "some frames survived");
+    assert!(
+        r.altered > r.reaching_core,
+        "corrupted frames were accepted and snapped back"
     );
-    assert!(changed_bytes > stream.len() / 200, "the stream was corrupted");
-    assert!(bad_accepted.len() < chunks.len(), "frames were lost");
-    assert!(!bad_accepted.is_empty(), "some frames survived");
-    assert_eq!(clean_stats.radar_rejected, 0);
-    assert!(bad_stats.radar_corrupt > 0, "the integrity check dropped frames");
-    // The integrity check's resolution (awr1843::integrity): 5e-4 bins of 4.4 cm range, 5e-4 of 1/32 in
-    // direction cosine: well under 1 mm. Not asserted, because the check cannot see them (NOTES.md): the
-    // Doppler times 4^k or negated (still on its grid) and SNR/noise bytes that stay in range.
-    assert!(worst.position_m < 1e-3, "a point moved {} m", worst.position_m);
+    assert_eq!(r.clean_rejected, 0, "the checks accept every clean frame");
+    assert!(r.rejected_by_integrity > 0, "the integrity checks dropped frames");
+    assert!(
+        r.kept_accepted_same,
+        "the clean run keeps exactly the corrupted run's frames"
+    );
+    assert!(
+        r.worst_raw_shift_m < 1e-3,
+        "a point moved {} m",
+        r.worst_raw_shift_m
+    );
+    assert_eq!(r.reaching_core, 0, "{:?}", r.residual);
+    assert!(r.corrupted == r.kept, "{}", report(&r));
+}
+
+/// Measurement (`cargo test -p radarmap --test faults -- --ignored --nocapture corruption_residual_rate`):
+/// the 1 % corruption over many corruption seeds, how many accepted frames still carry a difference into
+/// the core, of which kinds, and how many map cells that changes.
+#[test]
+#[ignore = "measurement"]
+fn corruption_residual_rate() {
+    let seeds: u64 = std::env::var("CORRUPTION_SEEDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(40);
+    let (mut accepted, mut altered, mut reaching, mut equal, mut trinary_equal) = (0, 0, 0, 0, 0);
+    let mut total = Residual::default();
+    let mut frames = 0;
+    for seed in 1..=seeds {
+        let r = corruption_run("thesis_hallway", 1, 0.01, seed);
+        eprintln!("seed {seed}: {}", report(&r));
+        assert!(r.kept_accepted_same && r.clean_rejected == 0);
+        frames += r.frames;
+        accepted += r.accepted;
+        altered += r.altered;
+        reaching += r.reaching_core;
+        total.add(&r.residual);
+        let d = map_differences(&r.corrupted, &r.kept);
+        equal += usize::from(d == Some((0, 0)));
+        trinary_equal += usize::from(matches!(d, Some((_, 0))));
+    }
+    eprintln!(
+        "{seeds} seeds: {frames} frames, {accepted} accepted, {altered} altered, {reaching} reaching the core \
+         ({total:?}); maps equal {equal} / {seeds}, trinary equal {trinary_equal} / {seeds}"
+    );
 }
 
 // ---------------------------------------------------------------------------------------------------------
