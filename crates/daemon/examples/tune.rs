@@ -25,7 +25,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let worlds: Vec<&str> = args[0].split(',').collect();
     let seeds: u64 = args[1].parse()?;
-    let preset = if args[2] == "thesis" { Preset::Thesis } else { Preset::Default };
+    let preset = if args[2] == "thesis" {
+        Preset::Thesis
+    } else {
+        Preset::Default
+    };
     let res: f64 = args[3].parse()?;
     let cfg_text = match args.get(4).map(String::as_str) {
         None | Some("-") => DEMO_RADAR_CFG.to_string(),
@@ -38,10 +42,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let opts = sim::score::ScoreOptions::default();
     for world_name in worlds {
         let world = sim::world::World::load_named(world_name)?;
-        let runs: Vec<_> = (1..=seeds).map(|s| generate_with_cfg(&world, s, &cfg_text)).collect::<Result<_, _>>()?;
+        let runs: Vec<_> = (1..=seeds)
+            .map(|s| generate_with_cfg(&world, s, &cfg_text))
+            .collect::<Result<_, _>>()?;
         for ov in &overrides {
             let over: serde_json::Value = serde_json::from_str(ov)?;
-            let (mut f1, mut p, mut r, mut g, mut fw, mut ate, mut dist) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+            let (mut f1, mut p, mut r, mut g, mut fw, mut ate, mut dist) =
+                (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
             for run in &runs {
                 let mut v = serde_json::to_value(demo_config(&world, preset, res))?;
                 merge(&mut v, &over);
@@ -59,7 +66,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let n = runs.len() as f64;
             println!(
                 "{world_name:15} F1 {:.3} P {:.3} R {:.3} ghost {:.3} freewall {:.3} ATE {:.3} m ({:.2} %)  {ov}",
-                f1 / n, p / n, r / n, g / n, fw / n, ate / n, 100.0 * ate / dist.max(1e-9)
+                f1 / n,
+                p / n,
+                r / n,
+                g / n,
+                fw / n,
+                ate / n,
+                100.0 * ate / dist.max(1e-9)
             );
         }
     }

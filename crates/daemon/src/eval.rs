@@ -204,7 +204,11 @@ pub fn generate(world: &World, seed: u64) -> Result<sim::offline::OfflineRun, Ev
 }
 
 /// [`generate`] with another radar `.cfg` (the simulated radar follows it as the board would).
-pub fn generate_with_cfg(world: &World, seed: u64, cfg_text: &str) -> Result<sim::offline::OfflineRun, EvalError> {
+pub fn generate_with_cfg(
+    world: &World,
+    seed: u64,
+    cfg_text: &str,
+) -> Result<sim::offline::OfflineRun, EvalError> {
     let opts = sim::offline::OfflineOptions {
         seed,
         cfg_text: cfg_text.to_string(),

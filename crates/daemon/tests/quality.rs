@@ -41,8 +41,14 @@ fn default_preset_f1_on_thesis_hallway_holds_and_beats_thesis() {
         default.free_on_wall_ratio,
         thesis.free_on_wall_ratio
     );
-    let (d_ate, t_ate) = (default.ate_rmse_m.unwrap_or(f64::MAX), thesis.ate_rmse_m.unwrap_or(0.0));
-    assert!(d_ate * 2.0 < t_ate, "ATE: default {d_ate:.3} m, thesis {t_ate:.3} m");
+    let (d_ate, t_ate) = (
+        default.ate_rmse_m.unwrap_or(f64::MAX),
+        thesis.ate_rmse_m.unwrap_or(0.0),
+    );
+    assert!(
+        d_ate * 2.0 < t_ate,
+        "ATE: default {d_ate:.3} m, thesis {t_ate:.3} m"
+    );
 }
 
 #[test]
