@@ -4,9 +4,11 @@
 
 use std::path::Path;
 use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use radarmap::demo::{self, DemoOptions};
+
+mod daemon_common;
 
 /// F1 of the default preset on thesis_hallway below which the end-to-end run fails (see issue 11 for the
 /// targets; this bar only guards the pipeline end to end).
@@ -82,22 +84,11 @@ fn sigterm_stops_the_daemon_with_exit_0_and_a_finished_log() {
         .expect("spawn radarmap demo");
     // Let it come up and map for a while.
     std::thread::sleep(Duration::from_secs(8));
-    nix::sys::signal::kill(
-        nix::unistd::Pid::from_raw(child.id() as i32),
+    let (status, _) = daemon_common::signal_and_wait(
+        &mut child,
         nix::sys::signal::Signal::SIGTERM,
-    )
-    .expect("SIGTERM");
-    let t0 = Instant::now();
-    let status = loop {
-        if let Some(s) = child.try_wait().expect("wait") {
-            break s;
-        }
-        assert!(
-            t0.elapsed() < Duration::from_secs(20),
-            "the daemon did not stop within 20 s of SIGTERM"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    };
+        Duration::from_secs(20),
+    );
     let stderr = child
         .wait_with_output()
         .map(|o| String::from_utf8_lossy(&o.stderr).into_owned())

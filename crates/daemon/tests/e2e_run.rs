@@ -3,18 +3,20 @@
 //! simulated output into the simulated robot (`--drive sim --sim-drive-socket`), a short run, and the saved
 //! map scored against the truth of the path the robot really drove. And `radarmap score`.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
-use radarmap::config::{Config, Preset};
-use radarmap::demo::{DEMO_RADAR_CFG, demo_config};
+use radarmap::config::Preset;
+use radarmap::demo::demo_config;
 use radarmap::live::sim_link;
 use sim::pty::{SimOptions, SimWorld};
 use sim::score::ScoreOptions;
 use sim::world::World;
+
+mod daemon_common;
 
 /// The simulated world runs in real time: one at a time.
 static REAL_TIME: Mutex<()> = Mutex::new(());
@@ -27,16 +29,6 @@ const RUN_S: f64 = 40.0;
 /// of the real-time simulation.
 const HALLWAY_F1_BAR: f64 = 0.50;
 const L_CORRIDOR_F1_BAR: f64 = 0.35;
-
-fn write_config(cfg: &Config, dir: &Path) -> PathBuf {
-    let radar_cfg = dir.join("radar.cfg");
-    std::fs::write(&radar_cfg, DEMO_RADAR_CFG).expect("write radar.cfg");
-    let mut cfg = cfg.clone();
-    cfg.radar.cfg_file = radar_cfg;
-    let path = dir.join("radarmap.toml");
-    std::fs::write(&path, cfg.to_toml().expect("toml")).expect("write config");
-    path
-}
 
 /// Extra arguments and environment of a run, and what to wrap it in.
 #[derive(Default)]
@@ -77,7 +69,7 @@ fn run_world_with(name: &str, extras: &RunExtras) -> RunResult {
         cfg.share.root_path = Some(dir.path().join("iox2"));
         cfg.share.prefix = Some(format!("rme{}_", std::process::id()));
     }
-    let config = write_config(&cfg, dir.path());
+    let config = daemon_common::write_config(&cfg, dir.path());
     let socket = dir.path().join("drive.sock");
     let stop = Arc::new(AtomicBool::new(false));
     let server = sim_link::serve(&socket, h.drive_sink(), stop.clone()).expect("drive socket");

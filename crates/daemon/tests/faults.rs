@@ -9,7 +9,7 @@
 //!   plan resumes;
 //! - SIGINT and SIGTERM stop `radarmap run` with exit 0 and a finished log, the wheels stopped last.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -18,10 +18,12 @@ use std::time::{Duration, Instant};
 use radarmap::clock::monotonic_ns;
 use radarmap::config::{Config, Preset};
 use radarmap::core::{Core, CoreInput, StepReport};
-use radarmap::demo::{DEMO_RADAR_CFG, demo_config, loaded_from};
+use radarmap::demo::{demo_config, loaded_from};
 use radarmap::live::{self, DeviceState, RunOptions, RunSummary, Shared};
 use sim::pty::{Faults, SimHandle, SimOptions, SimWorld};
 use sim::world::World;
+
+mod daemon_common;
 
 /// The simulated world runs in real time: one live test at a time.
 static REAL_TIME: Mutex<()> = Mutex::new(());
@@ -719,23 +721,12 @@ fn corruption_residual_rate() {
 // ---------------------------------------------------------------------------------------------------------
 // Signals on `radarmap run`.
 
-/// Writes the config file `radarmap run` reads: the demo config for the sim's world, with its radar `.cfg`.
-fn write_config(cfg: &Config, dir: &Path) -> PathBuf {
-    let radar_cfg = dir.join("radar.cfg");
-    std::fs::write(&radar_cfg, DEMO_RADAR_CFG).expect("write radar.cfg");
-    let mut cfg = cfg.clone();
-    cfg.radar.cfg_file = radar_cfg;
-    let path = dir.join("radarmap.toml");
-    std::fs::write(&path, cfg.to_toml().expect("toml")).expect("write config");
-    path
-}
-
 fn stop_run_with(signal: nix::sys::signal::Signal, name: &str) {
     let dir = tempfile::tempdir().expect("tempdir");
     let h = start_sim("thesis_hallway", dir.path());
     let cfg = config_for(&h, dir.path());
     let stop = cfg.control.calibration.stop_pulses_us();
-    let config = write_config(&cfg, dir.path());
+    let config = daemon_common::write_config(&cfg, dir.path());
     let socket = dir.path().join("drive.sock");
     let last: Arc<Mutex<Vec<servo_pid::PulseCommand>>> = Arc::default();
     let seen = last.clone();
@@ -774,19 +765,7 @@ fn stop_run_with(signal: nix::sys::signal::Signal, name: &str) {
         }
         std::thread::sleep(Duration::from_millis(50));
     }
-    nix::sys::signal::kill(nix::unistd::Pid::from_raw(child.id() as i32), signal).expect("signal");
-    let t_sig = Instant::now();
-    let status = loop {
-        if let Some(s) = child.try_wait().expect("wait") {
-            break s;
-        }
-        assert!(
-            t_sig.elapsed() < Duration::from_secs(20),
-            "no exit within 20 s of {name}"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    };
-    let stopped_in = t_sig.elapsed();
+    let (status, stopped_in) = daemon_common::signal_and_wait(&mut child, signal, Duration::from_secs(20));
     let stderr = child
         .wait_with_output()
         .map(|o| String::from_utf8_lossy(&o.stderr).into_owned())

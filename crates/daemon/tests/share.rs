@@ -150,7 +150,7 @@ fn late_listen_process_gets_the_current_map_at_once() {
     // The publisher now idles, as the daemon does between map updates; only update_connections runs.
     let out_dir = tempfile::tempdir().expect("tempdir");
     let out = out_dir.path().join("live.pgm");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_radarmap"))
+    let child = Command::new(env!("CARGO_BIN_EXE_radarmap"))
         .arg("listen")
         .arg("--once")
         .arg("--out")
@@ -163,32 +163,53 @@ fn late_listen_process_gets_the_current_map_at_once() {
         .stderr(Stdio::piped())
         .spawn()
         .expect("spawn radarmap listen");
+    check_client_saved_map(
+        child,
+        &mut publisher,
+        Duration::from_secs(20),
+        "radarmap listen",
+        (&last, w, h),
+        &out,
+    );
+}
+
+/// Keeps the (idle) publisher's connections updated until the client `child` exits (killing it after
+/// `timeout`), then checks that it succeeded, reported the latest map `last` (seq, cells) of `w` x `h`, and
+/// saved exactly that map at `out` as `radarmap replay` writes maps.
+fn check_client_saved_map(
+    mut child: Child,
+    publisher: &mut share::Publisher,
+    timeout: Duration,
+    what: &str,
+    (last, w, h): (&(u64, Vec<i8>), u32, u32),
+    out: &Path,
+) {
     let t0 = Instant::now();
     let status = loop {
         publisher.update_connections();
         if let Some(status) = child.try_wait().expect("wait") {
             break status;
         }
-        assert!(
-            t0.elapsed() < Duration::from_secs(20),
-            "radarmap listen did not finish"
-        );
+        if t0.elapsed() > timeout {
+            let _ = child.kill();
+            panic!("{what} did not finish");
+        }
         std::thread::sleep(Duration::from_millis(10));
     };
     let output = child.wait_with_output().expect("output");
     let stdout = String::from_utf8_lossy(&output.stdout);
     assert!(
         status.success(),
-        "listen failed: {stdout}\n{}",
+        "{what} failed: {stdout}\n{}",
         String::from_utf8_lossy(&output.stderr)
     );
     assert!(
         stdout.contains(&format!("map seq {} {w}x{h} cells", last.0)),
-        "listen did not report the latest map (seq {}): {stdout}",
+        "{what} did not report the latest map (seq {}): {stdout}",
         last.0
     );
-    // The PGM it saved is the published map, written as `radarmap replay` writes maps.
-    let expected = out_dir.path().join("expected.pgm");
+    let expected_dir = tempfile::tempdir().expect("tempdir");
+    let expected = expected_dir.path().join("expected.pgm");
     let received = share::ReceivedMap {
         header: header(last.0, w, h),
         cells: last.1.clone(),
@@ -196,7 +217,7 @@ fn late_listen_process_gets_the_current_map_at_once() {
     radarmap::record::write_map_files(&share::to_occupancy_array(&received), &expected)
         .expect("write expected");
     assert_eq!(
-        std::fs::read(&out).expect("listen wrote its PGM"),
+        std::fs::read(out).expect("the client wrote its PGM"),
         std::fs::read(&expected).expect("expected")
     );
 }
@@ -400,7 +421,7 @@ fn python_example_client_gets_the_published_map() {
     }
     let out_dir = tempfile::tempdir().expect("tempdir");
     let out = out_dir.path().join("py.pgm");
-    let mut child = Command::new(&python)
+    let child = Command::new(&python)
         .arg(&example)
         .arg("--once")
         .arg("--out")
@@ -413,39 +434,12 @@ fn python_example_client_gets_the_published_map() {
         .stderr(Stdio::piped())
         .spawn()
         .expect("spawn the Python example");
-    let t0 = Instant::now();
-    let status = loop {
-        publisher.update_connections();
-        if let Some(status) = child.try_wait().expect("wait") {
-            break status;
-        }
-        if t0.elapsed() > Duration::from_secs(40) {
-            let _ = child.kill();
-            panic!("the Python example did not finish");
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    };
-    let output = child.wait_with_output().expect("output");
-    let stdout = String::from_utf8_lossy(&output.stdout);
-    assert!(
-        status.success(),
-        "the Python example failed: {stdout}\n{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    assert!(
-        stdout.contains(&format!("map seq {} {w}x{h} cells", last.0)),
-        "the Python example did not report the latest map (seq {}): {stdout}",
-        last.0
-    );
-    let expected = out_dir.path().join("expected.pgm");
-    let received = share::ReceivedMap {
-        header: header(last.0, w, h),
-        cells: last.1.clone(),
-    };
-    radarmap::record::write_map_files(&share::to_occupancy_array(&received), &expected)
-        .expect("write expected");
-    assert_eq!(
-        std::fs::read(&out).expect("the Python example wrote its PGM"),
-        std::fs::read(&expected).expect("expected")
+    check_client_saved_map(
+        child,
+        &mut publisher,
+        Duration::from_secs(40),
+        "the Python example",
+        (&last, w, h),
+        &out,
     );
 }

@@ -81,13 +81,7 @@ pub fn run(
                 output_errors += 1;
                 shared.log_warn("control", format!("drive output: {e}"));
             }
-            next += period;
-            let now = Instant::now();
-            if next > now {
-                std::thread::sleep(next - now);
-            } else {
-                next = now;
-            }
+            sleep_until_next_tick(&mut next, period);
             continue;
         }
         let input = ControlInput {
@@ -116,13 +110,7 @@ pub fn run(
             shared.plan_done.store(true, Ordering::SeqCst);
         }
         shared.record(RecordEvent::Control(cmd));
-        next += period;
-        let now = Instant::now();
-        if next > now {
-            std::thread::sleep(next - now);
-        } else {
-            next = now;
-        }
+        sleep_until_next_tick(&mut next, period);
     }
     controller.request_stop("shutdown");
     let cmd = controller.step(&ControlInput {
@@ -179,4 +167,16 @@ fn hold_reason(
 
 fn ms_to_ns(ms: f64) -> u64 {
     (ms.max(0.0) * 1e6) as u64
+}
+
+/// Fixed-rate ticks: sleeps until `next + period`; after an overrun the schedule restarts from now (no burst
+/// of catch-up ticks).
+fn sleep_until_next_tick(next: &mut Instant, period: Duration) {
+    *next += period;
+    let now = Instant::now();
+    if *next > now {
+        std::thread::sleep(*next - now);
+    } else {
+        *next = now;
+    }
 }
