@@ -101,6 +101,14 @@ pub struct EgoVelocityConfig {
     /// Thesis method: report a zero forward variance, as the thesis did (its covariance was never set).
     /// Default false (the variance of the mean); `EgoVelocityConfig::thesis()` sets it.
     pub thesis_zero_covariance: bool,
+    /// Points nearer than this count less in the least-squares fit, by (range / this)², metres (0 = all
+    /// alike). Near the robot the static points are mostly floor clutter, whose elevation a 2-TX
+    /// (azimuth-only) configuration reports as 0: their Doppler is `v cos(az) cos(el)` with el up to 30° at
+    /// 0.3 m from a radar 0.15 m above the floor, which reads the speed up to 13 % low. Default 0.8
+    /// (measured, 5 cm cells, `examples/tune.rs`: F1 0.47 -> 0.60 on l_corridor, 0.59 -> 0.66 on office,
+    /// 0.62 -> 0.68 on the live demo's hallway log; 0.72 -> 0.66 on the offline hallway). The thesis method
+    /// does not use it.
+    pub near_weight_range_m: f64,
 }
 
 impl Default for EgoVelocityConfig {
@@ -127,6 +135,7 @@ impl Default for EgoVelocityConfig {
             thesis_max_azimuth_rad: 0.1,
             thesis_min_range_m: 0.01,
             thesis_zero_covariance: false,
+            near_weight_range_m: 0.8,
         }
     }
 }
@@ -173,6 +182,7 @@ impl EgoVelocityConfig {
             ("sigma_offset_mps", self.sigma_offset_mps),
             ("ransac_sector_width_rad", self.ransac_sector_width_rad),
             ("thesis_min_range_m", self.thesis_min_range_m),
+            ("near_weight_range_m", self.near_weight_range_m),
         ];
         for (field, v) in non_negative {
             if !(v.is_finite() && v >= 0.0) {
@@ -328,6 +338,8 @@ struct Row {
     /// RANSAC score weight (1 / points in the azimuth sector).
     weight: f64,
     sector: usize,
+    /// Least-squares weight (see `EgoVelocityConfig::near_weight_range_m`).
+    ls_weight: f64,
 }
 
 /// Normal equations of a 2-unknown least squares problem.
@@ -343,12 +355,12 @@ struct Normal {
 
 impl Normal {
     fn add(&mut self, r: &Row) {
-        let y = -r.doppler_mps;
-        self.a00 += r.ux * r.ux;
-        self.a01 += r.ux * r.uy;
-        self.a11 += r.uy * r.uy;
-        self.b0 += r.ux * y;
-        self.b1 += r.uy * y;
+        let (y, w) = (-r.doppler_mps, r.ls_weight);
+        self.a00 += w * r.ux * r.ux;
+        self.a01 += w * r.ux * r.uy;
+        self.a11 += w * r.uy * r.uy;
+        self.b0 += w * r.ux * y;
+        self.b1 += w * r.uy * y;
         self.n += 1;
     }
 
@@ -502,6 +514,11 @@ impl EgoVelocityEstimator {
                 index,
                 weight: 1.0,
                 sector,
+                ls_weight: if cfg.near_weight_range_m > 0.0 {
+                    (range / cfg.near_weight_range_m).min(1.0).powi(2)
+                } else {
+                    1.0
+                },
             });
             if let Some(c) = classes.get_mut(index) {
                 *c = PointClass::Unclassified;

@@ -308,3 +308,43 @@ fn config_round_trips_through_toml_and_rejects_unknown_keys() {
             .contains("zero_velocity_quantile")
     );
 }
+
+/// Floor clutter near the robot: the 2-TX radar reports it at elevation 0, but its Doppler carries the
+/// cos(elevation) of a point 0.15 m below the antenna, so it reads the speed low. Weighting near points down
+/// (`near_weight_range_m`) keeps the estimate on the walls' speed.
+#[test]
+fn near_floor_clutter_is_weighted_down() {
+    let v: f32 = 0.16;
+    let wall = |az: f32, r: f32| RadarPoint {
+        x_m: r * az.sin(),
+        y_m: r * az.cos(),
+        z_m: 0.0,
+        doppler_mps: -v * az.cos(),
+        snr_db: 30.0,
+    };
+    let floor = |az: f32, r: f32| {
+        let el = (0.15 / r).asin();
+        RadarPoint {
+            doppler_mps: -v * az.cos() * el.cos(),
+            snr_db: 12.0,
+            ..wall(az, r)
+        }
+    };
+    let mut pts: Vec<RadarPoint> = (0..6).map(|i| wall(-0.5 + 0.2 * i as f32, 2.5)).collect();
+    pts.extend((0..12).map(|i| floor(-0.55 + 0.1 * i as f32, 0.28 + 0.02 * (i % 3) as f32)));
+    let run = |near_weight_range_m: f64| {
+        let cfg = EgoVelocityConfig {
+            near_weight_range_m,
+            // no quantisation in this frame: a tight threshold would split walls and floor anyway
+            inlier_threshold_bins: 3.0,
+            ..EgoVelocityConfig::default()
+        };
+        estimate_ego_velocity(&pts, &cfg, 1).unwrap().velocity_radar_mps[0]
+    };
+    let (plain, weighted, v) = (run(0.0), run(0.8), f64::from(v));
+    assert!(plain < v - 0.01, "the floor pulls the plain fit low: {plain}");
+    assert!(
+        (weighted - v).abs() < 0.5 * (plain - v).abs(),
+        "{weighted} vs {plain}"
+    );
+}
