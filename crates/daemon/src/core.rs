@@ -115,8 +115,9 @@ pub struct CoreConfig {
     pub imu: ImuFusionConfig,
     /// Mapping.
     pub mapping: MappingConfig,
-    /// Drop frames whose points are off the radar's range, angle and Doppler grids (corrupted payload bytes;
-    /// see `awr1843::integrity`). Default true.
+    /// Drop frames that fail `awr1843::integrity` (corrupted payload bytes: points off the radar's range,
+    /// angle and Doppler grids, side info out of band, a wrong TLV layout, a header that does not follow the
+    /// previous accepted frame's) and snap accepted points to the grids. Default true.
     pub check_integrity: bool,
     /// The grids, from the radar `.cfg` (set by the config loader, not by the file).
     #[serde(skip)]
@@ -253,7 +254,7 @@ pub struct CoreStats {
     pub radar_frames: u64,
     /// Radar packets that did not decode, or failed the integrity check.
     pub radar_rejected: u64,
-    /// Of those, packets that decoded but whose points were off the radar's grids (corrupted bytes).
+    /// Of those, packets that decoded but failed the integrity check (corrupted bytes).
     pub radar_corrupt: u64,
     /// Frames without an ego-velocity estimate.
     pub ego_refused: u64,

@@ -270,6 +270,14 @@ fn with_cleanup<T, E: std::fmt::Debug>(
     })
 }
 
+/// A port-creation failure on `service`, for `map_err`.
+fn port_error<E: std::fmt::Debug>(service: &'static str) -> impl FnOnce(E) -> ShareError {
+    move |e| ShareError::Port {
+        service,
+        reason: format!("{e:?}"),
+    }
+}
+
 fn service_name(service: &'static str) -> Result<ServiceName, ShareError> {
     service.try_into().map_err(|e| ShareError::Service {
         service,
@@ -357,21 +365,15 @@ impl Publisher {
             .initial_max_slice_len(INITIAL_MAP_CELLS)
             .allocation_strategy(AllocationStrategy::PowerOfTwo)
             .create()
-            .map_err(|e| ShareError::Port {
-                service: MAP_SERVICE,
-                reason: format!("{e:?}"),
-            })?;
+            .map_err(port_error(MAP_SERVICE))?;
         let pose = pose_svc
             .publisher_builder()
             .create()
-            .map_err(|e| ShareError::Port {
-                service: POSE_SERVICE,
-                reason: format!("{e:?}"),
-            })?;
-        let notifier = ev_svc.notifier_builder().create().map_err(|e| ShareError::Port {
-            service: MAP_EVENT_SERVICE,
-            reason: format!("{e:?}"),
-        })?;
+            .map_err(port_error(POSE_SERVICE))?;
+        let notifier = ev_svc
+            .notifier_builder()
+            .create()
+            .map_err(port_error(MAP_EVENT_SERVICE))?;
         Ok(Self {
             node,
             map,
@@ -589,22 +591,16 @@ impl Subscriber {
             .subscriber_builder()
             .history_request(1)
             .create()
-            .map_err(|e| ShareError::Port {
-                service: MAP_SERVICE,
-                reason: format!("{e:?}"),
-            })?;
+            .map_err(port_error(MAP_SERVICE))?;
         let pose = pose_svc
             .subscriber_builder()
             .history_request(1)
             .create()
-            .map_err(|e| ShareError::Port {
-                service: POSE_SERVICE,
-                reason: format!("{e:?}"),
-            })?;
-        let listener = ev_svc.listener_builder().create().map_err(|e| ShareError::Port {
-            service: MAP_EVENT_SERVICE,
-            reason: format!("{e:?}"),
-        })?;
+            .map_err(port_error(POSE_SERVICE))?;
+        let listener = ev_svc
+            .listener_builder()
+            .create()
+            .map_err(port_error(MAP_EVENT_SERVICE))?;
         Ok(Self {
             _node: node,
             map,

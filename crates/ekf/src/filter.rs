@@ -154,7 +154,8 @@ impl EkfConfig {
     /// robot_localization's `ekf_localization_node` in `two_d_mode` with its default parameters, as the thesis
     /// ran it (spec mapping.md §3, §6): process noise diag x 0.05, y 0.05, yaw 0.06, vx 0.025, vy 0.025,
     /// vyaw 0.02 (scaled by dt); initial P 1e-9; no Mahalanobis gating (its thresholds default to off); no lagged
-    /// data smoothing (`history_length` 0: late data are applied correct-only, `late_correct_only`); no gyro bias state; measurement variances floored at 1e-9 (the thesis published its
+    /// data smoothing (`history_length` 0: late data are applied correct-only, `late_correct_only`); no gyro
+    /// bias state; measurement variances floored at 1e-9 (the thesis published its
     /// radar twist with an all-zero covariance, which becomes 1e-9). Differences that remain: robot_localization
     /// runs a constant-acceleration model with acceleration states; the thesis fused no acceleration, so its
     /// accelerations stayed near zero and the constant-velocity model here is the same to first order.
@@ -609,21 +610,21 @@ impl Ekf {
         if sigma.is_nan() || sigma <= 0.0 {
             return (v, c);
         }
-        let det = c[0][0] * c[1][1] - c[0][1] * c[1][0];
-        // Information matrix of the measurement plus the prior's 1/σ² on the lateral axis.
-        let (i00, i01, i11) = (
-            c[1][1] / det,
-            -c[0][1] / det,
-            c[0][0] / det + 1.0 / (sigma * sigma),
-        );
-        let idet = i00 * i11 - i01 * i01;
-        let f = [[i11 / idet, -i01 / idet], [-i01 / idet, i00 / idet]];
-        // Information vector: R⁻¹ v (the prior's mean is 0 and adds nothing).
-        let (y0, y1) = (
-            (c[1][1] * v[0] - c[0][1] * v[1]) / det,
-            (c[0][0] * v[1] - c[1][0] * v[0]) / det,
-        );
-        ([f[0][0] * y0 + f[0][1] * y1, f[1][0] * y0 + f[1][1] * y1], f)
+        let r = SMatrix::<f64, 2, 2>::new(c[0][0], c[0][1], c[1][0], c[1][1]);
+        // The caller checked `r` positive definite, so both inverses exist; if not, fuse the radar alone.
+        let Some(r_inv) = r.try_inverse() else {
+            return (v, c);
+        };
+        let info = r_inv + SMatrix::<f64, 2, 2>::new(0.0, 0.0, 0.0, 1.0 / (sigma * sigma));
+        let Some(cov) = info.try_inverse() else {
+            return (v, c);
+        };
+        // The prior's mean is 0: it adds information, not to the information vector R⁻¹ v.
+        let fused = cov * (r_inv * SVector::<f64, 2>::new(v[0], v[1]));
+        (
+            [fused[0], fused[1]],
+            [[cov[(0, 0)], cov[(0, 1)]], [cov[(1, 0)], cov[(1, 1)]]],
+        )
     }
 
     /// Fuse an absolute yaw from the IMU (any frame, radians, wrapped or not) with its variance (rad²).
@@ -698,6 +699,18 @@ impl Ekf {
         stamp_ns: u64,
         event: Event,
     ) -> Result<UpdateOutcome, EkfError> {
+        let late_beyond_window = self
+            .s
+            .time_ns
+            .is_some_and(|t| t.saturating_sub(stamp_ns) > self.cfg.out_of_order_window_ns);
+        let stamp_ns = match self.s.time_ns {
+            // Correct-only: applied at the filter time (a zero prediction), as if it had arrived in order.
+            Some(now) if late_beyond_window && self.cfg.late_correct_only => {
+                self.late_corrections += 1;
+                now
+            }
+            _ => stamp_ns,
+        };
         let in_order = self.s.time_ns.is_none_or(|t| stamp_ns >= t);
         if in_order {
             let before = self.s;
@@ -717,12 +730,7 @@ impl Ekf {
             late_ns,
             window_ns: self.cfg.out_of_order_window_ns,
         };
-        if late_ns > self.cfg.out_of_order_window_ns {
-            if self.cfg.late_correct_only {
-                // Correct-only at the filter time: `apply` predicts by zero.
-                self.late_corrections += 1;
-                return Ok(self.apply(now, event));
-            }
+        if late_beyond_window {
             self.too_old += 1;
             return Err(too_old);
         }

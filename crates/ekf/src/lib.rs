@@ -4,12 +4,14 @@
 //!
 //! 1. **Radar ego-velocity** ([`EgoVelocityEstimator`], [`estimate_ego_velocity`]): every static detection at
 //!    unit direction `u` has Doppler `v_d = -u·v`, so one frame's detections give the radar's 2D velocity over
-//!    ground by RANSAC + least squares, with a covariance, and flag the moving ones
-//!    ([`PointClass::Moving`]: do not map them). The 2019 thesis's method (mean -Doppler near boresight) is
-//!    kept as [`EgoVelocityMethod::Thesis`].
+//!    ground by RANSAC + least squares (near points, mostly floor clutter, weighted down), with a covariance,
+//!    and flag the moving ones ([`PointClass::Moving`]: do not map them). The 2019 thesis's method (mean
+//!    -Doppler near boresight) is kept as [`EgoVelocityMethod::Thesis`].
 //! 2. **IMU** heading and yaw rate, fused with the body velocity in [`Ekf`] (state x, y, yaw, forward and
 //!    lateral velocity, yaw rate, gyro bias; prediction at the IMU rate; chi-square gating; Joseph-form updates;
-//!    out-of-order measurements within a short window applied in time order).
+//!    a differential drive's "no sideways slip" prior fused with each body velocity; out-of-order
+//!    measurements within a short window applied in time order, older ones refused or, as robot_localization
+//!    does, applied correct-only).
 //!
 //! The crate is pure and deterministic: no clocks, no I/O, no global RNG. RANSAC draws from a SplitMix64
 //! seeded by the caller (the daemon passes the radar frame number), so live and replayed runs agree bit for bit.

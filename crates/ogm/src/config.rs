@@ -187,11 +187,11 @@ pub struct RadarModelConfig {
     /// Clearing stops this far before the detection's range spread (plus the lateral uncertainty term
     /// `range * sin(sigma_az)`). Default 0.1 m.
     pub clear_margin_m: f32,
-    /// Free space is cleared only out to the range where the 1-sigma lateral uncertainty
-    /// `range * tan(sigma_az)` reaches this. Default 0.6 m (5.6 m at 14.5 degrees).
+    /// Free space is cleared only out to the range where the beam's 1-sigma lateral spread
+    /// `range * tan(beam_sigma_rad)` reaches this. Default 0.6 m (5.6 m at 14.5 degrees).
     pub clear_max_lateral_m: f32,
-    /// Detections are marked occupied only out to the range where the 1-sigma lateral uncertainty
-    /// `range * tan(sigma_az)` reaches this (farther ones only clear, like points beyond `max_range_m`): a
+    /// Detections are marked occupied only out to the range where the beam's 1-sigma lateral spread
+    /// `range * tan(beam_sigma_rad)` reaches this (farther ones only clear, like points beyond `max_range_m`): a
     /// far detection smears over so many cells that it would paint arcs across open space long before the
     /// robot gets close enough to clear them. Default 0.6 m (5.6 m at 14.5 degrees).
     pub hit_max_lateral_m: f32,

@@ -4,23 +4,26 @@
 //! by about the array's resolution (14.5 degrees on the AWR1843 with 2 TX), and its returns pass through
 //! plastic and bounce off metal. Per scan, [`OccupancyGrid::insert_radar_scan`]:
 //!
-//! 1. treats detections beyond `max_range_m`, or beyond the range where their lateral uncertainty exceeds
-//!    `hit_max_lateral_m`, as clearing-only; drops detections that are not finite, nearer than `min_range_m`, or weaker than `snr_min_db`, and
-//!    weights the rest by SNR (0 at `snr_min_db`, 1 at `snr_full_db`);
+//! 1. treats detections beyond `max_range_m`, or beyond the range where the beam's lateral spread
+//!    `range * tan(beam sigma)` exceeds `hit_max_lateral_m`, as clearing-only; drops detections that are not
+//!    finite, nearer than `min_range_m`, or weaker than `snr_min_db`; and weights the rest by SNR (0 at
+//!    `snr_min_db`, 1 at `snr_full_db`) and, with `hit_range_ref_m`, by `hit_range_ref_m / range` beyond it;
 //! 2. walks each detection's central ray through the current map: if a *confidently occupied* cell
-//!    (probability >= `ghost_block_prob`, by default `confident_prob`) lies nearer than `range - ghost_margin_m`, the detection is a likely
-//!    multipath ghost (a second bounce seen "through" a known wall) and marks nothing occupied;
-//! 3. spreads every other detection over its uncertainty: a patch `+-azimuth_spread_sigmas` sigmas wide in
-//!    azimuth and `+-range_spread_sigmas` sigmas deep in range, each cell weighted by the Gaussians in
-//!    azimuth and range times the SNR weight, so cells where repeated hits agree accumulate and the rest
-//!    wash out. The patch narrows where earlier hits agree: each cell's weight is also multiplied by
-//!    `(p_cell / p_max) ^ attribution_exponent`, its current occupancy probability (0.5 if unknown)
-//!    relative to the most occupied cell of the patch, so a detection is attributed to the obstacle the map
-//!    already knows instead of being smeared sideways over known free space;
+//!    (probability >= `ghost_block_prob`, by default `confident_prob`) lies nearer than
+//!    `range - ghost_margin_m`, the detection is a likely multipath ghost (a second bounce seen "through" a
+//!    known wall) and marks nothing occupied;
+//! 3. spreads every other detection over its uncertainty: a patch `+-azimuth_spread_sigmas` sigmas (the
+//!    accuracy sigma, `azimuth_sigma_rad`) wide in azimuth and `+-range_spread_sigmas` sigmas deep in range,
+//!    each cell weighted by the Gaussians in azimuth and range times the detection's weight, so cells where
+//!    repeated hits agree accumulate and the rest wash out. The patch narrows where earlier hits agree: each
+//!    cell's weight is also multiplied by `(p_cell / p_max) ^ attribution_exponent`, its current occupancy
+//!    probability (0.5 if unknown) relative to the most occupied cell of the patch, so a detection is
+//!    attributed to the obstacle the map already knows instead of being smeared sideways over known free
+//!    space;
 //! 4. clears free space conservatively along the central ray: with the weaker `prob_miss`, only out to
 //!    `range - range spread - clear_margin_m - range * sin(sigma)` and never beyond the range where the
-//!    lateral uncertainty `range * tan(sigma)` exceeds `clear_max_lateral_m`, and it stops before the first
-//!    confidently occupied cell (it never clears through a known wall);
+//!    beam's lateral spread exceeds `clear_max_lateral_m`, and it stops before the first confidently
+//!    occupied cell (it never clears through a known wall);
 //! 5. like OctoMap, updates each cell at most once per scan, and occupied wins over free (the hit patch
 //!    is applied first, with the largest weight any detection gave the cell).
 
@@ -405,14 +408,55 @@ mod tests {
         );
     }
 
+    /// A wall seen a few times (occupied, not yet confident) blocks a detection behind it only with a lower
+    /// `ghost_block_prob`.
+    #[test]
+    fn ghost_block_prob_catches_ghosts_behind_a_weakly_known_wall() {
+        let wall = |g: &mut OccupancyGrid, m: &RadarModelConfig| {
+            for _ in 0..2 {
+                g.insert_radar_scan(P0, &[hit(2.0, 0.0)], m);
+            }
+        };
+        let default = RadarModelConfig::default();
+        let lower = RadarModelConfig {
+            ghost_block_prob: Some(0.6),
+            ..RadarModelConfig::default()
+        };
+        let (mut a, mut b) = (grid(), grid());
+        wall(&mut a, &default);
+        wall(&mut b, &lower);
+        let p = probability(a.logodds_at(2.0, 0.0).unwrap());
+        assert!(p > 0.6 && p < default.confident_prob, "{p}");
+        assert_eq!(a.insert_radar_scan(P0, &[hit(4.0, 0.0)], &default).ghosts, 0);
+        assert_eq!(b.insert_radar_scan(P0, &[hit(4.0, 0.0)], &lower).ghosts, 1);
+        assert_eq!(b.state_at(4.0, 0.0), CellState::Unknown);
+    }
+
+    /// Beyond `hit_range_ref_m` a hit weighs `ref / range`: its peak log-odds gain is scaled, a near one's not.
+    #[test]
+    fn hit_range_ref_scales_far_hits() {
+        let scaled = RadarModelConfig {
+            hit_range_ref_m: 1.5,
+            ..RadarModelConfig::default()
+        };
+        let peak = |m: &RadarModelConfig, r: f32| {
+            let mut g = grid();
+            g.insert_radar_scan(P0, &[hit(r, 0.0)], m);
+            g.logodds_at(f64::from(r), 0.0).unwrap()
+        };
+        let d = RadarModelConfig::default();
+        assert_eq!(peak(&scaled, 1.0), peak(&d, 1.0));
+        let ratio = peak(&scaled, 3.0) / peak(&d, 3.0);
+        assert!((ratio - 0.5).abs() < 0.05, "{ratio}");
+    }
+
     #[test]
     fn clearing_is_bounded_by_angular_uncertainty() {
         let mut g = grid();
-        let m = RadarModelConfig {
-            azimuth_accuracy_ratio: 1.0,
-            ..RadarModelConfig::default()
-        };
-        let cap = f64::from(m.clear_max_lateral_m) / f64::from(m.azimuth_sigma_rad()).tan();
+        let m = RadarModelConfig::default();
+        // The cap follows the beam, not the (sharper) accuracy of one detection's azimuth.
+        let cap = f64::from(m.clear_max_lateral_m) / f64::from(m.beam_sigma_rad()).tan();
+        assert!(cap < 6.0, "{cap}");
         let s = g.insert_radar_scan(P0, &[hit(9.0, 0.0)], &m);
         assert!(g.is_free(cap - 0.3, 0.0));
         assert_eq!(g.state_at(cap + 0.3, 0.0), CellState::Unknown);
