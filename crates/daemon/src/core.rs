@@ -77,6 +77,11 @@ pub struct MappingConfig {
     pub min_z_m: f32,
     /// See `min_z_m`.
     pub max_z_m: f32,
+    /// Scan-to-map matching of each frame's static detections, fused as a pose into the filter (off in
+    /// the thesis preset).
+    pub scan_match: ogm::ScanMatchConfig,
+    /// Straight walls fitted to the exported map (off in the thesis preset).
+    pub walls: ogm::WallConfig,
 }
 
 impl Default for MappingConfig {
@@ -91,6 +96,8 @@ impl Default for MappingConfig {
             min_snr_db: 0.0,
             min_z_m: -0.5,
             max_z_m: 1.5,
+            scan_match: ogm::ScanMatchConfig::default(),
+            walls: ogm::WallConfig::default(),
         }
     }
 }
@@ -268,6 +275,10 @@ pub struct CoreStats {
     pub out_of_order: u64,
     /// Map cells changed since the start (occupied + free updates).
     pub cell_updates: u64,
+    /// Frames whose scan-to-map match was fused into the filter.
+    pub scan_match_fused: u64,
+    /// Frames with a velocity whose match found nothing (too few detections, an empty map) or was gated out.
+    pub scan_match_skipped: u64,
 }
 
 /// The core: estimator, filter and grid.
@@ -319,6 +330,19 @@ impl Core {
     /// The grid.
     pub fn grid(&self) -> &OccupancyGrid {
         &self.grid
+    }
+
+    /// The map as it is saved (map_server files, replay, eval): the grid exported with
+    /// [`crate::MAP_CELL_VALUES`], with straight walls fitted and drawn in when `mapping.walls.enabled`.
+    /// Deterministic: the same grid gives the same array. The live shared-memory map is the grid itself
+    /// (`grid().to_occupancy_array`), since fitting walls at the publish rate would cost a Pi too much.
+    pub fn map_array(&self) -> ogm::OccupancyArray {
+        let array = self.grid.to_occupancy_array(crate::MAP_CELL_VALUES);
+        if self.cfg.mapping.walls.enabled {
+            ogm::extract_walls(&array, &self.cfg.mapping.walls).map
+        } else {
+            array
+        }
     }
 
     /// The filter.
@@ -391,6 +415,61 @@ impl Core {
         }
     }
 
+    /// The sensor pose of a robot pose (the mount's lever arm and yaw).
+    fn sensor_pose_of(&self, pose: ekf::Pose2) -> ogm::Pose2 {
+        let (c, s) = (pose.yaw_rad.cos(), pose.yaw_rad.sin());
+        ogm::Pose2 {
+            x_m: pose.x_m + c * self.mount.x_m - s * self.mount.y_m,
+            y_m: pose.y_m + s * self.mount.x_m + c * self.mount.y_m,
+            yaw_rad: ekf::wrap_angle_rad(pose.yaw_rad + self.mount.yaw_rad),
+        }
+    }
+
+    /// Scan-to-map matching of the frame's static detections (those the ego-velocity fit kept), fused into
+    /// the filter as a robot pose at the frame's measurement time `t`.
+    fn match_and_fuse(
+        &mut self,
+        t: u64,
+        detections: &[Detection],
+        ego: &Result<ekf::EgoVelocity, ekf::EgoVelocityError>,
+    ) {
+        let m = &self.cfg.mapping;
+        let Ok(v) = ego else { return };
+        self.hits.clear();
+        for (d, class) in detections.iter().zip(&v.classes) {
+            if *class != PointClass::Inlier || !(d.z_m >= m.min_z_m && d.z_m <= m.max_z_m) {
+                continue;
+            }
+            let range_xy = (d.x_m * d.x_m + d.y_m * d.y_m).sqrt();
+            if range_xy.is_finite() && range_xy >= m.radar_model.min_range_m {
+                self.hits.push(RadarHit {
+                    range_m: range_xy,
+                    azimuth_rad: (-d.x_m).atan2(d.y_m),
+                    snr_db: d.snr_db,
+                });
+            }
+        }
+        let prior = self.sensor_pose_of(self.ekf.pose());
+        let Some(found) = self.grid.match_scan(prior, &self.hits, &m.scan_match) else {
+            self.stats.scan_match_skipped += 1;
+            return;
+        };
+        // Back from the sensor to the robot: yaw first, then the lever arm.
+        let yaw = ekf::wrap_angle_rad(found.pose.yaw_rad - self.mount.yaw_rad);
+        let (c, s) = (yaw.cos(), yaw.sin());
+        let robot = [
+            found.pose.x_m - (c * self.mount.x_m - s * self.mount.y_m),
+            found.pose.y_m - (s * self.mount.x_m + c * self.mount.y_m),
+            yaw,
+        ];
+        match self.ekf.update_pose(t, robot, found.covariance) {
+            Ok(ekf::UpdateOutcome::Applied { .. } | ekf::UpdateOutcome::Forced { .. }) => {
+                self.stats.scan_match_fused += 1
+            }
+            _ => self.stats.scan_match_skipped += 1,
+        }
+    }
+
     fn step_radar(&mut self, stamp_ns: u64, packet: &[u8]) -> StepReport {
         let frame = match FrameView::parse(packet, self.cfg.max_packet_len) {
             Ok(f) => f,
@@ -458,6 +537,11 @@ impl Core {
                 false
             }
         };
+
+        // Match the static detections against the map; the matched pose goes into the filter.
+        if have_velocity && self.cfg.mapping.scan_match.enabled {
+            self.match_and_fuse(t, &detections, &ego);
+        }
 
         // Map the frame from the pose at its measurement time.
         let m = &self.cfg.mapping;

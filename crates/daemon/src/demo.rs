@@ -264,7 +264,7 @@ pub fn run(opts: &DemoOptions) -> Result<DemoReport, DemoError> {
     let truth_map = sim::score::truth_array(&world, &truth, opts.resolution_m, &score_opts.visibility);
     write_map(&truth_map, &opts.out.join("truth"))?;
 
-    let map = run.core.grid().to_occupancy_array(crate::MAP_CELL_VALUES);
+    let map = run.core.map_array();
     let pgm = write_map(&map, &opts.out.join("map_default"))?;
     let scores = sim::score::score_run(&map, &world, &truth, Some(&estimate), &score_opts)?;
     let mut results = vec![PresetResult {
@@ -340,10 +340,7 @@ fn remap_thesis(
             trajectory.push(crate::live::pipeline::pose_record(&core, input.stamp_ns()));
         }
     }
-    Ok(Some((
-        core.grid().to_occupancy_array(crate::MAP_CELL_VALUES),
-        trajectory,
-    )))
+    Ok(Some((core.map_array(), trajectory)))
 }
 
 /// Estimated poses (host monotonic stamps) on the simulation's clock (seconds since it started).

@@ -191,7 +191,7 @@ pub fn map_run_with(
         }
     }
     Ok(MapRun {
-        map: core.grid().to_occupancy_array(crate::MAP_CELL_VALUES),
+        map: core.map_array(),
         estimate,
         radar_frames,
         radar_cpu_ns,

@@ -91,7 +91,7 @@ pub fn run(args: &ReplayArgs) -> Result<(), ReplayError> {
             stats.read.runs
         );
     }
-    let map = core.grid().to_occupancy_array(radarmap::MAP_CELL_VALUES);
+    let map = core.map_array();
     let files = record::write_map_files(&map, &args.out)?;
     let c = &stats.core;
     println!(

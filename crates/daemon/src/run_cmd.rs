@@ -128,7 +128,7 @@ pub fn run(args: &RunArgs) -> Result<(), RunCmdError> {
         "measurements"
     );
     if let Some(stem) = &args.save_map {
-        let map = summary.core.grid().to_occupancy_array(radarmap::MAP_CELL_VALUES);
+        let map = summary.core.map_array();
         let pgm = radarmap::demo::write_map(&map, stem)?;
         tracing::info!(map = %pgm.display(), "map saved");
     }

@@ -97,6 +97,8 @@ pub struct EkfConfig {
     pub yaw_gate_chi2: f64,
     /// Chi-square gate (1 DOF) of yaw-rate updates. Default 10.83 (99.9 %).
     pub yaw_rate_gate_chi2: f64,
+    /// Chi-square gate (3 DOF) of map-pose updates. Default 16.27 (99.9 %).
+    pub pose_gate_chi2: f64,
     /// A source gated out without a break for this long is force-accepted once, seconds; 0 never forces.
     /// Default 1.0.
     pub gate_lockout_s: f64,
@@ -139,6 +141,7 @@ impl Default for EkfConfig {
             body_velocity_gate_chi2: 13.82,
             yaw_gate_chi2: 10.83,
             yaw_rate_gate_chi2: 10.83,
+            pose_gate_chi2: 16.27,
             gate_lockout_s: 1.0,
             out_of_order_window_ns: 200_000_000,
             late_correct_only: false,
@@ -176,6 +179,7 @@ impl EkfConfig {
             body_velocity_gate_chi2: 13.82,
             yaw_gate_chi2: 10.83,
             yaw_rate_gate_chi2: 10.83,
+            pose_gate_chi2: 16.27,
             gate_lockout_s: 0.0,
             out_of_order_window_ns: 0,
             late_correct_only: true,
@@ -216,6 +220,7 @@ impl EkfConfig {
             ("body_velocity_gate_chi2", self.body_velocity_gate_chi2),
             ("yaw_gate_chi2", self.yaw_gate_chi2),
             ("yaw_rate_gate_chi2", self.yaw_rate_gate_chi2),
+            ("pose_gate_chi2", self.pose_gate_chi2),
         ];
         for (field, v) in gates {
             if !(v.is_finite() && v > 0.0) {
@@ -355,6 +360,9 @@ pub struct EkfStats {
     pub yaw: SourceStats,
     /// Yaw-rate updates.
     pub yaw_rate: SourceStats,
+    /// Map-pose updates (scan matching).
+    #[serde(default)]
+    pub pose: SourceStats,
     /// Late measurements applied by re-running the history.
     pub out_of_order: u64,
     /// Measurements refused as older than the window.
@@ -390,6 +398,7 @@ enum Event {
     BodyVelocity { v_mps: [f64; 2], cov: [[f64; 2]; 2] },
     Yaw { yaw_rad: f64, var: f64 },
     YawRate { rate_rps: f64, var: f64 },
+    Pose { pose: [f64; 3], cov: [[f64; 3]; 3] },
 }
 
 #[derive(Debug, Clone, Copy, Default)]
@@ -398,6 +407,7 @@ struct Counters {
     body_velocity: SourceStats,
     yaw: SourceStats,
     yaw_rate: SourceStats,
+    pose: SourceStats,
 }
 
 /// Everything a re-run must restore.
@@ -409,7 +419,7 @@ struct Snapshot {
     yaw_offset_rad: Option<f64>,
     counters: Counters,
     /// Start of the current run of gate rejections per source (body velocity, yaw, yaw rate).
-    reject_since_ns: [Option<u64>; 3],
+    reject_since_ns: [Option<u64>; 4],
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -438,6 +448,7 @@ const MAX_PREDICT_SUBSTEPS: f64 = 10_000.0;
 const SRC_BODY: usize = 0;
 const SRC_YAW: usize = 1;
 const SRC_RATE: usize = 2;
+const SRC_POSE: usize = 3;
 
 impl Ekf {
     /// A filter at the map origin, at rest, with the initial covariance of `cfg`. Its time starts at the first
@@ -463,7 +474,7 @@ impl Ekf {
                 time_ns: None,
                 yaw_offset_rad: None,
                 counters: Counters::default(),
-                reject_since_ns: [None; 3],
+                reject_since_ns: [None; 4],
             },
             history,
             out_of_order: 0,
@@ -535,6 +546,7 @@ impl Ekf {
             body_velocity: c.body_velocity,
             yaw: c.yaw,
             yaw_rate: c.yaw_rate,
+            pose: c.pose,
             out_of_order: self.out_of_order,
             too_old: self.too_old,
             late_corrections: self.late_corrections,
@@ -656,6 +668,57 @@ impl Ekf {
         }
         let var = var_rad2.abs().max(self.cfg.min_variance);
         self.submit(U, stamp_ns, Event::Yaw { yaw_rad, var })
+    }
+
+    /// Fuse a pose in the map frame (`[x_m, y_m, yaw_rad]`, e.g. from matching a radar scan against the map)
+    /// with its 3x3 covariance (m², m·rad, rad²; symmetric positive definite). The yaw innovation is wrapped
+    /// across ±π. It is gated with `pose_gate_chi2` (3 degrees of freedom).
+    pub fn update_pose(
+        &mut self,
+        stamp_ns: u64,
+        pose: [f64; 3],
+        covariance: [[f64; 3]; 3],
+    ) -> Result<UpdateOutcome, EkfError> {
+        const U: &str = "pose";
+        if !pose.iter().all(|v| v.is_finite()) {
+            return Err(EkfError::InvalidMeasurement {
+                update: U,
+                field: "pose",
+                reason: "not finite",
+            });
+        }
+        if !covariance.iter().flatten().all(|v| v.is_finite()) {
+            return Err(EkfError::InvalidMeasurement {
+                update: U,
+                field: "covariance",
+                reason: "not finite",
+            });
+        }
+        let floor = self.cfg.min_variance;
+        let mut cov = covariance;
+        for (i, row) in covariance.iter().enumerate() {
+            for (j, v) in row.iter().enumerate() {
+                if (v - covariance[j][i]).abs()
+                    > 1e-9 * (covariance[i][i].abs() + covariance[j][j].abs()).max(1e-12)
+                {
+                    return Err(EkfError::InvalidMeasurement {
+                        update: U,
+                        field: "covariance",
+                        reason: "not symmetric",
+                    });
+                }
+            }
+            cov[i][i] = covariance[i][i].abs().max(floor);
+        }
+        let m = SMatrix::<f64, 3, 3>::from_fn(|i, j| cov[i][j]);
+        if m.cholesky().is_none() {
+            return Err(EkfError::InvalidMeasurement {
+                update: U,
+                field: "covariance",
+                reason: "not positive definite",
+            });
+        }
+        self.submit(U, stamp_ns, Event::Pose { pose, cov })
     }
 
     /// Fuse a gyro yaw rate (rad/s, counter-clockwise positive, body z) with its variance ((rad/s)²). It
@@ -833,6 +896,19 @@ impl Ekf {
                 let r = SMatrix::<f64, 1, 1>::new(var);
                 self.gated_update(SRC_RATE, stamp_ns, &h, &y, &r, self.cfg.yaw_rate_gate_chi2)
             }
+            Event::Pose { pose, cov } => {
+                let mut h = SMatrix::<f64, 3, STATE_DIM>::zeros();
+                h[(0, IX)] = 1.0;
+                h[(1, IY)] = 1.0;
+                h[(2, IYAW)] = 1.0;
+                let y = SVector::<f64, 3>::new(
+                    pose[0] - self.s.x[IX],
+                    pose[1] - self.s.x[IY],
+                    wrap_angle_rad(pose[2] - self.s.x[IYAW]),
+                );
+                let r = SMatrix::<f64, 3, 3>::from_fn(|i, j| cov[i][j]);
+                self.gated_update(SRC_POSE, stamp_ns, &h, &y, &r, self.cfg.pose_gate_chi2)
+            }
         }
     }
 
@@ -971,6 +1047,7 @@ impl Ekf {
         match source {
             SRC_BODY => &mut self.s.counters.body_velocity,
             SRC_YAW => &mut self.s.counters.yaw,
+            SRC_POSE => &mut self.s.counters.pose,
             _ => &mut self.s.counters.yaw_rate,
         }
     }

@@ -42,8 +42,10 @@ mod config;
 mod dda;
 mod export;
 mod grid;
+mod matching;
 mod radar;
 pub mod scanlog;
+mod walls;
 
 pub use config::{
     ConfigError, GridConfig, MAX_RESOLUTION_M, MIN_RESOLUTION_M, RadarModelConfig, SensorModel, logodds,
@@ -57,4 +59,6 @@ pub use export::{
 pub use grid::{
     CellBounds, CellState, InsertStats, KnownCell, LogOddsParams, MAX_ABS_COORD_M, OccupancyGrid,
 };
+pub use matching::{ScanMatch, ScanMatchConfig, ScanMatchConfigError};
 pub use radar::{Pose2, RadarHit};
+pub use walls::{Wall, WallConfig, WallConfigError, WallMap, extract_walls};

@@ -326,6 +326,8 @@ impl Config {
             c.mapping.min_snr_db = 0.0;
             c.mapping.min_z_m = f32::MIN;
             c.mapping.max_z_m = f32::MAX;
+            c.mapping.scan_match.enabled = false;
+            c.mapping.walls.enabled = false;
         }
         c
     }
@@ -684,6 +686,14 @@ fn validate(c: &Config) -> Result<(), (String, String)> {
         ));
     }
     positive("mapping.octomap_max_range_m", c.mapping.octomap_max_range_m)?;
+    c.mapping
+        .scan_match
+        .validate()
+        .map_err(|e| prefixed("mapping.scan_match", &e.to_string()))?;
+    c.mapping
+        .walls
+        .validate()
+        .map_err(|e| prefixed("mapping.walls", &e.to_string()))?;
     c.control
         .validate()
         .map_err(|e| prefixed("control", &e.to_string()))?;

@@ -214,7 +214,7 @@ pub fn replay_to_map(
     config: &Config,
 ) -> Result<(ogm::OccupancyArray, ReplayStats), ReplayError> {
     let (core, stats) = replay_core(paths, replay_core_config(paths, config)?, |_: &Progress| {})?;
-    Ok((core.grid().to_occupancy_array(crate::MAP_CELL_VALUES), stats))
+    Ok((core.map_array(), stats))
 }
 
 /// Writes `MAP.pgm`, `MAP.yaml` (ROS1 map_saver) and `MAP.png` for `out` (`MAP.pgm` or a stem).
