@@ -130,7 +130,7 @@ fn sigkill_leaves_a_readable_part_that_is_recovered_and_loses_at_most_a_second()
     for (_, i) in &got {
         core.step(i);
     }
-    assert_eq!(map, core.grid().to_occupancy_array(radarmap::MAP_CELL_VALUES));
+    assert_eq!(map, core.map_array());
 
     // Next start: the leftover becomes a valid .mcap with the same messages.
     let reports = record::recover_leftovers(&log_dir).unwrap();

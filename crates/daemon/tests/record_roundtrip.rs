@@ -73,7 +73,7 @@ fn recorded_inputs_come_back_bit_for_bit_and_replay_rebuilds_the_live_map() {
     let (cfg, source) = record::replay_config(&segment_paths(&summary), None, None).unwrap();
     assert!(matches!(source, record::ConfigSource::Recorded(_)));
     let (map, stats) = record::replay_to_map(&segment_paths(&summary), &cfg).unwrap();
-    let live_map = live.grid().to_occupancy_array(radarmap::MAP_CELL_VALUES);
+    let live_map = live.map_array();
     assert!(
         live.stats().detections_mapped > 1000,
         "the synthetic run maps walls: {:?}",
@@ -186,7 +186,7 @@ fn rotated_segments_stand_alone_and_replay_as_one() {
     }
     assert_eq!(seen_raw, 360);
     // The directory, and the segments given in reverse order, replay to the live map.
-    let live_map = live.grid().to_occupancy_array(radarmap::MAP_CELL_VALUES);
+    let live_map = live.map_array();
     let (map, stats) = record::replay_to_map(&[dir.path().to_path_buf()], &config()).unwrap();
     assert_eq!(stats.read.segments, summary.segments.len());
     assert_eq!(stats.read.runs, 1);
@@ -276,11 +276,7 @@ fn the_replay_command_writes_pgm_yaml_png() {
     let stdout = String::from_utf8_lossy(&run.stdout);
     assert!(stdout.contains("120 radar frames"), "{stdout}");
     let expect = tempfile::tempdir().unwrap();
-    let files = record::write_map_files(
-        &live.grid().to_occupancy_array(radarmap::MAP_CELL_VALUES),
-        &expect.path().join("map.pgm"),
-    )
-    .unwrap();
+    let files = record::write_map_files(&live.map_array(), &expect.path().join("map.pgm")).unwrap();
     for (f, ext) in files.iter().zip(["pgm", "yaml", "png"]) {
         assert_eq!(
             std::fs::read(f).unwrap(),

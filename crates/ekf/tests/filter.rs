@@ -605,3 +605,66 @@ fn a_huge_time_gap_stays_finite_and_bounded_in_work() {
             .is_ok()
     );
 }
+
+#[test]
+fn a_map_pose_pulls_the_position_and_yaw_and_shrinks_their_variance() {
+    // Drive 10 s at 0.5 m/s with the radar reading 4 % fast: the position runs 0.2 m ahead.
+    let mut ekf = drive(EkfConfig::default(), 0.52, 0.0, 0.0, 0.0, 10.0);
+    let before = ekf.pose();
+    let var_before = ekf.covariance()[0][0];
+    assert!((before.x_m - 5.2).abs() < 0.05, "{before:?}");
+    let t = 1000 * IMU_DT_NS + 1;
+    let cov = [
+        [0.02f64.powi(2), 0.0, 0.0],
+        [0.0, 0.02f64.powi(2), 0.0],
+        [0.0, 0.0, 1e-4],
+    ];
+    let outcome = ekf.update_pose(t, [before.x_m - 0.05, 0.01, 0.005], cov).unwrap();
+    assert!(matches!(outcome, UpdateOutcome::Applied { .. }), "{outcome:?}");
+    let after = ekf.pose();
+    assert!(after.x_m < before.x_m - 0.01, "{after:?}");
+    assert!(after.y_m > 0.0 && after.yaw_rad > 0.0, "{after:?}");
+    assert!(ekf.covariance()[0][0] < var_before);
+    assert_eq!(ekf.stats().pose.applied, 1);
+    assert_covariance_healthy(&ekf);
+    // A yaw across ±π is an innovation of a few milliradians, not of 2π.
+    let mut e2 = drive(EkfConfig::default(), 0.0, 0.0, 0.0, 0.0, 1.0);
+    let p = e2.pose();
+    let outcome = e2
+        .update_pose(101 * IMU_DT_NS, [p.x_m, p.y_m, p.yaw_rad - TAU + 0.002], cov)
+        .unwrap();
+    assert!(matches!(outcome, UpdateOutcome::Applied { .. }), "{outcome:?}");
+    assert!(e2.pose().yaw_rad.abs() < 0.003, "{:?}", e2.pose());
+}
+
+#[test]
+fn a_bad_map_pose_is_refused_or_gated() {
+    let mut ekf = drive(EkfConfig::default(), 0.3, 0.0, 0.0, 0.0, 2.0);
+    let t = 201 * IMU_DT_NS;
+    let cov = [[1e-4, 0.0, 0.0], [0.0, 1e-4, 0.0], [0.0, 0.0, 1e-4]];
+    assert!(matches!(
+        ekf.update_pose(t, [f64::NAN, 0.0, 0.0], cov),
+        Err(EkfError::InvalidMeasurement { field: "pose", .. })
+    ));
+    let asym = [[1e-4, 1e-5, 0.0], [0.0, 1e-4, 0.0], [0.0, 0.0, 1e-4]];
+    assert!(matches!(
+        ekf.update_pose(t, [0.0, 0.0, 0.0], asym),
+        Err(EkfError::InvalidMeasurement {
+            reason: "not symmetric",
+            ..
+        })
+    ));
+    let indefinite = [[1e-4, 1.0, 0.0], [1.0, 1e-4, 0.0], [0.0, 0.0, 1e-4]];
+    assert!(matches!(
+        ekf.update_pose(t, [0.0, 0.0, 0.0], indefinite),
+        Err(EkfError::InvalidMeasurement {
+            reason: "not positive definite",
+            ..
+        })
+    ));
+    // 5 m away with a 1 cm sigma: far outside the 3-DOF gate.
+    let p = ekf.pose();
+    let outcome = ekf.update_pose(t, [p.x_m + 5.0, p.y_m, p.yaw_rad], cov).unwrap();
+    assert!(matches!(outcome, UpdateOutcome::Rejected { .. }), "{outcome:?}");
+    assert_eq!(ekf.stats().pose.rejected, 1);
+}

@@ -234,10 +234,12 @@ impl OccupancyGrid {
             }
         }
         let mut best = f64::NEG_INFINITY;
+        let mut best_i = 0usize;
         let mut prior_score = 0.0;
-        for (s, off) in &scores {
+        for (i, (s, off)) in scores.iter().enumerate() {
             if *s > best {
                 best = *s;
+                best_i = i;
             }
             if off.iter().all(|v| *v == 0.0) {
                 prior_score = *s;
@@ -246,21 +248,48 @@ impl OccupancyGrid {
         if !(best.is_finite() && best >= cfg.min_score_per_point * pts.len() as f64) {
             return None;
         }
-        // Mean and covariance of the offsets under exp((s - best) / T).
-        let t = (cfg.temperature * best).max(1e-9);
-        let (mut wsum, mut mean) = (0.0, [0.0f64; 3]);
-        for (s, off) in &scores {
-            let w = ((s - best) / t).exp();
-            wsum += w;
-            for k in 0..3 {
-                mean[k] += w * off[k];
+        // The best pose, refined between the window's steps by a parabola through its neighbours on each
+        // axis (the scores are ordered yaw, y, x).
+        let (nx, ny) = (side, side);
+        let (ix, rest) = (best_i % nx, best_i / nx);
+        let (iy, iyaw) = (rest % ny, rest / ny);
+        let at = |x: usize, y: usize, k: usize| scores.get((k * ny + y) * nx + x).map(|s| s.0);
+        let refine = |lo: Option<f64>, hi: Option<f64>| -> f64 {
+            match (lo, hi) {
+                (Some(l), Some(h)) => {
+                    let den = l - 2.0 * best + h;
+                    if den < 0.0 {
+                        (0.5 * (l - h) / den).clamp(-0.5, 0.5)
+                    } else {
+                        0.0
+                    }
+                }
+                _ => 0.0,
             }
-        }
+        };
+        let fx = refine(
+            ix.checked_sub(1).and_then(|x| at(x, iy, iyaw)),
+            (ix + 1 < nx).then(|| at(ix + 1, iy, iyaw)).flatten(),
+        );
+        let fy = refine(
+            iy.checked_sub(1).and_then(|y| at(ix, y, iyaw)),
+            (iy + 1 < ny).then(|| at(ix, iy + 1, iyaw)).flatten(),
+        );
+        let fyaw = refine(
+            iyaw.checked_sub(1).and_then(|k| at(ix, iy, k)),
+            at(ix, iy, iyaw + 1),
+        );
+        let base = scores.get(best_i).map_or([0.0; 3], |s| s.1);
+        let mean = [
+            base[0] + fx * cfg.step_xy_m,
+            base[1] + fy * cfg.step_xy_m,
+            base[2] + fyaw * cfg.step_yaw_rad,
+        ];
+        // Covariance of the offsets about the best under exp((s - best) / T) weights.
+        let t = (cfg.temperature * best).max(1e-9);
+        let wsum: f64 = scores.iter().map(|(s, _)| ((s - best) / t).exp()).sum();
         if wsum.is_nan() || wsum <= 0.0 {
             return None;
-        }
-        for m in &mut mean {
-            *m /= wsum;
         }
         let mut cov = [[0.0f64; 3]; 3];
         for (s, off) in &scores {
@@ -290,5 +319,124 @@ impl OccupancyGrid {
             prior_score,
             points: pts.len(),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::GridConfig;
+
+    /// Points along the walls of a 4 m x 3 m room with a pillar, map frame, on cell centres across the
+    /// walls (so the mapped walls are centred where the points are).
+    fn room_points() -> Vec<[f32; 2]> {
+        let mut pts = Vec::new();
+        for i in 0..80 {
+            let f = i as f32 / 80.0;
+            pts.push([-1.0 + 4.0 * f, -1.525]);
+            pts.push([-1.0 + 4.0 * f, 1.525]);
+            pts.push([3.025, -1.5 + 3.0 * f]);
+        }
+        for i in 0..6 {
+            pts.push([1.525 + 0.05 * i as f32, 0.425]);
+        }
+        pts
+    }
+
+    fn mapped_room() -> OccupancyGrid {
+        let mut g = OccupancyGrid::new(GridConfig::with_resolution(0.05)).unwrap();
+        for _ in 0..5 {
+            g.insert_scan_octomap([0.0, 0.0], &room_points(), None);
+        }
+        g
+    }
+
+    fn hits_from(pose: Pose2, pts: &[[f32; 2]]) -> Vec<RadarHit> {
+        pts.iter()
+            .filter_map(|p| {
+                let (dx, dy) = (f64::from(p[0]) - pose.x_m, f64::from(p[1]) - pose.y_m);
+                let az = dy.atan2(dx) - pose.yaw_rad;
+                (az.cos() > 0.5).then(|| RadarHit {
+                    range_m: dx.hypot(dy) as f32,
+                    azimuth_rad: az as f32,
+                    snr_db: 20.0,
+                })
+            })
+            .step_by(7)
+            .collect()
+    }
+
+    #[test]
+    fn an_offset_prior_is_pulled_back_to_the_true_pose() {
+        let g = mapped_room();
+        let truth = Pose2 {
+            x_m: 0.3,
+            y_m: 0.1,
+            yaw_rad: 0.05,
+        };
+        let hits = hits_from(truth, &room_points());
+        assert!(hits.len() >= 10, "{}", hits.len());
+        let prior = Pose2 {
+            x_m: truth.x_m - 0.07,
+            y_m: truth.y_m + 0.05,
+            yaw_rad: truth.yaw_rad - 0.01,
+        };
+        let m = g.match_scan(prior, &hits, &ScanMatchConfig::default()).unwrap();
+        assert!((m.pose.x_m - truth.x_m).abs() < 0.02, "{m:?}");
+        assert!((m.pose.y_m - truth.y_m).abs() < 0.02, "{m:?}");
+        assert!((m.pose.yaw_rad - truth.yaw_rad).abs() < 0.008, "{m:?}");
+        assert!(m.score > m.prior_score);
+        // The covariance is a covariance: symmetric, positive diagonal at least the floors.
+        for i in 0..3 {
+            for j in 0..3 {
+                assert!((m.covariance[i][j] - m.covariance[j][i]).abs() < 1e-12);
+            }
+        }
+        assert!(m.covariance[0][0] >= 0.02f64.powi(2) && m.covariance[2][2] >= 0.005f64.powi(2));
+    }
+
+    #[test]
+    fn no_match_on_an_empty_map_with_too_few_points_or_when_disabled() {
+        let empty = OccupancyGrid::new(GridConfig::with_resolution(0.05)).unwrap();
+        let pose = Pose2 {
+            x_m: 0.0,
+            y_m: 0.0,
+            yaw_rad: 0.0,
+        };
+        let hits = hits_from(pose, &room_points());
+        let cfg = ScanMatchConfig::default();
+        assert!(empty.match_scan(pose, &hits, &cfg).is_none());
+        let g = mapped_room();
+        assert!(g.match_scan(pose, &hits[..3], &cfg).is_none());
+        let off = ScanMatchConfig {
+            enabled: false,
+            ..cfg.clone()
+        };
+        assert!(g.match_scan(pose, &hits, &off).is_none());
+        // Non-finite detections are skipped, not propagated.
+        let mut bad = hits.clone();
+        bad.push(RadarHit {
+            range_m: f32::NAN,
+            azimuth_rad: 0.0,
+            snr_db: 20.0,
+        });
+        let m = g.match_scan(pose, &bad, &cfg).unwrap();
+        assert!(m.pose.x_m.is_finite() && m.points == hits.len());
+    }
+
+    #[test]
+    fn validate_names_the_field() {
+        let bad = ScanMatchConfig {
+            step_xy_m: 0.0,
+            ..ScanMatchConfig::default()
+        };
+        assert!(bad.validate().is_err_and(|e| e.field == "step_xy_m"));
+        let huge = ScanMatchConfig {
+            window_xy_m: 10.0,
+            step_xy_m: 0.0001,
+            ..ScanMatchConfig::default()
+        };
+        assert!(huge.validate().is_err());
+        assert!(ScanMatchConfig::default().validate().is_ok());
     }
 }

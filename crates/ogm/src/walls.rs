@@ -59,6 +59,13 @@ pub struct WallConfig {
     pub absorb_m: f64,
     /// A wall's support over its length in cells (occupied cells per cell of length) is at least this.
     pub min_density: f64,
+    /// Clusters of fewer occupied cells than this at a wall's ends are dropped (a stray cell does not
+    /// stretch a wall by a gap).
+    pub min_end_cluster_cells: usize,
+    /// Walls within this angle of the main axes (the strongest walls' direction, mod 90°) are ordinary, rad.
+    pub axis_tolerance_rad: f64,
+    /// Walls at other angles need this many times the support (0 = no axis prior).
+    pub off_axis_support_factor: f64,
     /// The value walls are drawn with (0..100; at least `occupied_value`).
     pub wall_value: i8,
     /// At most this many walls (bounds the work on a cluttered map).
@@ -76,6 +83,9 @@ impl Default for WallConfig {
             min_length_m: 0.4,
             absorb_m: 0.2,
             min_density: 0.3,
+            min_end_cluster_cells: 3,
+            axis_tolerance_rad: 0.09,
+            off_axis_support_factor: 3.0,
             wall_value: 100,
             max_walls: 200,
         }
@@ -113,6 +123,8 @@ impl WallConfig {
             ("min_length_m", self.min_length_m),
             ("absorb_m", self.absorb_m),
             ("min_density", self.min_density),
+            ("axis_tolerance_rad", self.axis_tolerance_rad),
+            ("off_axis_support_factor", self.off_axis_support_factor),
         ] {
             if !(value.is_finite() && value >= 0.0) {
                 return Err(WallConfigError::Length { field, value });
@@ -150,8 +162,6 @@ pub struct WallMap {
     pub walls: Vec<Wall>,
 }
 
-const N_THETA: usize = 180;
-
 /// Fits straight walls to `map`'s occupied cells and draws them back (see the module docs). With
 /// `cfg.enabled == false` (or an invalid config, or an empty map) the map is returned unchanged.
 pub fn extract_walls(map: &OccupancyArray, cfg: &WallConfig) -> WallMap {
@@ -175,61 +185,186 @@ pub fn extract_walls(map: &OccupancyArray, cfg: &WallConfig) -> WallMap {
     if pts.len() < 2 {
         return unchanged();
     }
+    let hough = Hough::new(w, h);
+    // The main axes: the direction (mod 90°) of the walls that are strong without any prior.
+    let axis = if cfg.off_axis_support_factor > 0.0 {
+        let strong = extract(&pts, &hough, cfg, res, None, cfg.off_axis_support_factor.max(1.0));
+        let (mut sx, mut sy) = (0.0, 0.0);
+        for seg in &strong.segs {
+            let ang = (seg.b[1] - seg.a[1]).atan2(seg.b[0] - seg.a[0]);
+            let wgt = seg.support as f64;
+            sx += wgt * (4.0 * ang).cos();
+            sy += wgt * (4.0 * ang).sin();
+        }
+        (sx != 0.0 || sy != 0.0).then(|| 0.25 * sy.atan2(sx))
+    } else {
+        None
+    };
+    let found = extract(&pts, &hough, cfg, res, axis, 1.0);
+
+    let mut out = map.clone();
+    // The spread around the walls: occupied cells near a wall that are on none.
+    let absorb = cfg.absorb_m / res;
+    if absorb > 0.0 {
+        for (i, p) in pts.iter().enumerate() {
+            if found.on_wall[i] {
+                continue;
+            }
+            if found
+                .segs
+                .iter()
+                .any(|sg| dist_to_segment(*p, sg.a, sg.b) <= absorb)
+            {
+                let (x, y) = (p[0] as usize, p[1] as usize);
+                if let Some(v) = out.data.get_mut(y * w + x) {
+                    *v = -1;
+                }
+            }
+        }
+    }
+    // Draw the walls.
+    for sg in &found.segs {
+        let (a, b) = (sg.a, sg.b);
+        let len = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
+        let steps = (len * 2.0).ceil().max(1.0) as usize;
+        for st in 0..=steps {
+            let f = st as f64 / steps as f64;
+            let (x, y) = (a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]));
+            if x < 0.0 || y < 0.0 {
+                continue;
+            }
+            let (xi, yi) = (x as usize, y as usize);
+            if xi < w
+                && yi < h
+                && let Some(v) = out.data.get_mut(yi * w + xi)
+            {
+                *v = (*v).max(cfg.wall_value);
+            }
+        }
+    }
+    let to_m = |p: [f64; 2]| [map.origin_x_m + p[0] * res, map.origin_y_m + p[1] * res];
+    let walls = found
+        .segs
+        .iter()
+        .map(|sg| Wall {
+            a_m: to_m(sg.a),
+            b_m: to_m(sg.b),
+            support_cells: sg.support,
+        })
+        .collect();
+    WallMap { map: out, walls }
+}
+
+const N_THETA: usize = 180;
+
+/// The Hough accumulator's geometry: 1° × one cell.
+struct Hough {
+    cos_t: Vec<f64>,
+    sin_t: Vec<f64>,
+    diag: usize,
+    n_rho: usize,
+}
+
+impl Hough {
+    fn new(w: usize, h: usize) -> Self {
+        let (cos_t, sin_t) = (0..N_THETA)
+            .map(|k| {
+                let t = k as f64 * std::f64::consts::PI / N_THETA as f64;
+                (t.cos(), t.sin())
+            })
+            .unzip();
+        let diag = ((w * w + h * h) as f64).sqrt().ceil() as usize + 2;
+        Hough {
+            cos_t,
+            sin_t,
+            diag,
+            n_rho: 2 * diag + 1,
+        }
+    }
+
+    fn bin(&self, k: usize, p: &[f64; 2]) -> usize {
+        let r = p[0] * self.cos_t[k] + p[1] * self.sin_t[k];
+        k * self.n_rho + (r.round() as i64 + self.diag as i64).clamp(0, self.n_rho as i64 - 1) as usize
+    }
+
+    fn vote(&self, acc: &mut [u32], p: &[f64; 2], add: bool) {
+        for k in 0..N_THETA {
+            if let Some(c) = acc.get_mut(self.bin(k, p)) {
+                *c = if add {
+                    c.saturating_add(1)
+                } else {
+                    c.saturating_sub(1)
+                };
+            }
+        }
+    }
+}
+
+/// A wall in cell units.
+struct Seg {
+    a: [f64; 2],
+    b: [f64; 2],
+    support: usize,
+}
+
+struct Extraction {
+    segs: Vec<Seg>,
+    on_wall: Vec<bool>,
+}
+
+/// One extraction pass. Support thresholds are multiplied by `factor`, and by
+/// `cfg.off_axis_support_factor` for walls more than `cfg.axis_tolerance_rad` off `axis` (mod 90°).
+fn extract(
+    pts: &[[f64; 2]],
+    hough: &Hough,
+    cfg: &WallConfig,
+    res: f64,
+    axis: Option<f64>,
+    factor: f64,
+) -> Extraction {
     let tol = cfg.tolerance_m / res;
     let max_gap = cfg.max_gap_m / res;
-    let min_support = (cfg.min_support_m / res).ceil().max(2.0) as usize;
+    let min_support = ((cfg.min_support_m / res).ceil().max(2.0) * factor).ceil() as usize;
     let min_len = cfg.min_length_m / res;
-
-    let (cos_t, sin_t): (Vec<f64>, Vec<f64>) = (0..N_THETA)
-        .map(|k| {
-            let t = k as f64 * std::f64::consts::PI / N_THETA as f64;
-            (t.cos(), t.sin())
-        })
-        .unzip();
-    let diag = ((w * w + h * h) as f64).sqrt().ceil() as usize + 2;
-    let n_rho = 2 * diag + 1;
-    let rho_bin = |k: usize, p: &[f64; 2]| -> usize {
-        let r = p[0] * cos_t[k] + p[1] * sin_t[k];
-        (r.round() as i64 + diag as i64).clamp(0, n_rho as i64 - 1) as usize
+    let absorb = cfg.absorb_m / res;
+    let off_axis = |dir: [f64; 2]| -> bool {
+        let Some(ax) = axis else { return false };
+        let ang = dir[1].atan2(dir[0]) - ax;
+        // Distance to the nearest multiple of 90°.
+        let q = std::f64::consts::FRAC_PI_2;
+        let d = ang - q * (ang / q).round();
+        d.abs() > cfg.axis_tolerance_rad
     };
-    let mut acc = vec![0u32; N_THETA * n_rho];
-    for p in &pts {
-        for k in 0..N_THETA {
-            acc[k * n_rho + rho_bin(k, p)] += 1;
-        }
+    let mut acc = vec![0u32; N_THETA * hough.n_rho];
+    for p in pts {
+        hough.vote(&mut acc, p, true);
     }
     let mut alive = vec![true; pts.len()];
     let mut on_wall = vec![false; pts.len()];
     let mut dead_bins = vec![false; acc.len()];
-    let mut walls: Vec<Wall> = Vec::new();
-    // Segments in cell units, for drawing and absorbing.
-    let mut segs: Vec<([f64; 2], [f64; 2])> = Vec::new();
-    let remove = |acc: &mut Vec<u32>, p: &[f64; 2]| {
-        for k in 0..N_THETA {
-            let b = k * n_rho + rho_bin(k, p);
-            acc[b] = acc[b].saturating_sub(1);
-        }
-    };
+    let mut segs: Vec<Seg> = Vec::new();
     let mut guard = 0usize;
-    while walls.len() < cfg.max_walls && guard < 4 * cfg.max_walls + 64 {
+    while segs.len() < cfg.max_walls && guard < 4 * cfg.max_walls + 64 {
         guard += 1;
         // Strongest live bin (first on ties: deterministic).
         let mut best = (0u32, 0usize);
         for (i, &c) in acc.iter().enumerate() {
-            if c > best.0 && !dead_bins[i] {
+            if c > best.0 && !dead_bins.get(i).copied().unwrap_or(true) {
                 best = (c, i);
             }
         }
         if (best.0 as usize) < min_support {
             break;
         }
-        let (k, rb) = (best.1 / n_rho, best.1 % n_rho);
-        let rho = rb as f64 - diag as f64;
+        let (k, rb) = (best.1 / hough.n_rho, best.1 % hough.n_rho);
+        let rho = rb as f64 - hough.diag as f64;
         // Cells near the Hough line, then a total-least-squares refit.
         let near: Vec<usize> = (0..pts.len())
-            .filter(|&i| alive[i] && (pts[i][0] * cos_t[k] + pts[i][1] * sin_t[k] - rho).abs() <= tol + 0.5)
+            .filter(|&i| {
+                alive[i] && (pts[i][0] * hough.cos_t[k] + pts[i][1] * hough.sin_t[k] - rho).abs() <= tol + 0.5
+            })
             .collect();
-        let Some((c, dir)) = fit_line(&pts, &near) else {
+        let Some((c, dir)) = fit_line(pts, &near) else {
             dead_bins[best.1] = true;
             continue;
         };
@@ -243,27 +378,29 @@ pub fn extract_walls(map: &OccupancyArray, cfg: &WallConfig) -> WallMap {
             })
             .collect();
         along.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let need = if off_axis(dir) {
+            (min_support as f64 * cfg.off_axis_support_factor.max(1.0)).ceil() as usize
+        } else {
+            min_support
+        };
         let mut accepted_any = false;
         let mut start = 0usize;
         for j in 1..=along.len() {
             if j < along.len() && along[j].0 - along[j - 1].0 <= max_gap {
                 continue;
             }
-            let run = &along[start..j];
+            let run = trim_ends(&along[start..j], cfg.min_end_cluster_cells);
             start = j;
             let (Some(first), Some(last)) = (run.first(), run.last()) else {
                 continue;
             };
             let length = last.0 - first.0;
-            if run.len() < min_support
-                || length < min_len
-                || (run.len() as f64) < cfg.min_density * (length + 1.0)
-            {
+            if run.len() < need || length < min_len || (run.len() as f64) < cfg.min_density * (length + 1.0) {
                 continue;
             }
             // Refit on the run alone; ends are the extreme projections.
             let idx: Vec<usize> = run.iter().map(|r| r.1).collect();
-            let Some((rc, rdir)) = fit_line(&pts, &idx) else {
+            let Some((rc, rdir)) = fit_line(pts, &idx) else {
                 continue;
             };
             let proj = |i: usize| (pts[i][0] - rc[0]) * rdir[0] + (pts[i][1] - rc[1]) * rdir[1];
@@ -278,66 +415,50 @@ pub fn extract_walls(map: &OccupancyArray, cfg: &WallConfig) -> WallMap {
             for &i in &idx {
                 alive[i] = false;
                 on_wall[i] = true;
-                remove(&mut acc, &pts[i]);
+                hough.vote(&mut acc, &pts[i], false);
             }
             // The spread around the wall leaves the vote too.
-            let absorb = cfg.absorb_m / res;
             for i in 0..pts.len() {
                 if alive[i] && dist_to_segment(pts[i], a, b) <= absorb {
                     alive[i] = false;
-                    remove(&mut acc, &pts[i]);
+                    hough.vote(&mut acc, &pts[i], false);
                 }
             }
-            segs.push((a, b));
-            let to_m = |p: [f64; 2]| [map.origin_x_m + p[0] * res, map.origin_y_m + p[1] * res];
-            walls.push(Wall {
-                a_m: to_m(a),
-                b_m: to_m(b),
-                support_cells: idx.len(),
+            segs.push(Seg {
+                a,
+                b,
+                support: idx.len(),
             });
             accepted_any = true;
         }
-        if !accepted_any {
-            dead_bins[best.1] = true;
+        if !accepted_any && let Some(d) = dead_bins.get_mut(best.1) {
+            *d = true;
         }
     }
+    Extraction { segs, on_wall }
+}
 
-    let mut out = map.clone();
-    // The spread around the walls: occupied cells near a wall that are on none.
-    let absorb = cfg.absorb_m / res;
-    if absorb > 0.0 {
-        for (i, p) in pts.iter().enumerate() {
-            if on_wall[i] {
-                continue;
-            }
-            if segs.iter().any(|(a, b)| dist_to_segment(*p, *a, *b) <= absorb) {
-                let (x, y) = (p[0] as usize, p[1] as usize);
-                if let Some(v) = out.data.get_mut(y * w + x) {
-                    *v = -1;
-                }
-            }
+/// Drops clusters (cells within 1.5 cells of each other along the line) of fewer than `min_cells` cells
+/// from both ends of a run sorted by position along the line.
+fn trim_ends(run: &[(f64, usize)], min_cells: usize) -> &[(f64, usize)] {
+    let mut r = run;
+    loop {
+        let n = r.len();
+        let head = (1..n).find(|&j| r[j].0 - r[j - 1].0 > 1.5).unwrap_or(n);
+        if head < min_cells && head < n {
+            r = &r[head..];
+            continue;
         }
-    }
-    // Draw the walls.
-    for (a, b) in &segs {
-        let len = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
-        let steps = (len * 2.0).ceil().max(1.0) as usize;
-        for s in 0..=steps {
-            let f = s as f64 / steps as f64;
-            let (x, y) = (a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]));
-            if x < 0.0 || y < 0.0 {
-                continue;
-            }
-            let (xi, yi) = (x as usize, y as usize);
-            if xi < w
-                && yi < h
-                && let Some(v) = out.data.get_mut(yi * w + xi)
-            {
-                *v = (*v).max(cfg.wall_value);
-            }
+        let tail = (1..n)
+            .rev()
+            .find(|&j| r[j].0 - r[j - 1].0 > 1.5)
+            .map_or(n, |j| n - j);
+        if tail < min_cells && tail < n {
+            r = &r[..n - tail];
+            continue;
         }
+        return r;
     }
-    WallMap { map: out, walls }
 }
 
 /// Total least squares through `pts[idx]`: centroid and unit direction.
@@ -377,4 +498,187 @@ fn dist_to_segment(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
         0.0
     };
     ((p[0] - a[0] - t * dx).powi(2) + (p[1] - a[1] - t * dy).powi(2)).sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn blank(w: u32, h: u32, v: i8) -> OccupancyArray {
+        OccupancyArray {
+            width: w,
+            height: h,
+            resolution_m: 0.05,
+            origin_x_m: -1.0,
+            origin_y_m: 2.0,
+            data: vec![v; (w * h) as usize],
+        }
+    }
+
+    fn set(m: &mut OccupancyArray, x: u32, y: u32, v: i8) {
+        let i = (y * m.width + x) as usize;
+        m.data[i] = v;
+    }
+
+    fn get(m: &OccupancyArray, x: u32, y: u32) -> i8 {
+        m.data[(y * m.width + x) as usize]
+    }
+
+    #[test]
+    fn dashed_perpendicular_walls_are_joined_and_a_door_stays_open() {
+        let mut m = blank(100, 80, 0);
+        // Bottom wall y = 10, spots of 3 cells every 8, with a 1.5 m door at x 40..70.
+        for x in (5..95).filter(|x| x % 8 < 3 && !(40..70).contains(x)) {
+            set(&mut m, x, 10, 100);
+        }
+        // Left wall x = 5, spots along y.
+        for y in (12..70).filter(|y| y % 9 < 3) {
+            set(&mut m, 5, y, 90);
+        }
+        let out = extract_walls(&m, &WallConfig::default());
+        assert_eq!(out.walls.len(), 3, "{:?}", out.walls);
+        // Both pieces of the bottom wall are filled between their spots; the door is not.
+        assert!((8..35).all(|x| get(&out.map, x, 10) >= 65));
+        assert!((72..90).all(|x| get(&out.map, x, 10) >= 65));
+        assert!((45..64).all(|x| get(&out.map, x, 10) == 0));
+        assert!((18..65).all(|y| get(&out.map, 5, y) >= 65));
+        // Walls are reported in metres (origin -1, 2; cell centres).
+        let bottom = out
+            .walls
+            .iter()
+            .find(|w| (w.a_m[1] - w.b_m[1]).abs() < 1e-6)
+            .copied();
+        let b = bottom.map(|w| w.a_m[1]).unwrap_or(f64::NAN);
+        assert!((b - (2.0 + 10.5 * 0.05)).abs() < 1e-6, "{b}");
+    }
+
+    #[test]
+    fn scattered_clutter_gives_no_wall_and_changes_nothing() {
+        let mut m = blank(120, 120, 0);
+        let mut seed = 12345u64;
+        for _ in 0..150 {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let x = ((seed >> 33) % 120) as u32;
+            let y = ((seed >> 13) % 120) as u32;
+            set(&mut m, x, y, 100);
+        }
+        let out = extract_walls(&m, &WallConfig::default());
+        assert!(out.walls.is_empty(), "{:?}", out.walls);
+        assert_eq!(out.map, m);
+    }
+
+    #[test]
+    fn the_spread_around_a_wall_is_removed() {
+        let mut m = blank(80, 40, 0);
+        for x in 5..75 {
+            set(&mut m, x, 20, 100);
+        }
+        // Teeth: 3 cells perpendicular to the wall every 10 cells.
+        for x in (10..70).step_by(10) {
+            for dy in 2..5 {
+                set(&mut m, x, 20 + dy, 80);
+            }
+        }
+        // A post well away from the wall stays.
+        set(&mut m, 40, 35, 100);
+        let out = extract_walls(&m, &WallConfig::default());
+        assert_eq!(out.walls.len(), 1);
+        for x in (10..70).step_by(10) {
+            for dy in 2..5 {
+                assert_eq!(get(&out.map, x, 20 + dy), -1, "tooth at {x}, {}", 20 + dy);
+            }
+        }
+        assert_eq!(get(&out.map, 40, 35), 100);
+    }
+
+    #[test]
+    fn off_axis_lines_need_more_support_than_axis_walls() {
+        let mut m = blank(120, 120, 0);
+        // A strong axis-aligned wall.
+        for x in 5..115 {
+            set(&mut m, x, 5, 100);
+        }
+        // Two spots 0.5 m apart on a 45° diagonal: fits a line, but only 8 cells support it.
+        for d in 0..4 {
+            set(&mut m, 50 + d, 50 + d, 100);
+            set(&mut m, 60 + d, 60 + d, 100);
+        }
+        let out = extract_walls(&m, &WallConfig::default());
+        assert_eq!(out.walls.len(), 1, "{:?}", out.walls);
+        // The same spots next to an axis-aligned pair form a wall when aligned with the axes.
+        let mut m2 = blank(120, 120, 0);
+        for x in 5..115 {
+            set(&mut m2, x, 5, 100);
+        }
+        for d in 0..4 {
+            set(&mut m2, 50 + d, 50, 100);
+            set(&mut m2, 60 + d, 50, 100);
+        }
+        assert_eq!(extract_walls(&m2, &WallConfig::default()).walls.len(), 2);
+    }
+
+    #[test]
+    fn a_lone_diagonal_wall_sets_the_axes_itself() {
+        let mut m = blank(100, 100, 0);
+        for d in (5..90).filter(|d| d % 6 < 3) {
+            set(&mut m, d, d, 100);
+        }
+        let out = extract_walls(&m, &WallConfig::default());
+        assert_eq!(out.walls.len(), 1, "{:?}", out.walls);
+    }
+
+    #[test]
+    fn disabled_or_invalid_returns_the_map_unchanged_and_validate_names_the_field() {
+        let mut m = blank(40, 40, 0);
+        for x in 2..38 {
+            set(&mut m, x, 20, 100);
+        }
+        let off = WallConfig {
+            enabled: false,
+            ..WallConfig::default()
+        };
+        assert_eq!(extract_walls(&m, &off).map, m);
+        let bad = WallConfig {
+            max_gap_m: -1.0,
+            ..WallConfig::default()
+        };
+        assert!(
+            bad.validate()
+                .is_err_and(|e| e.to_string().starts_with("max_gap_m"))
+        );
+        assert_eq!(extract_walls(&m, &bad).map, m);
+        let bad_value = WallConfig {
+            wall_value: 101,
+            ..WallConfig::default()
+        };
+        assert!(
+            bad_value
+                .validate()
+                .is_err_and(|e| e.to_string().starts_with("wall_value"))
+        );
+        // Empty and mis-sized maps do not panic.
+        let empty = blank(0, 0, 0);
+        assert!(extract_walls(&empty, &WallConfig::default()).walls.is_empty());
+        let mut wrong = blank(10, 10, 100);
+        wrong.data.truncate(7);
+        assert_eq!(extract_walls(&wrong, &WallConfig::default()).map, wrong);
+    }
+
+    #[test]
+    fn deterministic() {
+        let mut m = blank(90, 70, 0);
+        for x in (3..85).filter(|x| x % 7 < 3) {
+            set(&mut m, x, 8, 100);
+            set(&mut m, x, 60, 100);
+        }
+        for y in (12..57).filter(|y| y % 6 < 3) {
+            set(&mut m, 3, y, 100);
+        }
+        let a = extract_walls(&m, &WallConfig::default());
+        let b = extract_walls(&m, &WallConfig::default());
+        assert_eq!(a, b);
+        assert_eq!(a.walls.len(), 3);
+    }
 }
