@@ -296,7 +296,15 @@ pub struct Core {
     points_xy: Vec<[f32; 2]>,
     /// Frame number and cycle counter of the previous accepted radar frame (integrity).
     headers: awr1843::integrity::HeaderContinuity,
+    /// Where the radar mapped from: a position every `OBSERVER_STEP_M` (the wall fit tells mirror ghosts
+    /// by it).
+    observers: Vec<[f64; 2]>,
 }
+
+/// Spacing of the remembered sensor positions, m.
+const OBSERVER_STEP_M: f64 = 0.1;
+/// At most this many are kept (every other one is dropped when full: about 2 km at 10 cm).
+const MAX_OBSERVERS: usize = 20_000;
 
 impl Core {
     /// Builds the core; validates every parameter.
@@ -319,6 +327,7 @@ impl Core {
             hits: Vec::new(),
             points_xy: Vec::new(),
             headers,
+            observers: Vec::new(),
         })
     }
 
@@ -339,7 +348,7 @@ impl Core {
     pub fn map_array(&self) -> ogm::OccupancyArray {
         let array = self.grid.to_occupancy_array(crate::MAP_CELL_VALUES);
         if self.cfg.mapping.walls.enabled {
-            ogm::extract_walls(&array, &self.cfg.mapping.walls).map
+            ogm::extract_walls_seen_from(&array, &self.cfg.mapping.walls, &self.observers).map
         } else {
             array
         }
@@ -607,6 +616,21 @@ impl Core {
             if changed > 0 {
                 self.map_version += 1;
                 self.stats.cell_updates += changed;
+            }
+            let here = [sensor_pose.x_m, sensor_pose.y_m];
+            let moved = self
+                .observers
+                .last()
+                .is_none_or(|p| (p[0] - here[0]).hypot(p[1] - here[1]) >= OBSERVER_STEP_M);
+            if moved && here.iter().all(|v| v.is_finite()) {
+                if self.observers.len() >= MAX_OBSERVERS {
+                    let mut keep = false;
+                    self.observers.retain(|_| {
+                        keep = !keep;
+                        keep
+                    });
+                }
+                self.observers.push(here);
             }
             report.sensor_pose = Some(sensor_pose);
             report.insert = Some(stats);

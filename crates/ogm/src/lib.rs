@@ -61,4 +61,4 @@ pub use grid::{
 };
 pub use matching::{ScanMatch, ScanMatchConfig, ScanMatchConfigError};
 pub use radar::{Pose2, RadarHit};
-pub use walls::{Wall, WallConfig, WallConfigError, WallMap, extract_walls};
+pub use walls::{Wall, WallConfig, WallConfigError, WallMap, extract_walls, extract_walls_seen_from};

@@ -55,8 +55,11 @@ pub struct WallConfig {
     pub min_support_m: f64,
     /// A wall is at least this long, m.
     pub min_length_m: f64,
-    /// Occupied cells this close to a wall but on none become unknown, m (0 keeps them).
+    /// Occupied cells this close to a wall, but farther than `keep_cells` from its line, become unknown,
+    /// m (0 keeps them): the wall is drawn thin, not as the beam's spread around its spots.
     pub absorb_m: f64,
+    /// Occupied cells within this many cells of a wall's line are kept (1: the line and its neighbours).
+    pub keep_cells: f64,
     /// A wall's support over its length in cells (occupied cells per cell of length) is at least this.
     pub min_density: f64,
     /// Clusters of fewer occupied cells than this at a wall's ends are dropped (a stray cell does not
@@ -66,6 +69,14 @@ pub struct WallConfig {
     pub axis_tolerance_rad: f64,
     /// Walls at other angles need this many times the support (0 = no axis prior).
     pub off_axis_support_factor: f64,
+    /// Free cells (value at most `free_value`) within this distance of a wall become unknown: a wall's
+    /// position is known to about a cell, so the cells beside its line are not known free, m.
+    pub guard_band_m: f64,
+    /// See `guard_band_m` (map_server's free threshold 0.25 is 25).
+    pub free_value: i8,
+    /// A wall parallel behind another at the sensor's distance in front of it, within this fraction of
+    /// that distance (at least 0.5 m), is a mirror ghost (0 keeps mirror images).
+    pub mirror_tolerance: f64,
     /// The value walls are drawn with (0..100; at least `occupied_value`).
     pub wall_value: i8,
     /// At most this many walls (bounds the work on a cluttered map).
@@ -82,10 +93,14 @@ impl Default for WallConfig {
             min_support_m: 0.25,
             min_length_m: 0.4,
             absorb_m: 0.2,
+            keep_cells: 1.0,
             min_density: 0.3,
             min_end_cluster_cells: 3,
             axis_tolerance_rad: 0.09,
             off_axis_support_factor: 3.0,
+            guard_band_m: 0.1,
+            mirror_tolerance: 0.35,
+            free_value: 25,
             wall_value: 100,
             max_walls: 200,
         }
@@ -122,9 +137,12 @@ impl WallConfig {
             ("min_support_m", self.min_support_m),
             ("min_length_m", self.min_length_m),
             ("absorb_m", self.absorb_m),
+            ("keep_cells", self.keep_cells),
             ("min_density", self.min_density),
             ("axis_tolerance_rad", self.axis_tolerance_rad),
             ("off_axis_support_factor", self.off_axis_support_factor),
+            ("guard_band_m", self.guard_band_m),
+            ("mirror_tolerance", self.mirror_tolerance),
         ] {
             if !(value.is_finite() && value >= 0.0) {
                 return Err(WallConfigError::Length { field, value });
@@ -165,6 +183,15 @@ pub struct WallMap {
 /// Fits straight walls to `map`'s occupied cells and draws them back (see the module docs). With
 /// `cfg.enabled == false` (or an invalid config, or an empty map) the map is returned unchanged.
 pub fn extract_walls(map: &OccupancyArray, cfg: &WallConfig) -> WallMap {
+    extract_walls_seen_from(map, cfg, &[])
+}
+
+/// [`extract_walls`] knowing where the sensor was (map frame, m; e.g. a position every 10 cm of the
+/// trajectory): a wall that lies parallel behind another, overlapping it, at about once or twice the
+/// sensor's distance in front of it is that wall's mirror image (a multipath ghost of a specular surface:
+/// the first-order image, or the echo that crossed the room and back first), and it and its cells are
+/// removed instead of drawn.
+pub fn extract_walls_seen_from(map: &OccupancyArray, cfg: &WallConfig, observers_m: &[[f64; 2]]) -> WallMap {
     let unchanged = || WallMap {
         map: map.clone(),
         walls: Vec::new(),
@@ -174,7 +201,21 @@ pub fn extract_walls(map: &OccupancyArray, cfg: &WallConfig) -> WallMap {
     if !cfg.enabled || cfg.validate().is_err() || map.data.len() != w * h || res.is_nan() || res <= 0.0 {
         return unchanged();
     }
-    // Occupied cell centres, in cells.
+    let mut walls = find_walls(map, cfg);
+    if walls.is_empty() {
+        return unchanged();
+    }
+    let ghosts = mirror_ghosts(&walls, observers_m, cfg);
+    // Walls in this map's cell units.
+    let to_cells = |p: [f64; 2]| [(p[0] - map.origin_x_m) / res, (p[1] - map.origin_y_m) / res];
+    let segs: Vec<Seg> = walls
+        .iter()
+        .map(|wl| Seg {
+            a: to_cells(wl.a_m),
+            b: to_cells(wl.b_m),
+            support: wl.support_cells,
+        })
+        .collect();
     let pts: Vec<[f64; 2]> = map
         .data
         .iter()
@@ -182,42 +223,73 @@ pub fn extract_walls(map: &OccupancyArray, cfg: &WallConfig) -> WallMap {
         .filter(|(_, v)| **v >= cfg.occupied_value)
         .map(|(i, _)| [(i % w) as f64 + 0.5, (i / w) as f64 + 0.5])
         .collect();
-    if pts.len() < 2 {
-        return unchanged();
-    }
-    let hough = Hough::new(w, h);
-    // The main axes: the direction (mod 90°) of the walls that are strong without any prior.
-    let axis = if cfg.off_axis_support_factor > 0.0 {
-        let strong = extract(&pts, &hough, cfg, res, None, cfg.off_axis_support_factor.max(1.0));
-        let (mut sx, mut sy) = (0.0, 0.0);
-        for seg in &strong.segs {
-            let ang = (seg.b[1] - seg.a[1]).atan2(seg.b[0] - seg.a[0]);
-            let wgt = seg.support as f64;
-            sx += wgt * (4.0 * ang).cos();
-            sy += wgt * (4.0 * ang).sin();
-        }
-        (sx != 0.0 || sy != 0.0).then(|| 0.25 * sy.atan2(sx))
-    } else {
-        None
-    };
-    let found = extract(&pts, &hough, cfg, res, axis, 1.0);
-
     let mut out = map.clone();
-    // The spread around the walls: occupied cells near a wall that are on none.
+    // Ghost walls: their cells go, and they are not drawn.
     let absorb = cfg.absorb_m / res;
-    if absorb > 0.0 {
-        for (i, p) in pts.iter().enumerate() {
-            if found.on_wall[i] {
-                continue;
-            }
-            if found
-                .segs
-                .iter()
-                .any(|sg| dist_to_segment(*p, sg.a, sg.b) <= absorb)
-            {
+    for (j, sg) in segs.iter().enumerate() {
+        if !ghosts.get(j).copied().unwrap_or(false) {
+            continue;
+        }
+        for p in &pts {
+            if dist_to_segment(*p, sg.a, sg.b) <= absorb.max(cfg.tolerance_m / res) {
                 let (x, y) = (p[0] as usize, p[1] as usize);
                 if let Some(v) = out.data.get_mut(y * w + x) {
                     *v = -1;
+                }
+            }
+        }
+    }
+    let keep: Vec<bool> = (0..segs.len())
+        .map(|j| !ghosts.get(j).copied().unwrap_or(false))
+        .collect();
+    let segs: Vec<Seg> = segs
+        .into_iter()
+        .zip(&keep)
+        .filter(|(_, k)| **k)
+        .map(|(sg, _)| sg)
+        .collect();
+    let mut kept = keep.iter();
+    walls.retain(|_| kept.next().copied().unwrap_or(true));
+    let found = Extraction { segs };
+    // The spread around the walls: occupied cells near a wall that are on none.
+    if absorb > 0.0 {
+        for p in &pts {
+            let d = found
+                .segs
+                .iter()
+                .map(|sg| dist_to_segment(*p, sg.a, sg.b))
+                .fold(f64::INFINITY, f64::min);
+            if d > cfg.keep_cells && d <= absorb {
+                let (x, y) = (p[0] as usize, p[1] as usize);
+                if let Some(v) = out.data.get_mut(y * w + x) {
+                    *v = -1;
+                }
+            }
+        }
+    }
+    // The guard band: free cells beside a wall are not known free.
+    let band = cfg.guard_band_m / res;
+    if band > 0.0 {
+        for sg in &found.segs {
+            let (lo_x, hi_x) = (sg.a[0].min(sg.b[0]) - band, sg.a[0].max(sg.b[0]) + band);
+            let (lo_y, hi_y) = (sg.a[1].min(sg.b[1]) - band, sg.a[1].max(sg.b[1]) + band);
+            let (x0, x1) = (
+                lo_x.floor().max(0.0) as usize,
+                (hi_x.ceil().max(0.0) as usize).min(w),
+            );
+            let (y0, y1) = (
+                lo_y.floor().max(0.0) as usize,
+                (hi_y.ceil().max(0.0) as usize).min(h),
+            );
+            for y in y0..y1 {
+                for x in x0..x1 {
+                    let c = [x as f64 + 0.5, y as f64 + 0.5];
+                    if dist_to_segment(c, sg.a, sg.b) <= band + 0.5
+                        && let Some(v) = out.data.get_mut(y * w + x)
+                        && (0..=cfg.free_value).contains(v)
+                    {
+                        *v = -1;
+                    }
                 }
             }
         }
@@ -242,8 +314,58 @@ pub fn extract_walls(map: &OccupancyArray, cfg: &WallConfig) -> WallMap {
             }
         }
     }
+    WallMap { map: out, walls }
+}
+
+/// The walls of `map` in metres (the fitting half of [`extract_walls`]).
+fn find_walls(map: &OccupancyArray, cfg: &WallConfig) -> Vec<Wall> {
+    let (w, h) = (map.width as usize, map.height as usize);
+    let res = map.resolution_m;
+    let occupied = |v: &&i8| **v >= cfg.occupied_value;
+    // Occupied cell centres, in cells, and their fit weights: how far above the occupied threshold a
+    // cell is (the spots' centres weigh most).
+    let pts: Vec<[f64; 2]> = map
+        .data
+        .iter()
+        .enumerate()
+        .filter(|(_, v)| occupied(v))
+        .map(|(i, _)| [(i % w) as f64 + 0.5, (i / w) as f64 + 0.5])
+        .collect();
+    let wts: Vec<f64> = map
+        .data
+        .iter()
+        .filter(occupied)
+        .map(|v| f64::from(*v - cfg.occupied_value) + 1.0)
+        .collect();
+    if pts.len() < 2 {
+        return Vec::new();
+    }
+    let hough = Hough::new(w, h);
+    // The main axes: the direction (mod 90°) of the walls that are strong without any prior.
+    let axis = if cfg.off_axis_support_factor > 0.0 {
+        let strong = extract(
+            &pts,
+            &wts,
+            &hough,
+            cfg,
+            res,
+            None,
+            cfg.off_axis_support_factor.max(1.0),
+        );
+        let (mut sx, mut sy) = (0.0, 0.0);
+        for seg in &strong.segs {
+            let ang = (seg.b[1] - seg.a[1]).atan2(seg.b[0] - seg.a[0]);
+            let wgt = seg.support as f64;
+            sx += wgt * (4.0 * ang).cos();
+            sy += wgt * (4.0 * ang).sin();
+        }
+        (sx != 0.0 || sy != 0.0).then(|| 0.25 * sy.atan2(sx))
+    } else {
+        None
+    };
+    let found = extract(&pts, &wts, &hough, cfg, res, axis, 1.0);
     let to_m = |p: [f64; 2]| [map.origin_x_m + p[0] * res, map.origin_y_m + p[1] * res];
-    let walls = found
+    found
         .segs
         .iter()
         .map(|sg| Wall {
@@ -251,8 +373,66 @@ pub fn extract_walls(map: &OccupancyArray, cfg: &WallConfig) -> WallMap {
             b_m: to_m(sg.b),
             support_cells: sg.support,
         })
-        .collect();
-    WallMap { map: out, walls }
+        .collect()
+}
+
+/// Which of `walls` are mirror images of another wall as seen from `observers_m` (see
+/// [`extract_walls_seen_from`]). Without observers, none.
+fn mirror_ghosts(walls: &[Wall], observers_m: &[[f64; 2]], cfg: &WallConfig) -> Vec<bool> {
+    let mut ghost = vec![false; walls.len()];
+    if observers_m.is_empty() || cfg.mirror_tolerance <= 0.0 {
+        return ghost;
+    }
+    for (j, b) in walls.iter().enumerate() {
+        let mid_b = [(b.a_m[0] + b.b_m[0]) / 2.0, (b.a_m[1] + b.b_m[1]) / 2.0];
+        for (i, a) in walls.iter().enumerate() {
+            if i == j || a.support_cells < b.support_cells {
+                continue;
+            }
+            let d = [a.b_m[0] - a.a_m[0], a.b_m[1] - a.a_m[1]];
+            let len = d[0].hypot(d[1]);
+            if len <= 0.0 {
+                continue;
+            }
+            let (u, n) = ([d[0] / len, d[1] / len], [-d[1] / len, d[0] / len]);
+            let e = [b.b_m[0] - b.a_m[0], b.b_m[1] - b.a_m[1]];
+            let el = e[0].hypot(e[1]);
+            // Parallel within the axis tolerance.
+            if el <= 0.0 || ((u[0] * e[1] - u[1] * e[0]) / el).abs() > cfg.axis_tolerance_rad.sin() {
+                continue;
+            }
+            // B's extent overlaps A's along A.
+            let along = |p: [f64; 2]| (p[0] - a.a_m[0]) * u[0] + (p[1] - a.a_m[1]) * u[1];
+            let (t0, t1) = (along(b.a_m).min(along(b.b_m)), along(b.a_m).max(along(b.b_m)));
+            if t1 < 0.0 || t0 > len {
+                continue;
+            }
+            let offset = |p: [f64; 2]| (p[0] - a.a_m[0]) * n[0] + (p[1] - a.a_m[1]) * n[1];
+            let s_b = offset(mid_b);
+            // The observers in front of A's extent, on the other side from B.
+            let (mut sum, mut count) = (0.0, 0usize);
+            for o in observers_m {
+                let t = along(*o);
+                let s_o = offset(*o);
+                if (-0.5..=len + 0.5).contains(&t) && s_o * s_b < 0.0 {
+                    sum += s_o.abs();
+                    count += 1;
+                }
+            }
+            if count == 0 {
+                continue;
+            }
+            let d_obs = sum / count as f64;
+            // First- and second-order images: one sensor distance behind the wall, or two (the echo that
+            // crossed the room to the opposite wall and back first).
+            let image = |k: f64| (s_b.abs() - k * d_obs).abs() <= cfg.mirror_tolerance * (k * d_obs).max(0.5);
+            if image(1.0) || image(2.0) {
+                ghost[j] = true;
+                break;
+            }
+        }
+    }
+    ghost
 }
 
 const N_THETA: usize = 180;
@@ -309,13 +489,13 @@ struct Seg {
 
 struct Extraction {
     segs: Vec<Seg>,
-    on_wall: Vec<bool>,
 }
 
 /// One extraction pass. Support thresholds are multiplied by `factor`, and by
 /// `cfg.off_axis_support_factor` for walls more than `cfg.axis_tolerance_rad` off `axis` (mod 90°).
 fn extract(
     pts: &[[f64; 2]],
+    wts: &[f64],
     hough: &Hough,
     cfg: &WallConfig,
     res: f64,
@@ -340,7 +520,6 @@ fn extract(
         hough.vote(&mut acc, p, true);
     }
     let mut alive = vec![true; pts.len()];
-    let mut on_wall = vec![false; pts.len()];
     let mut dead_bins = vec![false; acc.len()];
     let mut segs: Vec<Seg> = Vec::new();
     let mut guard = 0usize;
@@ -364,7 +543,7 @@ fn extract(
                 alive[i] && (pts[i][0] * hough.cos_t[k] + pts[i][1] * hough.sin_t[k] - rho).abs() <= tol + 0.5
             })
             .collect();
-        let Some((c, dir)) = fit_line(pts, &near) else {
+        let Some((c, dir)) = fit_line(pts, wts, &near) else {
             dead_bins[best.1] = true;
             continue;
         };
@@ -400,7 +579,7 @@ fn extract(
             }
             // Refit on the run alone; ends are the extreme projections.
             let idx: Vec<usize> = run.iter().map(|r| r.1).collect();
-            let Some((rc, rdir)) = fit_line(pts, &idx) else {
+            let Some((rc, rdir)) = fit_line(pts, wts, &idx) else {
                 continue;
             };
             let proj = |i: usize| (pts[i][0] - rc[0]) * rdir[0] + (pts[i][1] - rc[1]) * rdir[1];
@@ -414,7 +593,6 @@ fn extract(
             let b = [rc[0] + t1 * rdir[0], rc[1] + t1 * rdir[1]];
             for &i in &idx {
                 alive[i] = false;
-                on_wall[i] = true;
                 hough.vote(&mut acc, &pts[i], false);
             }
             // The spread around the wall leaves the vote too.
@@ -435,7 +613,7 @@ fn extract(
             *d = true;
         }
     }
-    Extraction { segs, on_wall }
+    Extraction { segs }
 }
 
 /// Drops clusters (cells within 1.5 cells of each other along the line) of fewer than `min_cells` cells
@@ -462,24 +640,28 @@ fn trim_ends(run: &[(f64, usize)], min_cells: usize) -> &[(f64, usize)] {
 }
 
 /// Total least squares through `pts[idx]`: centroid and unit direction.
-fn fit_line(pts: &[[f64; 2]], idx: &[usize]) -> Option<([f64; 2], [f64; 2])> {
+fn fit_line(pts: &[[f64; 2]], wts: &[f64], idx: &[usize]) -> Option<([f64; 2], [f64; 2])> {
     if idx.len() < 2 {
         return None;
     }
-    let n = idx.len() as f64;
+    let weight = |i: usize| wts.get(i).copied().unwrap_or(1.0);
+    let n: f64 = idx.iter().map(|&i| weight(i)).sum();
+    if n.is_nan() || n <= 0.0 {
+        return None;
+    }
     let (mut mx, mut my) = (0.0, 0.0);
     for &i in idx {
-        mx += pts[i][0];
-        my += pts[i][1];
+        mx += weight(i) * pts[i][0];
+        my += weight(i) * pts[i][1];
     }
     mx /= n;
     my /= n;
     let (mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0);
     for &i in idx {
         let (dx, dy) = (pts[i][0] - mx, pts[i][1] - my);
-        sxx += dx * dx;
-        syy += dy * dy;
-        sxy += dx * dy;
+        sxx += weight(i) * dx * dx;
+        syy += weight(i) * dy * dy;
+        sxy += weight(i) * dx * dy;
     }
     if sxx + syy <= 0.0 {
         return None;
@@ -664,6 +846,36 @@ mod tests {
         let mut wrong = blank(10, 10, 100);
         wrong.data.truncate(7);
         assert_eq!(extract_walls(&wrong, &WallConfig::default()).map, wrong);
+    }
+
+    #[test]
+    fn a_mirror_image_behind_a_wall_is_removed_when_the_observers_are_known() {
+        // A wall at y = 1 m (row 20), the sensor 0.5 m in front of it (y = 0.5 m), and its mirror image
+        // 0.5 m behind it (row 30), weaker. Origin (0, 0) here.
+        let mut m = blank(100, 60, 0);
+        m.origin_y_m = 0.0;
+        m.origin_x_m = 0.0;
+        for x in 10..90 {
+            set(&mut m, x, 20, 100);
+            if x % 4 != 3 {
+                set(&mut m, x, 30, 90);
+            }
+        }
+        let observers: Vec<[f64; 2]> = (0..10).map(|i| [1.0 + 0.25 * i as f64, 0.5]).collect();
+        let blind = extract_walls(&m, &WallConfig::default());
+        assert_eq!(blind.walls.len(), 2);
+        let seen = extract_walls_seen_from(&m, &WallConfig::default(), &observers);
+        assert_eq!(seen.walls.len(), 1, "{:?}", seen.walls);
+        assert!((10..90).all(|x| get(&seen.map, x, 30) < 65));
+        assert!((10..90).all(|x| get(&seen.map, x, 20) >= 65));
+        // Seen from behind the image instead, nothing is a mirror of anything.
+        let behind: Vec<[f64; 2]> = (0..10).map(|i| [1.0 + 0.25 * i as f64, 2.5]).collect();
+        assert_eq!(
+            extract_walls_seen_from(&m, &WallConfig::default(), &behind)
+                .walls
+                .len(),
+            2
+        );
     }
 
     #[test]
