@@ -1,7 +1,8 @@
-//! One radar scan insertion at 2 cm (and one OctoMap-model scan beside it), in a warmed-up corridor map.
+//! One radar scan insertion at 2 cm (and one OctoMap-model scan beside it), in a warmed-up corridor map;
+//! and a batch of 64 OctoMap-model scans at 2 cm, 16 m, serial and with the walker thread.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use ogm::{GridConfig, OccupancyGrid, Pose2, RadarHit, RadarModelConfig};
+use ogm::{GridConfig, OccupancyGrid, OctomapScan, Pose2, RadarHit, RadarModelConfig};
 
 /// 32 detections over +-50 degrees of a 2 m wide corridor (walls at y = +-1) seen from (x, 0).
 fn corridor_hits() -> Vec<RadarHit> {
@@ -55,6 +56,36 @@ fn bench(c: &mut Criterion) {
     c.bench_function("octomap_scan_32_points_2cm", |b| {
         b.iter(|| og.insert_scan_octomap([2.0, 0.0], &pts, Some(16.0)))
     });
+
+    // 64 scans of 32 points, the sensor moving 1 cm a scan down a 2 m corridor with 12 m of free space
+    // ahead (rays of up to 12 m, as in octobench's hallway).
+    let walk: Vec<([f32; 2], Vec<[f32; 2]>)> = (0..64)
+        .map(|k| {
+            let x0 = k as f32 * 0.01;
+            let pts = (0..32)
+                .map(|i| {
+                    let az = (-50.0 + 100.0 * i as f32 / 31.0).to_radians();
+                    let r = (1.0 / az.sin().abs().max(0.083)).min(12.0);
+                    [x0 + r * az.cos(), r * az.sin()]
+                })
+                .collect();
+            ([x0, 0.0], pts)
+        })
+        .collect();
+    let scans: Vec<OctomapScan<'_>> = walk
+        .iter()
+        .map(|(o, p)| OctomapScan {
+            origin_xy: *o,
+            points_xy: p,
+        })
+        .collect();
+    for threads in [1usize, 2] {
+        let mut g = OccupancyGrid::new(GridConfig::with_resolution(0.02)).unwrap();
+        g.insert_scans_octomap(&scans, Some(16.0), threads);
+        c.bench_function(&format!("octomap_64_scans_2cm_threads_{threads}"), |b| {
+            b.iter(|| g.insert_scans_octomap(&scans, Some(16.0), threads))
+        });
+    }
 }
 
 criterion_group!(benches, bench);

@@ -1,17 +1,23 @@
 //! octobench contract binary (`../shared/bench/octobench/README.md`):
 //!
-//! `cargo run --release -p ogm --example octobench -- LOG RES MAXRANGE PGM_OUT [--model octomap|radar]`
+//! `cargo run --release -p ogm --example octobench -- LOG RES MAXRANGE PGM_OUT [--model octomap|radar]
+//! [--threads N]`
 //!
 //! Reads a `gen_scans.py` log, inserts every scan (only the insertion loop is timed, as in the C++
 //! harnesses), writes the PGM with octobench's header (so `cmp` against OctoMap's PGM works), and prints
 //! one `RESULT {json}` line. `--model radar` feeds the same detections through the radar model (sensor
 //! frame range / azimuth, a fixed 20 dB SNR since the workload has none, max range = MAXRANGE).
+//! `--threads N` (octomap model; default 2): N >= 2 inserts all scans with
+//! `OccupancyGrid::insert_scans_octomap` and a walker thread, 1 with `insert_scan_octomap` scan by scan
+//! (the same map either way).
 
 use std::process::ExitCode;
 use std::time::Instant;
 
 use ogm::scanlog::ScanLog;
-use ogm::{CellValues, GridConfig, OccupancyGrid, Pose2, RadarHit, RadarModelConfig, SensorModel};
+use ogm::{
+    CellValues, GridConfig, OccupancyGrid, OctomapScan, Pose2, RadarHit, RadarModelConfig, SensorModel,
+};
 
 /// CPU time this thread has run, from `/proc/thread-self/schedstat` (ns resolution; the machine may be
 /// shared, so wall time alone over-states the cost). `None` where unavailable.
@@ -25,9 +31,16 @@ fn run() -> Result<(), String> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let mut pos = Vec::new();
     let mut model = SensorModel::Octomap;
+    let mut threads = 2usize;
     let mut i = 0;
     while i < args.len() {
-        if args[i] == "--model" {
+        if args[i] == "--threads" {
+            threads = match args.get(i + 1).map(|t| t.parse::<usize>()) {
+                Some(Ok(n)) if n >= 1 => n,
+                other => return Err(format!("--threads: expected a count >= 1, got {other:?}")),
+            };
+            i += 2;
+        } else if args[i] == "--model" {
             model = match args.get(i + 1).map(String::as_str) {
                 Some("octomap") => SensorModel::Octomap,
                 Some("radar") => SensorModel::Radar,
@@ -40,7 +53,7 @@ fn run() -> Result<(), String> {
         }
     }
     let [log_path, res, maxrange, pgm_out] = &pos[..] else {
-        return Err("usage: octobench LOG RES MAXRANGE PGM_OUT [--model octomap|radar]".into());
+        return Err("usage: octobench LOG RES MAXRANGE PGM_OUT [--model octomap|radar] [--threads N]".into());
     };
     let res: f64 = res.parse().map_err(|_| format!("RES: `{res}` is not a number"))?;
     let maxrange: f64 = maxrange
@@ -71,13 +84,24 @@ fn run() -> Result<(), String> {
             .collect(),
         SensorModel::Octomap => Vec::new(),
     };
+    let octo_scans: Vec<OctomapScan<'_>> = log
+        .scans
+        .iter()
+        .map(|s| OctomapScan {
+            origin_xy: [s.x_m as f32, s.y_m as f32],
+            points_xy: &s.world_xy,
+        })
+        .collect();
 
     let c0 = thread_cpu_s();
     let t0 = Instant::now();
     match model {
+        SensorModel::Octomap if threads >= 2 => {
+            grid.insert_scans_octomap(&octo_scans, Some(maxrange), threads);
+        }
         SensorModel::Octomap => {
-            for s in &log.scans {
-                grid.insert_scan_octomap([s.x_m as f32, s.y_m as f32], &s.world_xy, Some(maxrange));
+            for s in &octo_scans {
+                grid.insert_scan_octomap(s.origin_xy, s.points_xy, Some(maxrange));
             }
         }
         SensorModel::Radar => {
@@ -127,7 +151,7 @@ fn run() -> Result<(), String> {
     };
     println!(
         "RESULT {{\"impl\":\"radarmap\",\"model\":\"{model_name}\",\"log\":\"{log_path}\",\"res\":{res:.3},\"maxrange\":{maxrange:.2},\
-\"scans\":{scans},\"points\":{points},\"insert_s\":{insert_s:.6},\"insert_cpu_s\":{insert_cpu_s:.6},\"points_per_s\":{:.1},\"scans_per_s\":{:.2},\
+\"scans\":{scans},\"points\":{points},\"insert_s\":{insert_s:.6},\"insert_cpu_s\":{insert_cpu_s:.6},\"threads\":{threads},\"points_per_s\":{:.1},\"scans_per_s\":{:.2},\
 \"mem_bytes\":{},\"tiles\":{},\"known_cells\":{},\"occ_cells\":{},\"project_s\":{project_s:.6},\"pgm_write_s\":{pgm_write_s:.6},\
 \"img_w\":{},\"img_h\":{},\"pix_occ\":{pix_occ},\"pix_free\":{pix_free},\"lo_sum\":{:.4}}}",
         points as f64 / insert_s,

@@ -460,16 +460,16 @@ impl OccupancyGrid {
     /// keeps only the step-axis branch and a counter, without the per-step end-cell and length tests.
     /// Rays whose count cannot be had safely in closed form (a near tie) take `clear_ray`.
     #[inline(never)]
-    fn clear_ray_counted(
+    pub(crate) fn clear_ray_counted(
         &mut self,
         dda: &Dda,
         origin_tile: u32,
         tag: u32,
-        miss: f32,
+        miss_bits: u32,
         clamp_min: f32,
     ) -> usize {
         let Some(runs) = Runs::new(dda) else {
-            return self.clear_ray(dda, origin_tile, tag, miss, clamp_min);
+            return self.clear_ray(dda, origin_tile, tag, f32::from_bits(miss_bits), clamp_min);
         };
         let Dda {
             cx,
@@ -490,7 +490,11 @@ impl OccupancyGrid {
         loop {
             let c = &mut cells[((ly << TILE_BITS) | lx) as usize & (TILE_CELLS - 1)];
             let fresh = c.stamp != tag;
-            let v = c.lo + if fresh { miss } else { 0.0 };
+            // A stale cell gets `max(lo + 0, clamp_min) == lo` (lo >= clamp_min always): bit-identical to
+            // updating fresh cells only, without a branch that mispredicts where a ray leaves the cells
+            // earlier rays of the scan already updated.
+            let add = f32::from_bits(std::hint::select_unpredictable(fresh, miss_bits, 0));
+            let v = c.lo + add;
             c.lo = if v < clamp_min { clamp_min } else { v };
             c.stamp = tag;
             updated += usize::from(fresh);
@@ -607,27 +611,31 @@ impl OccupancyGrid {
         points_xy: &[[f32; 2]],
         max_range_m: Option<f64>,
     ) -> InsertStats {
-        let mut stats = InsertStats::default();
+        let maxrange = max_range_m.filter(|m| *m >= 0.0);
+        let Some(mut scan) = self.scan_begin(origin_xy, points_xy, maxrange) else {
+            return rejected_origin(points_xy.len());
+        };
+        scan.free_updates += self.clear_rays(&scan, origin_xy, points_xy, maxrange, 0);
+        self.scan_finish(scan)
+    }
+
+    /// Step 1 of an OctoMap-model scan: a new stamp, the occupied end cells (within max range) stamped and
+    /// queued, and the origin tile. `None` (nothing done) if the origin is rejected.
+    pub(crate) fn scan_begin(
+        &mut self,
+        origin_xy: [f32; 2],
+        points_xy: &[[f32; 2]],
+        maxrange: Option<f64>,
+    ) -> Option<ScanState> {
         let [ox, oy] = origin_xy;
         if !(coord_ok(ox) && coord_ok(oy)) {
-            stats.origin_rejected = true;
-            stats.points_rejected = points_xy.len();
-            return stats;
+            return None;
         }
-        let maxrange = max_range_m.filter(|m| *m >= 0.0);
+        let mut stats = InsertStats::default();
         let tag = self.next_stamp();
-        let (res, inv_res) = (self.res, self.inv_res);
-        let LogOddsParams {
-            hit,
-            miss,
-            clamp_min,
-            clamp_max,
-            ..
-        } = self.params;
+        let inv_res = self.inv_res;
         let mut occ = std::mem::take(&mut self.occ_scratch);
         occ.clear();
-
-        // 1) occupied end cells (within max range), deduplicated by the stamp.
         for &[px, py] in points_xy {
             if !(coord_ok(px) && coord_ok(py)) {
                 stats.points_rejected += 1;
@@ -651,33 +659,57 @@ impl OccupancyGrid {
                 occ.push((ti, li as u32));
             }
         }
-
-        // 2) free cells along every ray, skipping cells already updated in this scan.
         let (kox, koy) = (key(inv_res, f64::from(ox)), key(inv_res, f64::from(oy)));
         let origin_tile = self.tile_or_create(kox >> TILE_BITS, koy >> TILE_BITS);
+        Some(ScanState {
+            stats,
+            tag,
+            origin_tile,
+            occ,
+            free_updates: 0,
+        })
+    }
+
+    /// Step 2: the free cells along every ray the walker thread does not take (`worker_share` in 1/64, see
+    /// [`worker_takes`]; 0 = all rays), skipping cells already updated in this scan. Returns the number of
+    /// cells updated.
+    pub(crate) fn clear_rays(
+        &mut self,
+        scan: &ScanState,
+        origin_xy: [f32; 2],
+        points_xy: &[[f32; 2]],
+        maxrange: Option<f64>,
+        worker_share: u32,
+    ) -> usize {
+        let [ox, oy] = origin_xy;
+        let (res, inv_res) = (self.res, self.inv_res);
+        let LogOddsParams { miss, clamp_min, .. } = self.params;
+        let miss_bits = miss.to_bits();
         let mut free_updates = 0usize;
-        for &[px, py] in points_xy {
-            if !(coord_ok(px) && coord_ok(py)) {
+        for (i, &p) in points_xy.iter().enumerate() {
+            if worker_takes(i, worker_share) {
                 continue;
             }
-            let (mut ex, mut ey) = (px, py);
-            let (dx, dy) = (ex - ox, ey - oy);
-            let len0 = f64::from(dx * dx + dy * dy).sqrt();
-            if let Some(m) = maxrange
-                && len0 > m
-            {
-                let inv = len0 as f32;
-                let (ux, uy) = (dx / inv, dy / inv);
-                ex = ox + ux * (m as f32);
-                ey = oy + uy * (m as f32);
-            }
+            let Some([ex, ey]) = ray_end(origin_xy, p, maxrange) else {
+                continue;
+            };
             let Some(dda) = Dda::new(ox, oy, ex, ey, res, inv_res) else {
                 continue;
             };
-            free_updates += self.clear_ray_counted(&dda, origin_tile, tag, miss, clamp_min);
+            free_updates += self.clear_ray_counted(&dda, scan.origin_tile, scan.tag, miss_bits, clamp_min);
         }
+        free_updates
+    }
 
-        // 3) occupied updates.
+    /// Step 3: the occupied updates; returns the scan's statistics.
+    pub(crate) fn scan_finish(&mut self, scan: ScanState) -> InsertStats {
+        let ScanState {
+            mut stats,
+            occ,
+            free_updates,
+            ..
+        } = scan;
+        let LogOddsParams { hit, clamp_max, .. } = self.params;
         for &(ti, li) in &occ {
             let c = &mut self.tiles[ti as usize].cells[li as usize & (TILE_CELLS - 1)];
             let v = c.lo + hit;
@@ -688,6 +720,106 @@ impl OccupancyGrid {
         self.occ_scratch = occ;
         stats
     }
+
+    /// Applies a walker thread's cell stream (see `crate::batch`) to scan `scan`: one clamped miss to
+    /// every cell not yet updated in this scan. Returns the number of cells updated.
+    pub(crate) fn apply_stream(&mut self, scan: &ScanState, stream: &[u16]) -> usize {
+        let LogOddsParams { miss, clamp_min, .. } = self.params;
+        self.apply_stream_bits(scan.origin_tile, scan.tag, stream, miss.to_bits(), clamp_min)
+    }
+
+    /// [`Self::apply_stream`]'s loop. `miss_bits` comes in as bits, in a function of its own, so that
+    /// LLVM keeps the "fresh cell" select as an integer `cmov` (an f32 select becomes a branch, which
+    /// mispredicts where a ray leaves the cells earlier rays already updated).
+    #[inline(never)]
+    fn apply_stream_bits(
+        &mut self,
+        origin_tile: u32,
+        tag: u32,
+        stream: &[u16],
+        miss_bits: u32,
+        clamp_min: f32,
+    ) -> usize {
+        let mut ti = origin_tile;
+        let mut updated = 0usize;
+        let mut cells = &mut *self.tiles[ti as usize].cells;
+        for &e in stream {
+            if e & STREAM_MARK != 0 {
+                ti = if e == STREAM_RAY {
+                    origin_tile
+                } else {
+                    self.link(ti, usize::from(e & 3))
+                };
+                cells = &mut *self.tiles[ti as usize].cells;
+                continue;
+            }
+            let c = &mut cells[usize::from(e) & (TILE_CELLS - 1)];
+            let fresh = c.stamp != tag;
+            // A stale cell gets `max(lo + 0, clamp_min) == lo` (lo >= clamp_min always): bit-identical
+            // to updating fresh cells only.
+            let add = f32::from_bits(std::hint::select_unpredictable(fresh, miss_bits, 0));
+            let v = c.lo + add;
+            c.lo = if v < clamp_min { clamp_min } else { v };
+            c.stamp = tag;
+            updated += usize::from(fresh);
+        }
+        updated
+    }
+}
+
+/// A stream entry with this bit set is a marker, not a cell: [`STREAM_RAY`] (a new ray starts in the
+/// origin cell's tile) or `STREAM_MARK | dir` (the walk crosses into the neighbour tile `dir`: 0 = +x,
+/// 1 = -x, 2 = +y, 3 = -y). Other entries are tile-local cell indices `(ly << 6) | lx`.
+pub(crate) const STREAM_MARK: u16 = 0x8000;
+/// A new ray (see [`STREAM_MARK`]).
+pub(crate) const STREAM_RAY: u16 = STREAM_MARK | 0x4000;
+
+/// One OctoMap-model scan in progress (between [`OccupancyGrid::scan_begin`] and `scan_finish`).
+pub(crate) struct ScanState {
+    stats: InsertStats,
+    tag: u32,
+    origin_tile: u32,
+    occ: Vec<(u32, u32)>,
+    pub free_updates: usize,
+}
+
+/// The statistics of a scan whose origin was rejected.
+pub(crate) fn rejected_origin(points: usize) -> InsertStats {
+    InsertStats {
+        origin_rejected: true,
+        points_rejected: points,
+        ..InsertStats::default()
+    }
+}
+
+/// Whether ray `i` of a scan goes to the walker thread when it takes `share` / 64 of the rays (spread
+/// evenly: ray i is the walker's iff `floor((i + 1) share / 64) > floor(i share / 64)`).
+#[inline(always)]
+pub(crate) fn worker_takes(i: usize, share: u32) -> bool {
+    let (i, s) = (i as u64, u64::from(share));
+    ((i + 1) * s) >> 6 > (i * s) >> 6
+}
+
+/// The end of the ray to point `p` from `origin` (both checked by the caller's `coord_ok` for the origin):
+/// `None` for a rejected point; a point beyond `maxrange` gives its ray truncated at `maxrange`, computed
+/// as OctoMap does (f32 direction, f32 scale).
+#[inline(always)]
+pub(crate) fn ray_end(origin: [f32; 2], p: [f32; 2], maxrange: Option<f64>) -> Option<[f32; 2]> {
+    let [ox, oy] = origin;
+    let [px, py] = p;
+    if !(coord_ok(px) && coord_ok(py)) {
+        return None;
+    }
+    let (dx, dy) = (px - ox, py - oy);
+    let len0 = f64::from(dx * dx + dy * dy).sqrt();
+    if let Some(m) = maxrange
+        && len0 > m
+    {
+        let inv = len0 as f32;
+        let (ux, uy) = (dx / inv, dy / inv);
+        return Some([ox + ux * (m as f32), oy + uy * (m as f32)]);
+    }
+    Some([px, py])
 }
 
 #[cfg(test)]

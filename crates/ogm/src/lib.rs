@@ -38,6 +38,7 @@
 //! assert!(pgm.starts_with(b"P5\n# CREATOR: map_saver.cpp 0.050 m/pix\n"));
 //! ```
 
+mod batch;
 mod config;
 mod dda;
 mod export;
@@ -47,6 +48,7 @@ mod radar;
 pub mod scanlog;
 mod walls;
 
+pub use batch::OctomapScan;
 pub use config::{
     ConfigError, GridConfig, MAX_RESOLUTION_M, MIN_RESOLUTION_M, RadarModelConfig, SensorModel, logodds,
     probability,

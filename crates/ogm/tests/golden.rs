@@ -10,7 +10,7 @@ use std::io::Read;
 use std::path::{Path, PathBuf};
 
 use ogm::scanlog::ScanLog;
-use ogm::{CellValues, GridConfig, MapSaverFlavor, OccupancyGrid};
+use ogm::{CellValues, GridConfig, InsertStats, MapSaverFlavor, OccupancyGrid, OctomapScan};
 
 fn bench_dir() -> Option<PathBuf> {
     let d = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/bench/octobench");
@@ -35,17 +35,44 @@ fn read_golden(path: &Path) -> (u32, u32, String, Vec<u8>) {
     (w, h, origin, pix)
 }
 
-fn check(dir: &Path, log_name: &str, log: &ScanLog, res: f64, maxrange: f64) {
-    let key = format!("{log_name}_{res:.2}_{maxrange:.1}");
+/// The grid after inserting the whole log: scan by scan (`threads` = 1) or with
+/// `insert_scans_octomap` and a walker thread.
+fn build(log: &ScanLog, res: f64, maxrange: f64, threads: usize) -> (OccupancyGrid, Vec<InsertStats>) {
+    let mut grid = OccupancyGrid::new(GridConfig::with_resolution(res)).unwrap();
+    let stats = if threads == 1 {
+        log.scans
+            .iter()
+            .map(|s| grid.insert_scan_octomap([s.x_m as f32, s.y_m as f32], &s.world_xy, Some(maxrange)))
+            .collect()
+    } else {
+        let scans: Vec<OctomapScan<'_>> = log
+            .scans
+            .iter()
+            .map(|s| OctomapScan {
+                origin_xy: [s.x_m as f32, s.y_m as f32],
+                points_xy: &s.world_xy,
+            })
+            .collect();
+        grid.insert_scans_octomap(&scans, Some(maxrange), threads)
+    };
+    (grid, stats)
+}
+
+/// Every known cell with its log-odds bits, in the grid's fixed order.
+fn cell_bits(g: &OccupancyGrid) -> Vec<(i32, i32, u32)> {
+    g.known_cells()
+        .map(|c| (c.kx, c.ky, c.logodds.to_bits()))
+        .collect()
+}
+
+fn check(dir: &Path, log_name: &str, log: &ScanLog, res: f64, maxrange: f64, threads: usize) {
+    let key = format!("{log_name}_{res:.2}_{maxrange:.1} threads {threads}");
     let reference: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("golden/octomap_reference.json")).unwrap())
             .unwrap();
-    let r = &reference[&key];
-    let mut grid = OccupancyGrid::new(GridConfig::with_resolution(res)).unwrap();
-    for s in &log.scans {
-        let st = grid.insert_scan_octomap([s.x_m as f32, s.y_m as f32], &s.world_xy, Some(maxrange));
-        assert_eq!(st.points_rejected, 0);
-    }
+    let r = &reference[&format!("{log_name}_{res:.2}_{maxrange:.1}")];
+    let (grid, stats) = build(log, res, maxrange, threads);
+    assert!(stats.iter().all(|st| st.points_rejected == 0));
     assert_eq!(
         log.scans.len() as u64,
         r["scans"].as_u64().unwrap(),
@@ -94,7 +121,29 @@ fn hallway_matches_octomap() {
     let Some(dir) = bench_dir() else { return };
     let log = ScanLog::parse(&std::fs::read_to_string(dir.join("logs/hallway.txt")).unwrap()).unwrap();
     for (res, maxrange) in [(0.05, 1.0), (0.05, 16.0), (0.02, 16.0)] {
-        check(&dir, "hallway", &log, res, maxrange);
+        check(&dir, "hallway", &log, res, maxrange, 1);
+        check(&dir, "hallway", &log, res, maxrange, 2);
+    }
+}
+
+/// The two-thread batch insertion gives the serial path's grid bit for bit (every known cell's log-odds)
+/// and the same per-scan statistics.
+#[test]
+fn hallway_parallel_is_bit_identical_to_serial() {
+    let Some(dir) = bench_dir() else { return };
+    let log = ScanLog::parse(&std::fs::read_to_string(dir.join("logs/hallway.txt")).unwrap()).unwrap();
+    for (res, maxrange) in [(0.05, 1.0), (0.02, 16.0)] {
+        let (g1, s1) = build(&log, res, maxrange, 1);
+        for threads in [2, 3] {
+            let (g2, s2) = build(&log, res, maxrange, threads);
+            assert_eq!(s1, s2, "{res} {maxrange}: statistics, {threads} threads");
+            assert_eq!(
+                cell_bits(&g1),
+                cell_bits(&g2),
+                "{res} {maxrange}: cells, {threads} threads"
+            );
+            assert_eq!(g1.tile_count(), g2.tile_count());
+        }
     }
 }
 
@@ -122,6 +171,7 @@ fn long_matches_octomap() {
     assert!(st.success(), "gen_scans.py failed");
     let log = ScanLog::parse(&std::fs::read_to_string(&out).unwrap()).unwrap();
     for (res, maxrange) in [(0.05, 1.0), (0.05, 16.0), (0.02, 16.0)] {
-        check(&dir, "long", &log, res, maxrange);
+        check(&dir, "long", &log, res, maxrange, 1);
+        check(&dir, "long", &log, res, maxrange, 2);
     }
 }

@@ -1,6 +1,6 @@
 //! Property tests: inserting arbitrary scans never panics and keeps every log-odds value inside the clamps.
 
-use ogm::{GridConfig, OccupancyGrid, Pose2, RadarHit, RadarModelConfig};
+use ogm::{GridConfig, OccupancyGrid, OctomapScan, Pose2, RadarHit, RadarModelConfig};
 use proptest::prelude::*;
 
 fn coord() -> impl Strategy<Value = f32> {
@@ -33,6 +33,31 @@ proptest! {
             prop_assert!(c.logodds >= p.clamp_min && c.logodds <= p.clamp_max, "{:?}", c);
         }
         prop_assert_eq!(g.known_cells().count(), g.known_cell_count());
+    }
+
+    /// The batch insertion with a walker thread equals the serial path bit for bit, statistics included,
+    /// on random scans (bad points and origins, every max-range kind, several batches).
+    #[test]
+    fn parallel_insert_equals_serial(
+        res_i in 0usize..3,
+        scans in prop::collection::vec(((prop_oneof![30 => -3.0f32..3.0, 1 => Just(f32::NAN)], -3.0f32..3.0),
+                                        prop::collection::vec((coord(), coord()), 0..40)), 1..40),
+        mr in prop_oneof![Just(None), (0.0f64..8.0).prop_map(Some), Just(Some(-1.0))],
+    ) {
+        let res = [0.02, 0.05, 0.1][res_i];
+        let pts: Vec<Vec<[f32; 2]>> = scans.iter().map(|(_, p)| p.iter().map(|&(x, y)| [x, y]).collect()).collect();
+        let batch: Vec<OctomapScan<'_>> = scans
+            .iter()
+            .zip(&pts)
+            .map(|((o, _), p)| OctomapScan { origin_xy: [o.0, o.1], points_xy: p })
+            .collect();
+        let mut serial = OccupancyGrid::new(GridConfig::with_resolution(res)).unwrap();
+        let s1: Vec<_> = batch.iter().map(|s| serial.insert_scan_octomap(s.origin_xy, s.points_xy, mr)).collect();
+        let mut par = OccupancyGrid::new(GridConfig::with_resolution(res)).unwrap();
+        let s2 = par.insert_scans_octomap(&batch, mr, 2);
+        prop_assert_eq!(s1, s2);
+        let bits = |g: &OccupancyGrid| g.known_cells().map(|c| (c.kx, c.ky, c.logodds.to_bits())).collect::<Vec<_>>();
+        prop_assert_eq!(bits(&serial), bits(&par));
     }
 
     #[test]

@@ -1,0 +1,482 @@
+//! Many OctoMap-model scans at once, the ray walks shared with a second thread.
+//!
+//! [`OccupancyGrid::insert_scans_octomap`] gives exactly the map (and the per-scan statistics) of calling
+//! [`OccupancyGrid::insert_scan_octomap`] on each scan in turn, bit for bit, whatever the thread count.
+//!
+//! How: a walker thread runs ahead of the caller's thread and does the pure geometry of part of every
+//! scan's rays. It casts them with the same DDA and writes each ray's cells as a stream of tile-local
+//! indices plus tile-crossing markers (it never touches the grid). The caller's thread owns the grid. For
+//! each scan, in order, it marks the occupied end cells, walks the rest of the rays itself (the serial
+//! path's fused walk) and then applies the walker's stream with the same stamp test, so every cell still
+//! gets at most one update per scan and occupied still wins. Within a scan the order of the updates does
+//! not matter (each cell is updated once); across scans the caller applies them in scan order, so the
+//! clamping sees the same sequence as the serial path.
+//!
+//! Which rays the walker takes only changes who computes them, never the result: the share adapts to the
+//! load (it grows while the walker is ahead of the caller and shrinks while the caller waits for it).
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, TrySendError, sync_channel};
+use std::time::{Duration, Instant};
+
+use crate::dda::{Dda, Runs};
+use crate::grid::{
+    InsertStats, OccupancyGrid, STREAM_MARK, STREAM_RAY, TILE_MASK, TILE_SIZE, coord_ok, ray_end,
+    rejected_origin, worker_takes,
+};
+
+/// One scan for [`OccupancyGrid::insert_scans_octomap`]: the sensor origin and the points, in the map
+/// frame (as for [`OccupancyGrid::insert_scan_octomap`]).
+#[derive(Debug, Clone, Copy)]
+pub struct OctomapScan<'a> {
+    /// Sensor origin (x, y), metres.
+    pub origin_xy: [f32; 2],
+    /// End points (x, y), metres.
+    pub points_xy: &'a [[f32; 2]],
+}
+
+/// Scans per message between the threads: enough work (about 0.3 ms at 2 cm) that a hand-off, even one
+/// that wakes a sleeping thread, costs little beside it.
+const BATCH_SCANS: usize = 8;
+/// Batches the walker may run ahead of the caller.
+const QUEUE_DEPTH: usize = 4;
+/// The walker's initial share of the rays, in 1/64 (it adapts from there).
+const INITIAL_SHARE: u32 = 44;
+
+/// The walker's work on `BATCH_SCANS` consecutive scans.
+struct Batch {
+    /// The share of the rays the walker took (in 1/64, [`worker_takes`]).
+    share: u32,
+    /// The cell streams of all the batch's scans, one after the other.
+    stream: Stream,
+    /// `ends[k]`: end of scan k's part of `stream`.
+    ends: Vec<usize>,
+}
+
+impl OccupancyGrid {
+    /// Inserts `scans` in order, as [`Self::insert_scan_octomap`] with the same `max_range_m` would one
+    /// after the other, and returns each scan's statistics. `threads` <= 1 runs on the caller's thread
+    /// alone; 2 or more shares the ray walks with one walker thread (more are not used: see the module
+    /// docs). The map is bit-identical either way.
+    pub fn insert_scans_octomap(
+        &mut self,
+        scans: &[OctomapScan<'_>],
+        max_range_m: Option<f64>,
+        threads: usize,
+    ) -> Vec<InsertStats> {
+        if threads <= 1 || scans.len() < 2 {
+            return scans
+                .iter()
+                .map(|s| self.insert_scan_octomap(s.origin_xy, s.points_xy, max_range_m))
+                .collect();
+        }
+        let maxrange = max_range_m.filter(|m| *m >= 0.0);
+        let (res, inv_res) = (self.resolution_m(), 1.0 / self.resolution_m());
+        let (to_main, from_worker) = sync_channel::<Batch>(QUEUE_DEPTH);
+        let (to_worker, recycled) = sync_channel::<Batch>(QUEUE_DEPTH + 2);
+        let main_waited = AtomicBool::new(false);
+        let mut out = Vec::with_capacity(scans.len());
+        std::thread::scope(|sc| {
+            let waited = &main_waited;
+            sc.spawn(move || walker(scans, maxrange, res, inv_res, &to_main, &recycled, waited));
+            let mut next = 0usize;
+            while next < scans.len() {
+                let Some(batch) = recv_spinning(&from_worker, &main_waited) else {
+                    break;
+                };
+                let mut start = 0usize;
+                for (k, &end) in batch.ends.iter().enumerate() {
+                    let s = &scans[next + k];
+                    out.push(self.insert_shared(
+                        s,
+                        maxrange,
+                        batch.share,
+                        &batch.stream.as_slice()[start..end],
+                    ));
+                    start = end;
+                }
+                next += batch.ends.len();
+                // The walker may have finished and dropped its end: nothing to recycle then.
+                let _ = to_worker.try_send(batch);
+            }
+            // Only reached early if the walker is gone (it cannot fail on any input): finish alone.
+            for s in &scans[next..] {
+                out.push(self.insert_scan_octomap(s.origin_xy, s.points_xy, max_range_m));
+            }
+            drop(from_worker);
+        });
+        out
+    }
+
+    /// One scan whose rays `i` with `worker_takes(i, share)` come as the walker's `stream`.
+    fn insert_shared(
+        &mut self,
+        s: &OctomapScan<'_>,
+        maxrange: Option<f64>,
+        share: u32,
+        stream: &[u16],
+    ) -> InsertStats {
+        let Some(mut scan) = self.scan_begin(s.origin_xy, s.points_xy, maxrange) else {
+            return rejected_origin(s.points_xy.len());
+        };
+        scan.free_updates += self.clear_rays(&scan, s.origin_xy, s.points_xy, maxrange, share);
+        scan.free_updates += self.apply_stream(&scan, stream);
+        self.scan_finish(scan)
+    }
+}
+
+/// The walker thread: streams the share of every scan's rays, batch by batch, until done or the caller
+/// hangs up.
+fn walker(
+    scans: &[OctomapScan<'_>],
+    maxrange: Option<f64>,
+    res: f64,
+    inv_res: f64,
+    to_main: &SyncSender<Batch>,
+    recycled: &Receiver<Batch>,
+    main_waited: &AtomicBool,
+) {
+    let mut share = INITIAL_SHARE;
+    for chunk in scans.chunks(BATCH_SCANS) {
+        if main_waited.swap(false, Ordering::Relaxed) {
+            share = share.saturating_sub(2);
+        }
+        let mut batch = recycled.try_recv().unwrap_or_else(|_| Batch {
+            share,
+            stream: Stream::default(),
+            ends: Vec::with_capacity(BATCH_SCANS),
+        });
+        batch.share = share;
+        batch.stream.clear();
+        batch.ends.clear();
+        for s in chunk {
+            stream_scan(s, maxrange, res, inv_res, share, &mut batch.stream);
+            batch.ends.push(batch.stream.len());
+        }
+        match send_spinning(to_main, batch) {
+            Sent::Now => {}
+            Sent::AfterWait => {
+                // Ahead of the caller: take more of the work from the next batch on.
+                share = (share + 2).min(64);
+            }
+            Sent::HungUp => return,
+        }
+    }
+}
+
+/// How long a thread that finds the queue empty (or full) spins before it yields, and how long it keeps
+/// yielding before it sleeps. A sleeping thread takes tens of microseconds to wake on a virtual machine,
+/// and the hand-offs come about every 0.3 ms; yielding lets the other thread run when both share one CPU
+/// (a loaded machine).
+const SPIN_LIMIT: Duration = Duration::from_micros(20);
+const YIELD_LIMIT: Duration = Duration::from_micros(300);
+
+/// One wait step: spin while young, then yield; `false` once it is time to sleep.
+fn wait_step(t0: Instant) -> bool {
+    let t = t0.elapsed();
+    if t < SPIN_LIMIT {
+        for _ in 0..64 {
+            std::hint::spin_loop();
+        }
+        true
+    } else if t < YIELD_LIMIT {
+        std::thread::yield_now();
+        true
+    } else {
+        false
+    }
+}
+
+/// The next batch, spinning a little before sleeping; `None` if the walker is gone. Sets `waited` if it
+/// had to wait at all (the walker is behind).
+fn recv_spinning(rx: &Receiver<Batch>, waited: &AtomicBool) -> Option<Batch> {
+    match rx.try_recv() {
+        Ok(b) => return Some(b),
+        Err(TryRecvError::Disconnected) => return None,
+        Err(TryRecvError::Empty) => waited.store(true, Ordering::Relaxed),
+    }
+    let t0 = Instant::now();
+    loop {
+        let go_on = wait_step(t0);
+        match rx.try_recv() {
+            Ok(b) => return Some(b),
+            Err(TryRecvError::Disconnected) => return None,
+            Err(TryRecvError::Empty) if !go_on => return rx.recv().ok(),
+            Err(TryRecvError::Empty) => {}
+        }
+    }
+}
+
+enum Sent {
+    Now,
+    AfterWait,
+    HungUp,
+}
+
+/// Sends a batch, spinning a little before sleeping while the queue is full.
+fn send_spinning(tx: &SyncSender<Batch>, batch: Batch) -> Sent {
+    let mut b = match tx.try_send(batch) {
+        Ok(()) => return Sent::Now,
+        Err(TrySendError::Disconnected(_)) => return Sent::HungUp,
+        Err(TrySendError::Full(b)) => b,
+    };
+    let t0 = Instant::now();
+    loop {
+        let go_on = wait_step(t0);
+        b = match tx.try_send(b) {
+            Ok(()) => return Sent::AfterWait,
+            Err(TrySendError::Disconnected(_)) => return Sent::HungUp,
+            Err(TrySendError::Full(b)) if !go_on => {
+                return if tx.send(b).is_ok() {
+                    Sent::AfterWait
+                } else {
+                    Sent::HungUp
+                };
+            }
+            Err(TrySendError::Full(b)) => b,
+        };
+    }
+}
+
+/// Appends the streams of scan `s`'s rays `i` with `worker_takes(i, share)` to `out` (nothing if the
+/// origin is rejected, as the grid then skips the scan).
+fn stream_scan(
+    s: &OctomapScan<'_>,
+    maxrange: Option<f64>,
+    res: f64,
+    inv_res: f64,
+    share: u32,
+    out: &mut Stream,
+) {
+    let [ox, oy] = s.origin_xy;
+    if !(coord_ok(ox) && coord_ok(oy)) {
+        return;
+    }
+    for (i, &p) in s.points_xy.iter().enumerate() {
+        if !worker_takes(i, share) {
+            continue;
+        }
+        let Some([ex, ey]) = ray_end(s.origin_xy, p, maxrange) else {
+            continue;
+        };
+        if let Some(dda) = Dda::new(ox, oy, ex, ey, res, inv_res) {
+            stream_ray(&dda, out);
+        }
+    }
+}
+
+/// A growable buffer of stream entries that is written through a slice (the walk's stores then need no
+/// capacity check or length update in memory): `buf[..len]` is the stream, the rest is spare room.
+#[derive(Default)]
+pub(crate) struct Stream {
+    buf: Vec<u16>,
+    len: usize,
+}
+
+impl Stream {
+    pub(crate) fn clear(&mut self) {
+        self.len = 0;
+    }
+
+    pub(crate) fn len(&self) -> usize {
+        self.len
+    }
+
+    pub(crate) fn as_slice(&self) -> &[u16] {
+        &self.buf[..self.len]
+    }
+
+    /// Room for at least `n` more entries.
+    fn room(&mut self, n: usize) -> &mut [u16] {
+        let need = self.len + n;
+        if self.buf.len() < need {
+            self.buf.resize(need.max(2 * self.buf.len()), 0);
+        }
+        &mut self.buf[self.len..]
+    }
+
+    fn push(&mut self, v: u16) {
+        self.room(1)[0] = v;
+        self.len += 1;
+    }
+}
+
+/// The cells of one ray, as `OccupancyGrid::clear_ray_counted` visits them: [`STREAM_RAY`], then the
+/// tile-local index of each cell, with a crossing marker before the first cell of each new tile.
+#[inline(never)]
+pub(crate) fn stream_ray(dda: &Dda, out: &mut Stream) {
+    let Some(runs) = Runs::new(dda) else {
+        out.push(STREAM_RAY);
+        return stream_ray_exact(dda, out);
+    };
+    let Dda {
+        cx,
+        cy,
+        stx,
+        sty,
+        mut tmx,
+        mut tmy,
+        tdx,
+        tdy,
+        ..
+    } = *dda;
+    let (mut lx, mut ly) = (cx & TILE_MASK, cy & TILE_MASK);
+    let visits = runs.visits.max(1) as usize;
+    // A monotone walk of `visits` cells crosses at most `visits / 64 + 2` tile borders.
+    let buf = out.room(visits + visits / 32 + 8);
+    let (mark_x, mark_y) = (
+        STREAM_MARK | u16::from(stx < 0),
+        STREAM_MARK | 2 | u16::from(sty < 0),
+    );
+    buf[0] = STREAM_RAY;
+    let mut n = 1usize;
+    let mut left = visits;
+    loop {
+        buf[n] = ((ly << 6) | lx) as u16;
+        n += 1;
+        left -= 1;
+        if left == 0 {
+            break;
+        }
+        if tmx < tmy {
+            tmx += tdx;
+            lx += stx;
+            if lx as u32 >= TILE_SIZE as u32 {
+                lx &= TILE_MASK;
+                buf[n] = mark_x;
+                n += 1;
+            }
+        } else {
+            tmy += tdy;
+            ly += sty;
+            if ly as u32 >= TILE_SIZE as u32 {
+                ly &= TILE_MASK;
+                buf[n] = mark_y;
+                n += 1;
+            }
+        }
+    }
+    out.len += n;
+}
+
+/// [`stream_ray`] for rays `Runs` declines (near ties): the exact walk with OctoMap's per-step end-cell
+/// and length tests, as `OccupancyGrid::clear_ray` does.
+#[cold]
+#[inline(never)]
+fn stream_ray_exact(dda: &Dda, out: &mut Stream) {
+    let Dda {
+        cx,
+        cy,
+        stx,
+        sty,
+        mut tmx,
+        mut tmy,
+        tdx,
+        tdy,
+        kex,
+        key_,
+        length,
+    } = *dda;
+    let (mut rx, mut ry) = ((kex - cx) * stx, (key_ - cy) * sty);
+    let (mut lx, mut ly) = (cx & TILE_MASK, cy & TILE_MASK);
+    let (mark_x, mark_y) = (
+        STREAM_MARK | u16::from(stx < 0),
+        STREAM_MARK | 2 | u16::from(sty < 0),
+    );
+    loop {
+        out.push(((ly << 6) | lx) as u16);
+        if tmx < tmy {
+            tmx += tdx;
+            rx -= 1;
+            lx += stx;
+            let dist = if tmy < tmx { tmy } else { tmx };
+            if ((rx | ry) == 0) | (dist > length) {
+                break;
+            }
+            if lx as u32 >= TILE_SIZE as u32 {
+                lx &= TILE_MASK;
+                out.push(mark_x);
+            }
+        } else {
+            tmy += tdy;
+            ry -= 1;
+            ly += sty;
+            let dist = if tmy < tmx { tmy } else { tmx };
+            if ((rx | ry) == 0) | (dist > length) {
+                break;
+            }
+            if ly as u32 >= TILE_SIZE as u32 {
+                ly &= TILE_MASK;
+                out.push(mark_y);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dda::{key, ray_cells};
+    use proptest::prelude::*;
+
+    /// Decodes a stream of one ray back to global cell keys.
+    fn decode(o: (f32, f32), res: f64, stream: &[u16]) -> Vec<(i32, i32)> {
+        let inv = 1.0 / res;
+        let (kox, koy) = (key(inv, f64::from(o.0)), key(inv, f64::from(o.1)));
+        let (mut tx, mut ty) = (kox >> 6, koy >> 6);
+        let mut out = Vec::new();
+        for &e in stream {
+            if e == STREAM_RAY {
+                (tx, ty) = (kox >> 6, koy >> 6);
+            } else if e & STREAM_MARK != 0 {
+                match e & 3 {
+                    0 => tx += 1,
+                    1 => tx -= 1,
+                    2 => ty += 1,
+                    _ => ty -= 1,
+                }
+            } else {
+                let (lx, ly) = (i32::from(e) & TILE_MASK, i32::from(e) >> 6);
+                out.push(((tx << 6) | lx, (ty << 6) | ly));
+            }
+        }
+        out
+    }
+
+    fn check(o: (f32, f32), e: (f32, f32), res: f64) {
+        let want = ray_cells(o.0, o.1, e.0, e.1, res);
+        let mut s = Stream::default();
+        if let Some(d) = Dda::new(o.0, o.1, e.0, e.1, res, 1.0 / res) {
+            stream_ray(&d, &mut s);
+            let mut exact = Stream::default();
+            exact.push(STREAM_RAY);
+            stream_ray_exact(&d, &mut exact);
+            assert_eq!(decode(o, res, exact.as_slice()), want);
+        }
+        assert_eq!(decode(o, res, s.as_slice()), want, "{o:?}-{e:?} at {res}");
+    }
+
+    #[test]
+    fn streams_are_the_dda_cells() {
+        check((0.01, 0.01), (0.49, 0.01), 0.05);
+        check((0.0, 0.0), (1.0, 1.0), 0.05);
+        check((0.013, 0.007), (15.3, -3.1), 0.02);
+        check((-0.33, 0.2), (-12.0, 9.7), 0.02);
+    }
+
+    #[test]
+    fn worker_share_splits_evenly() {
+        for share in [0u32, 1, 17, 32, 44, 63, 64] {
+            let n = (0..6400).filter(|&i| worker_takes(i, share)).count();
+            assert_eq!(n, 100 * share as usize);
+        }
+    }
+
+    proptest! {
+        #[test]
+        fn stream_matches_dda(ox in -9.0f32..9.0, oy in -9.0f32..9.0, ex in -9.0f32..9.0,
+                              ey in -9.0f32..9.0, res_i in 0usize..3) {
+            check((ox, oy), (ex, ey), [0.02, 0.05, 0.1][res_i]);
+        }
+    }
+}
