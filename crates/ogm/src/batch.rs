@@ -12,10 +12,14 @@
 //! not matter (each cell is updated once); across scans the caller applies them in scan order, so the
 //! clamping sees the same sequence as the serial path.
 //!
-//! Which rays the walker takes only changes who computes them, never the result: the share adapts to the
-//! load (it grows while the walker is ahead of the caller and shrinks while the caller waits for it).
+//! Scans are claimed one at a time from a shared counter. If the caller reaches a scan the walker has
+//! not claimed yet (the walker is behind, or not running at all on a loaded machine), the caller claims
+//! it and inserts it alone, so it never waits for a walker that is not working on its scan.
+//!
+//! Which rays the walker takes only changes who computes them, never the result: its share adapts (it
+//! grows while the walker is ahead of the caller and shrinks while the caller has to wait or steal).
 
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, TrySendError, sync_channel};
 use std::time::{Duration, Instant};
 
@@ -35,29 +39,34 @@ pub struct OctomapScan<'a> {
     pub points_xy: &'a [[f32; 2]],
 }
 
-/// Scans per message between the threads: enough work (about 0.3 ms at 2 cm) that a hand-off, even one
-/// that wakes a sleeping thread, costs little beside it.
-const BATCH_SCANS: usize = 8;
-/// Batches the walker may run ahead of the caller.
-const QUEUE_DEPTH: usize = 4;
+/// Scans the walker may run ahead of the caller (about 0.5 ms of work at 2 cm).
+const QUEUE_DEPTH: usize = 16;
 /// The walker's initial share of the rays, in 1/64 (it adapts from there).
-const INITIAL_SHARE: u32 = 44;
+const INITIAL_SHARE: u32 = 48;
 
-/// The walker's work on `BATCH_SCANS` consecutive scans.
-struct Batch {
+/// The walker's work on one scan.
+struct Streamed {
+    /// Index of the scan.
+    scan: usize,
     /// The share of the rays the walker took (in 1/64, [`worker_takes`]).
     share: u32,
-    /// The cell streams of all the batch's scans, one after the other.
+    /// The cell streams of those rays, one after the other.
     stream: Stream,
-    /// `ends[k]`: end of scan k's part of `stream`.
-    ends: Vec<usize>,
+}
+
+/// What the two threads share besides the channels.
+struct Shared {
+    /// Scans `0..claimed` are taken (by the walker, or by the caller that inserts them alone).
+    claimed: AtomicUsize,
+    /// Set by the caller when it had to wait for, or steal from, the walker.
+    caller_short: AtomicBool,
 }
 
 impl OccupancyGrid {
     /// Inserts `scans` in order, as [`Self::insert_scan_octomap`] with the same `max_range_m` would one
     /// after the other, and returns each scan's statistics. `threads` <= 1 runs on the caller's thread
-    /// alone; 2 or more shares the ray walks with one walker thread (more are not used: see the module
-    /// docs). The map is bit-identical either way.
+    /// alone; 2 or more shares the ray walks with one walker thread (more are not used: the work is
+    /// split between the walker and the caller). The map is bit-identical either way.
     pub fn insert_scans_octomap(
         &mut self,
         scans: &[OctomapScan<'_>],
@@ -72,36 +81,40 @@ impl OccupancyGrid {
         }
         let maxrange = max_range_m.filter(|m| *m >= 0.0);
         let (res, inv_res) = (self.resolution_m(), 1.0 / self.resolution_m());
-        let (to_main, from_worker) = sync_channel::<Batch>(QUEUE_DEPTH);
-        let (to_worker, recycled) = sync_channel::<Batch>(QUEUE_DEPTH + 2);
-        let main_waited = AtomicBool::new(false);
+        let (to_main, from_worker) = sync_channel::<Streamed>(QUEUE_DEPTH);
+        let (to_worker, recycled) = sync_channel::<Stream>(QUEUE_DEPTH + 2);
+        let shared = Shared {
+            claimed: AtomicUsize::new(0),
+            caller_short: AtomicBool::new(false),
+        };
         let mut out = Vec::with_capacity(scans.len());
         std::thread::scope(|sc| {
-            let waited = &main_waited;
-            sc.spawn(move || walker(scans, maxrange, res, inv_res, &to_main, &recycled, waited));
-            let mut next = 0usize;
-            while next < scans.len() {
-                let Some(batch) = recv_spinning(&from_worker, &main_waited) else {
-                    break;
-                };
-                let mut start = 0usize;
-                for (k, &end) in batch.ends.iter().enumerate() {
-                    let s = &scans[next + k];
-                    out.push(self.insert_shared(
-                        s,
-                        maxrange,
-                        batch.share,
-                        &batch.stream.as_slice()[start..end],
-                    ));
-                    start = end;
+            let sh = &shared;
+            sc.spawn(move || walker(scans, maxrange, res, inv_res, &to_main, &recycled, sh));
+            for (k, s) in scans.iter().enumerate() {
+                let mine = shared
+                    .claimed
+                    .compare_exchange(k, k + 1, Ordering::AcqRel, Ordering::Acquire)
+                    .is_ok();
+                if mine {
+                    // The walker has not got this far: insert the scan alone rather than wait.
+                    shared.caller_short.store(true, Ordering::Relaxed);
+                    out.push(self.insert_scan_octomap(s.origin_xy, s.points_xy, max_range_m));
+                    continue;
                 }
-                next += batch.ends.len();
+                // The walker claimed scan k: its stream is the next message (it claims and sends in
+                // order, and every earlier scan it claimed has been received).
+                let msg = match recv_spinning(&from_worker, &shared.caller_short) {
+                    Some(m) if m.scan == k => m,
+                    // Not reachable (the walker cannot fail on any input); stay correct regardless.
+                    _ => {
+                        out.push(self.insert_scan_octomap(s.origin_xy, s.points_xy, max_range_m));
+                        continue;
+                    }
+                };
+                out.push(self.insert_shared(s, maxrange, msg.share, msg.stream.as_slice()));
                 // The walker may have finished and dropped its end: nothing to recycle then.
-                let _ = to_worker.try_send(batch);
-            }
-            // Only reached early if the walker is gone (it cannot fail on any input): finish alone.
-            for s in &scans[next..] {
-                out.push(self.insert_scan_octomap(s.origin_xy, s.points_xy, max_range_m));
+                let _ = to_worker.try_send(msg.stream);
             }
             drop(from_worker);
         });
@@ -125,40 +138,38 @@ impl OccupancyGrid {
     }
 }
 
-/// The walker thread: streams the share of every scan's rays, batch by batch, until done or the caller
-/// hangs up.
+/// The walker thread: claims scans in order and streams its share of each one's rays, until all are
+/// claimed or the caller hangs up.
 fn walker(
     scans: &[OctomapScan<'_>],
     maxrange: Option<f64>,
     res: f64,
     inv_res: f64,
-    to_main: &SyncSender<Batch>,
-    recycled: &Receiver<Batch>,
-    main_waited: &AtomicBool,
+    to_main: &SyncSender<Streamed>,
+    recycled: &Receiver<Stream>,
+    sh: &Shared,
 ) {
     let mut share = INITIAL_SHARE;
-    for chunk in scans.chunks(BATCH_SCANS) {
-        if main_waited.swap(false, Ordering::Relaxed) {
+    loop {
+        let k = sh.claimed.fetch_add(1, Ordering::AcqRel);
+        let Some(s) = scans.get(k) else {
+            return;
+        };
+        if sh.caller_short.swap(false, Ordering::Relaxed) {
             share = share.saturating_sub(2);
         }
-        let mut batch = recycled.try_recv().unwrap_or_else(|_| Batch {
+        let mut stream = recycled.try_recv().unwrap_or_default();
+        stream.clear();
+        stream_scan(s, maxrange, res, inv_res, share, &mut stream);
+        let msg = Streamed {
+            scan: k,
             share,
-            stream: Stream::default(),
-            ends: Vec::with_capacity(BATCH_SCANS),
-        });
-        batch.share = share;
-        batch.stream.clear();
-        batch.ends.clear();
-        for s in chunk {
-            stream_scan(s, maxrange, res, inv_res, share, &mut batch.stream);
-            batch.ends.push(batch.stream.len());
-        }
-        match send_spinning(to_main, batch) {
+            stream,
+        };
+        match send_spinning(to_main, msg) {
             Sent::Now => {}
-            Sent::AfterWait => {
-                // Ahead of the caller: take more of the work from the next batch on.
-                share = (share + 2).min(64);
-            }
+            // Ahead of the caller: take more of the work from the next scan on.
+            Sent::AfterWait => share = (share + 1).min(64),
             Sent::HungUp => return,
         }
     }
@@ -166,7 +177,7 @@ fn walker(
 
 /// How long a thread that finds the queue empty (or full) spins before it yields, and how long it keeps
 /// yielding before it sleeps. A sleeping thread takes tens of microseconds to wake on a virtual machine,
-/// and the hand-offs come about every 0.3 ms; yielding lets the other thread run when both share one CPU
+/// and a hand-off comes about every 35 µs (one scan at 2 cm); yielding lets the other thread run when both share one CPU
 /// (a loaded machine).
 const SPIN_LIMIT: Duration = Duration::from_micros(20);
 const YIELD_LIMIT: Duration = Duration::from_micros(300);
@@ -187,9 +198,9 @@ fn wait_step(t0: Instant) -> bool {
     }
 }
 
-/// The next batch, spinning a little before sleeping; `None` if the walker is gone. Sets `waited` if it
+/// The next message, spinning a little before sleeping; `None` if the walker is gone. Sets `waited` if it
 /// had to wait at all (the walker is behind).
-fn recv_spinning(rx: &Receiver<Batch>, waited: &AtomicBool) -> Option<Batch> {
+fn recv_spinning(rx: &Receiver<Streamed>, waited: &AtomicBool) -> Option<Streamed> {
     match rx.try_recv() {
         Ok(b) => return Some(b),
         Err(TryRecvError::Disconnected) => return None,
@@ -213,9 +224,9 @@ enum Sent {
     HungUp,
 }
 
-/// Sends a batch, spinning a little before sleeping while the queue is full.
-fn send_spinning(tx: &SyncSender<Batch>, batch: Batch) -> Sent {
-    let mut b = match tx.try_send(batch) {
+/// Sends a message, spinning a little before sleeping while the queue is full.
+fn send_spinning(tx: &SyncSender<Streamed>, msg: Streamed) -> Sent {
+    let mut b = match tx.try_send(msg) {
         Ok(()) => return Sent::Now,
         Err(TrySendError::Disconnected(_)) => return Sent::HungUp,
         Err(TrySendError::Full(b)) => b,
@@ -276,10 +287,6 @@ pub(crate) struct Stream {
 impl Stream {
     pub(crate) fn clear(&mut self) {
         self.len = 0;
-    }
-
-    pub(crate) fn len(&self) -> usize {
-        self.len
     }
 
     pub(crate) fn as_slice(&self) -> &[u16] {
