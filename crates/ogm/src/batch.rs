@@ -14,13 +14,15 @@
 //!
 //! Scans are claimed one at a time from a shared counter. If the caller reaches a scan the walker has
 //! not claimed yet (the walker is behind, or not running at all on a loaded machine), the caller claims
-//! it and inserts it alone, so it never waits for a walker that is not working on its scan.
+//! it and inserts it alone; if the walker has claimed it but not delivered it within a few tens of
+//! microseconds (about one scan's work), the caller inserts it alone too and drops the walker's stream
+//! when it comes. So the caller never sleeps on the walker: at worst it runs at the serial speed.
 //!
 //! Which rays the walker takes only changes who computes them, never the result: its share adapts (it
 //! grows while the walker is ahead of the caller and shrinks while the caller has to wait or steal).
 
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, TrySendError, sync_channel};
+use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 use std::time::{Duration, Instant};
 
 use crate::dda::{Dda, Runs};
@@ -79,6 +81,17 @@ impl OccupancyGrid {
                 .map(|s| self.insert_scan_octomap(s.origin_xy, s.points_xy, max_range_m))
                 .collect();
         }
+        self.insert_scans_shared(scans, max_range_m, CALLER_PATIENCE)
+    }
+
+    /// [`Self::insert_scans_octomap`] with the walker thread, the caller waiting at most `patience` for
+    /// a scan the walker has claimed.
+    fn insert_scans_shared(
+        &mut self,
+        scans: &[OctomapScan<'_>],
+        max_range_m: Option<f64>,
+        patience: Duration,
+    ) -> Vec<InsertStats> {
         let maxrange = max_range_m.filter(|m| *m >= 0.0);
         let (res, inv_res) = (self.resolution_m(), 1.0 / self.resolution_m());
         let (to_main, from_worker) = sync_channel::<Streamed>(QUEUE_DEPTH);
@@ -91,30 +104,20 @@ impl OccupancyGrid {
         std::thread::scope(|sc| {
             let sh = &shared;
             sc.spawn(move || walker(scans, maxrange, res, inv_res, &to_main, &recycled, sh));
+            let mut pending = None;
             for (k, s) in scans.iter().enumerate() {
-                let mine = shared
-                    .claimed
-                    .compare_exchange(k, k + 1, Ordering::AcqRel, Ordering::Acquire)
-                    .is_ok();
-                if mine {
-                    // The walker has not got this far: insert the scan alone rather than wait.
-                    shared.caller_short.store(true, Ordering::Relaxed);
-                    out.push(self.insert_scan_octomap(s.origin_xy, s.points_xy, max_range_m));
-                    continue;
-                }
-                // The walker claimed scan k: its stream is the next message (it claims and sends in
-                // order, and every earlier scan it claimed has been received).
-                let msg = match recv_spinning(&from_worker, &shared.caller_short) {
-                    Some(m) if m.scan == k => m,
-                    // Not reachable (the walker cannot fail on any input); stay correct regardless.
-                    _ => {
-                        out.push(self.insert_scan_octomap(s.origin_xy, s.points_xy, max_range_m));
-                        continue;
+                match stream_for(k, &from_worker, &mut pending, &shared, &to_worker, patience) {
+                    Some(msg) => {
+                        out.push(self.insert_shared(s, maxrange, msg.share, msg.stream.as_slice()));
+                        // The walker may have finished and dropped its end: nothing to recycle then.
+                        let _ = to_worker.try_send(msg.stream);
                     }
-                };
-                out.push(self.insert_shared(s, maxrange, msg.share, msg.stream.as_slice()));
-                // The walker may have finished and dropped its end: nothing to recycle then.
-                let _ = to_worker.try_send(msg.stream);
+                    None => {
+                        // The walker is behind (or not running): insert the scan alone rather than wait.
+                        shared.caller_short.store(true, Ordering::Relaxed);
+                        out.push(self.insert_scan_octomap(s.origin_xy, s.points_xy, max_range_m));
+                    }
+                }
             }
             drop(from_worker);
         });
@@ -198,22 +201,52 @@ fn wait_step(t0: Instant) -> bool {
     }
 }
 
-/// The next message, spinning a little before sleeping; `None` if the walker is gone. Sets `waited` if it
-/// had to wait at all (the walker is behind).
-fn recv_spinning(rx: &Receiver<Streamed>, waited: &AtomicBool) -> Option<Streamed> {
-    match rx.try_recv() {
-        Ok(b) => return Some(b),
-        Err(TryRecvError::Disconnected) => return None,
-        Err(TryRecvError::Empty) => waited.store(true, Ordering::Relaxed),
-    }
-    let t0 = Instant::now();
+/// How long the caller waits for the walker to finish the scan it needs before it inserts that scan
+/// alone (one scan's share takes the walker about 20 µs at 2 cm; the caller alone, about 30 µs).
+const CALLER_PATIENCE: Duration = Duration::from_micros(25);
+
+/// The walker's stream of scan `k`, or `None` if the caller is to insert scan `k` alone: the walker has
+/// not claimed it (it is behind; the caller claims it), or has not delivered it within
+/// `patience` ([`CALLER_PATIENCE`]; its message then comes later and is dropped here, as are those of earlier scans
+/// the caller inserted alone). The caller never sleeps on the walker.
+fn stream_for(
+    k: usize,
+    rx: &Receiver<Streamed>,
+    pending: &mut Option<Streamed>,
+    sh: &Shared,
+    recycle: &SyncSender<Stream>,
+    patience: Duration,
+) -> Option<Streamed> {
+    let mut since: Option<Instant> = None;
     loop {
-        let go_on = wait_step(t0);
-        match rx.try_recv() {
-            Ok(b) => return Some(b),
-            Err(TryRecvError::Disconnected) => return None,
-            Err(TryRecvError::Empty) if !go_on => return rx.recv().ok(),
-            Err(TryRecvError::Empty) => {}
+        match pending.take().or_else(|| rx.try_recv().ok()) {
+            Some(m) if m.scan < k => {
+                let _ = recycle.try_send(m.stream);
+            }
+            Some(m) if m.scan == k => return Some(m),
+            Some(m) => {
+                // Not reachable (the walker claims and sends in order); stay correct regardless.
+                *pending = Some(m);
+                return None;
+            }
+            None => match since {
+                None => {
+                    if sh
+                        .claimed
+                        .compare_exchange(k, k + 1, Ordering::AcqRel, Ordering::Acquire)
+                        .is_ok()
+                    {
+                        return None;
+                    }
+                    since = Some(Instant::now());
+                }
+                Some(t0) if t0.elapsed() > patience => return None,
+                Some(_) => {
+                    for _ in 0..32 {
+                        std::hint::spin_loop();
+                    }
+                }
+            },
         }
     }
 }
@@ -476,6 +509,57 @@ mod tests {
         for share in [0u32, 1, 17, 32, 44, 63, 64] {
             let n = (0..6400).filter(|&i| worker_takes(i, share)).count();
             assert_eq!(n, 100 * share as usize);
+        }
+    }
+
+    /// Whatever the caller's patience (0: it inserts alone every scan whose stream is not there yet and
+    /// drops the stream when it comes; an hour: it always waits), the grid and the statistics are the
+    /// serial path's, bit for bit.
+    #[test]
+    fn any_patience_gives_the_serial_grid() {
+        use crate::GridConfig;
+        let scans_pts: Vec<([f32; 2], Vec<[f32; 2]>)> = (0..300)
+            .map(|k| {
+                let o = [0.013 * k as f32 - 1.0, 0.4 * (k as f32 * 0.1).sin()];
+                let n = 1 + (k * 7) % 40;
+                let pts = (0..n)
+                    .map(|i| {
+                        let a = (i as f32 * 0.37 + k as f32 * 0.05).sin() * 2.5;
+                        let r = 0.3 + ((i * 13 + k) % 17) as f32 * 0.6;
+                        [o[0] + r * a.cos(), o[1] + r * a.sin()]
+                    })
+                    .collect();
+                (o, pts)
+            })
+            .collect();
+        let scans: Vec<OctomapScan<'_>> = scans_pts
+            .iter()
+            .map(|(o, p)| OctomapScan {
+                origin_xy: *o,
+                points_xy: p,
+            })
+            .collect();
+        let bits = |g: &OccupancyGrid| {
+            g.known_cells()
+                .map(|c| (c.kx, c.ky, c.logodds.to_bits()))
+                .collect::<Vec<_>>()
+        };
+        for mr in [Some(4.0), None] {
+            let mut serial = OccupancyGrid::new(GridConfig::with_resolution(0.02)).unwrap();
+            let s1: Vec<_> = scans
+                .iter()
+                .map(|s| serial.insert_scan_octomap(s.origin_xy, s.points_xy, mr))
+                .collect();
+            for patience in [
+                Duration::ZERO,
+                Duration::from_micros(5),
+                Duration::from_secs(3600),
+            ] {
+                let mut g = OccupancyGrid::new(GridConfig::with_resolution(0.02)).unwrap();
+                let s2 = g.insert_scans_shared(&scans, mr, patience);
+                assert_eq!(s1, s2, "{patience:?}");
+                assert_eq!(bits(&serial), bits(&g), "{patience:?}");
+            }
         }
     }
 
