@@ -339,14 +339,26 @@ impl Stream {
         self.room(1)[0] = v;
         self.len += 1;
     }
+
+    /// Starts a segment with header `mark`; returns the index of its count slot.
+    fn open(&mut self, mark: u16) -> usize {
+        self.push(mark);
+        self.push(0);
+        self.len - 1
+    }
+
+    /// Ends the segment whose count slot is `seg`.
+    fn close(&mut self, seg: usize) {
+        self.buf[seg] = (self.len - seg - 1) as u16;
+    }
 }
 
-/// The cells of one ray, as `OccupancyGrid::clear_ray_counted` visits them: [`STREAM_RAY`], then the
-/// tile-local index of each cell, with a crossing marker before the first cell of each new tile.
+/// The cells of one ray, as `OccupancyGrid::clear_ray_counted` visits them, as segments (see
+/// `STREAM_MARK`): one per tile the ray passes, the first headed [`STREAM_RAY`], the others headed by
+/// their crossing.
 #[inline(never)]
 pub(crate) fn stream_ray(dda: &Dda, out: &mut Stream) {
     let Some(runs) = Runs::new(dda) else {
-        out.push(STREAM_RAY);
         return stream_ray_exact(dda, out);
     };
     let Dda {
@@ -362,14 +374,16 @@ pub(crate) fn stream_ray(dda: &Dda, out: &mut Stream) {
     } = *dda;
     let (mut lx, mut ly) = (cx & TILE_MASK, cy & TILE_MASK);
     let visits = runs.visits.max(1) as usize;
-    // A monotone walk of `visits` cells crosses at most `visits / 64 + 2` tile borders.
+    // A monotone walk of `visits` cells crosses at most `visits / 64 + 2` tile borders, each one a
+    // 2-entry header.
     let buf = out.room(visits + visits / 32 + 8);
     let (mark_x, mark_y) = (
         STREAM_MARK | u16::from(stx < 0),
         STREAM_MARK | 2 | u16::from(sty < 0),
     );
     buf[0] = STREAM_RAY;
-    let mut n = 1usize;
+    let mut seg = 1usize;
+    let mut n = 2usize;
     let mut left = visits;
     loop {
         buf[n] = ((ly << 6) | lx) as u16;
@@ -383,19 +397,24 @@ pub(crate) fn stream_ray(dda: &Dda, out: &mut Stream) {
             lx += stx;
             if lx as u32 >= TILE_SIZE as u32 {
                 lx &= TILE_MASK;
+                buf[seg] = (n - seg - 1) as u16;
                 buf[n] = mark_x;
-                n += 1;
+                seg = n + 1;
+                n += 2;
             }
         } else {
             tmy += tdy;
             ly += sty;
             if ly as u32 >= TILE_SIZE as u32 {
                 ly &= TILE_MASK;
+                buf[seg] = (n - seg - 1) as u16;
                 buf[n] = mark_y;
-                n += 1;
+                seg = n + 1;
+                n += 2;
             }
         }
     }
+    buf[seg] = (n - seg - 1) as u16;
     out.len += n;
 }
 
@@ -423,6 +442,7 @@ fn stream_ray_exact(dda: &Dda, out: &mut Stream) {
         STREAM_MARK | u16::from(stx < 0),
         STREAM_MARK | 2 | u16::from(sty < 0),
     );
+    let mut seg = out.open(STREAM_RAY);
     loop {
         out.push(((ly << 6) | lx) as u16);
         if tmx < tmy {
@@ -435,7 +455,8 @@ fn stream_ray_exact(dda: &Dda, out: &mut Stream) {
             }
             if lx as u32 >= TILE_SIZE as u32 {
                 lx &= TILE_MASK;
-                out.push(mark_x);
+                out.close(seg);
+                seg = out.open(mark_x);
             }
         } else {
             tmy += tdy;
@@ -447,10 +468,12 @@ fn stream_ray_exact(dda: &Dda, out: &mut Stream) {
             }
             if ly as u32 >= TILE_SIZE as u32 {
                 ly &= TILE_MASK;
-                out.push(mark_y);
+                out.close(seg);
+                seg = out.open(mark_y);
             }
         }
     }
+    out.close(seg);
 }
 
 #[cfg(test)]
@@ -465,20 +488,26 @@ mod tests {
         let (kox, koy) = (key(inv, f64::from(o.0)), key(inv, f64::from(o.1)));
         let (mut tx, mut ty) = (kox >> 6, koy >> 6);
         let mut out = Vec::new();
-        for &e in stream {
-            if e == STREAM_RAY {
+        let mut i = 0;
+        while i < stream.len() {
+            let (h, n) = (stream[i], usize::from(stream[i + 1]));
+            assert!(h & STREAM_MARK != 0, "segment header");
+            if h == STREAM_RAY {
                 (tx, ty) = (kox >> 6, koy >> 6);
-            } else if e & STREAM_MARK != 0 {
-                match e & 3 {
+            } else {
+                match h & 3 {
                     0 => tx += 1,
                     1 => tx -= 1,
                     2 => ty += 1,
                     _ => ty -= 1,
                 }
-            } else {
+            }
+            for &e in &stream[i + 2..i + 2 + n] {
+                assert!(e & STREAM_MARK == 0, "cell entry");
                 let (lx, ly) = (i32::from(e) & TILE_MASK, i32::from(e) >> 6);
                 out.push(((tx << 6) | lx, (ty << 6) | ly));
             }
+            i += 2 + n;
         }
         out
     }
@@ -489,7 +518,6 @@ mod tests {
         if let Some(d) = Dda::new(o.0, o.1, e.0, e.1, res, 1.0 / res) {
             stream_ray(&d, &mut s);
             let mut exact = Stream::default();
-            exact.push(STREAM_RAY);
             stream_ray_exact(&d, &mut exact);
             assert_eq!(decode(o, res, exact.as_slice()), want);
         }

@@ -742,34 +742,36 @@ impl OccupancyGrid {
     ) -> usize {
         let mut ti = origin_tile;
         let mut updated = 0usize;
-        let mut cells = &mut *self.tiles[ti as usize].cells;
-        for &e in stream {
-            if e & STREAM_MARK != 0 {
-                ti = if e == STREAM_RAY {
-                    origin_tile
-                } else {
-                    self.link(ti, usize::from(e & 3))
-                };
-                cells = &mut *self.tiles[ti as usize].cells;
-                continue;
+        let mut rest = stream;
+        while let [head, count, tail @ ..] = rest {
+            ti = if *head == STREAM_RAY {
+                origin_tile
+            } else {
+                self.link(ti, usize::from(head & 3))
+            };
+            let (seg, after) = tail.split_at(usize::from(*count).min(tail.len()));
+            rest = after;
+            let cells = &mut *self.tiles[ti as usize].cells;
+            for &e in seg {
+                let c = &mut cells[usize::from(e) & (TILE_CELLS - 1)];
+                let fresh = c.stamp != tag;
+                // A stale cell gets `max(lo + 0, clamp_min) == lo` (lo >= clamp_min always):
+                // bit-identical to updating fresh cells only.
+                let add = f32::from_bits(std::hint::select_unpredictable(fresh, miss_bits, 0));
+                let v = c.lo + add;
+                c.lo = if v < clamp_min { clamp_min } else { v };
+                c.stamp = tag;
+                updated += usize::from(fresh);
             }
-            let c = &mut cells[usize::from(e) & (TILE_CELLS - 1)];
-            let fresh = c.stamp != tag;
-            // A stale cell gets `max(lo + 0, clamp_min) == lo` (lo >= clamp_min always): bit-identical
-            // to updating fresh cells only.
-            let add = f32::from_bits(std::hint::select_unpredictable(fresh, miss_bits, 0));
-            let v = c.lo + add;
-            c.lo = if v < clamp_min { clamp_min } else { v };
-            c.stamp = tag;
-            updated += usize::from(fresh);
         }
         updated
     }
 }
 
-/// A stream entry with this bit set is a marker, not a cell: [`STREAM_RAY`] (a new ray starts in the
-/// origin cell's tile) or `STREAM_MARK | dir` (the walk crosses into the neighbour tile `dir`: 0 = +x,
-/// 1 = -x, 2 = +y, 3 = -y). Other entries are tile-local cell indices `(ly << 6) | lx`.
+/// A walker's stream is a list of segments, each the cells of one ray in one tile: a header (this bit
+/// set: [`STREAM_RAY`], a new ray from the origin cell's tile, or `STREAM_MARK | dir`, the ray crosses
+/// into the neighbour tile `dir`: 0 = +x, 1 = -x, 2 = +y, 3 = -y), the number of cells, and the cells as
+/// tile-local indices `(ly << 6) | lx`. So the applying loop has no marker test per cell.
 pub(crate) const STREAM_MARK: u16 = 0x8000;
 /// A new ray (see [`STREAM_MARK`]).
 pub(crate) const STREAM_RAY: u16 = STREAM_MARK | 0x4000;
