@@ -9,7 +9,8 @@
 //! frame range / azimuth, a fixed 20 dB SNR since the workload has none, max range = MAXRANGE).
 //! `--threads N` (octomap model; default 2): N >= 2 inserts all scans with
 //! `OccupancyGrid::insert_scans_octomap` and a walker thread, 1 with `insert_scan_octomap` scan by scan
-//! (the same map either way).
+//! (the same map either way; the RESULT's impl is then `radarmap-serial`). `insert_cpu_s` is the CPU time
+//! of the inserting thread only (with 2 threads the walker's is not in it).
 
 use std::process::ExitCode;
 use std::time::Instant;
@@ -145,12 +146,18 @@ fn run() -> Result<(), String> {
     let scans = log.scans.len();
     let pix_occ = pix.iter().filter(|&&p| p == 0).count();
     let pix_free = pix.iter().filter(|&&p| p == 254).count();
+    // `run_bench.py` groups results by impl: the serial path gets a name of its own.
+    let impl_name = if threads >= 2 || model == SensorModel::Radar {
+        "radarmap"
+    } else {
+        "radarmap-serial"
+    };
     let model_name = match model {
         SensorModel::Octomap => "octomap",
         SensorModel::Radar => "radar",
     };
     println!(
-        "RESULT {{\"impl\":\"radarmap\",\"model\":\"{model_name}\",\"log\":\"{log_path}\",\"res\":{res:.3},\"maxrange\":{maxrange:.2},\
+        "RESULT {{\"impl\":\"{impl_name}\",\"model\":\"{model_name}\",\"log\":\"{log_path}\",\"res\":{res:.3},\"maxrange\":{maxrange:.2},\
 \"scans\":{scans},\"points\":{points},\"insert_s\":{insert_s:.6},\"insert_cpu_s\":{insert_cpu_s:.6},\"threads\":{threads},\"points_per_s\":{:.1},\"scans_per_s\":{:.2},\
 \"mem_bytes\":{},\"tiles\":{},\"known_cells\":{},\"occ_cells\":{},\"project_s\":{project_s:.6},\"pgm_write_s\":{pgm_write_s:.6},\
 \"img_w\":{},\"img_h\":{},\"pix_occ\":{pix_occ},\"pix_free\":{pix_free},\"lo_sum\":{:.4}}}",
