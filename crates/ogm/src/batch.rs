@@ -4,8 +4,8 @@
 //! [`OccupancyGrid::insert_scan_octomap`] on each scan in turn, bit for bit, whatever the thread count.
 //!
 //! How: a walker thread runs ahead of the caller's thread and does the pure geometry of part of every
-//! scan's rays. It casts them with the same DDA and writes each ray's cells as a stream of tile-local
-//! indices plus tile-crossing markers (it never touches the grid). The caller's thread owns the grid. For
+//! scan's rays. It casts them with the same DDA and writes each ray's cells as per-tile segments of
+//! tile-local indices (it never touches the grid). The caller's thread owns the grid. For
 //! each scan, in order, it marks the occupied end cells, walks the rest of the rays itself (the serial
 //! path's fused walk) and then applies the walker's stream with the same stamp test, so every cell still
 //! gets at most one update per scan and occupied still wins. Within a scan the order of the updates does
