@@ -4,11 +4,15 @@
 use radarmap::config::Preset;
 use radarmap::eval;
 
-/// Just under what the default preset reaches on thesis_hallway, seed 1, 5 cm (0.668; crates/daemon/NOTES.md).
-const DEFAULT_F1_FLOOR: f64 = 0.64;
-/// Just under the margin reached over the thesis preset there (0.668 - 0.514 = 0.15). Issue 11 asks for 0.25;
-/// not met since the thesis baseline applies its late radar velocities correct-only, as robot_localization did.
-const MIN_F1_MARGIN: f64 = 0.13;
+/// Just under what the default preset reaches on thesis_hallway, seed 1, 5 cm (0.866; crates/daemon/NOTES.md).
+const DEFAULT_F1_FLOOR: f64 = 0.84;
+/// Issue 11's margin over the thesis preset (reached there: 0.866 - 0.514 = 0.35).
+const MIN_F1_MARGIN: f64 = 0.25;
+/// Issue 11's targets for the default preset: ghosts, free cells on walls, ATE per distance travelled
+/// (reached there: 0.025, 0.011, 0.63 %).
+const MAX_GHOST_RATIO: f64 = 0.05;
+const MAX_FREE_ON_WALL: f64 = 0.02;
+const MAX_ATE_PER_DISTANCE: f64 = 0.02;
 
 #[test]
 fn default_preset_f1_on_thesis_hallway_holds_and_beats_thesis() {
@@ -34,6 +38,18 @@ fn default_preset_f1_on_thesis_hallway_holds_and_beats_thesis() {
         default.f1,
         thesis.f1
     );
+    assert!(
+        default.ghost_ratio <= MAX_GHOST_RATIO,
+        "ghost ratio {:.3}",
+        default.ghost_ratio
+    );
+    assert!(
+        default.free_on_wall_ratio <= MAX_FREE_ON_WALL,
+        "free on wall {:.3}",
+        default.free_on_wall_ratio
+    );
+    let ate_ratio = default.ate_rmse_m.unwrap_or(f64::MAX) / default.distance_m.max(1e-9);
+    assert!(ate_ratio <= MAX_ATE_PER_DISTANCE, "ATE / distance {ate_ratio:.4}");
     // The thesis's failure modes stay visible: laser-model free rays through the walls, and drift.
     assert!(
         default.free_on_wall_ratio * 2.0 < thesis.free_on_wall_ratio,

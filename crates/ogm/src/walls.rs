@@ -77,6 +77,11 @@ pub struct WallConfig {
     /// A wall parallel behind another at the sensor's distance in front of it, within this fraction of
     /// that distance (at least 0.5 m), is a mirror ghost (0 keeps mirror images).
     pub mirror_tolerance: f64,
+    /// Clusters of at most this many occupied cells that touch no wall, and whose strongest cell is at most
+    /// `speck_max_value`, are removed (0 keeps them): floor clutter and false alarms seen a few times.
+    pub speck_max_cells: usize,
+    /// See `speck_max_cells`.
+    pub speck_max_value: i8,
     /// The value walls are drawn with (0..100; at least `occupied_value`).
     pub wall_value: i8,
     /// At most this many walls (bounds the work on a cluttered map).
@@ -100,6 +105,8 @@ impl Default for WallConfig {
             off_axis_support_factor: 3.0,
             guard_band_m: 0.1,
             mirror_tolerance: 0.35,
+            speck_max_cells: 4,
+            speck_max_value: 100,
             free_value: 25,
             wall_value: 100,
             max_walls: 200,
@@ -151,6 +158,8 @@ impl WallConfig {
         for (field, value) in [
             ("occupied_value", self.occupied_value),
             ("wall_value", self.wall_value),
+            ("speck_max_value", self.speck_max_value),
+            ("free_value", self.free_value),
         ] {
             if !(0..=100).contains(&value) {
                 return Err(WallConfigError::Value { field, value });
@@ -294,6 +303,11 @@ pub fn extract_walls_seen_from(map: &OccupancyArray, cfg: &WallConfig, observers
             }
         }
     }
+    // Specks: small, weak clusters of occupied cells away from every wall (floor clutter, a false alarm
+    // seen twice) go; a post or a chair leg returns strongly and stays.
+    if cfg.speck_max_cells > 0 {
+        remove_specks(&mut out, cfg, &found.segs);
+    }
     // Draw the walls.
     for sg in &found.segs {
         let (a, b) = (sg.a, sg.b);
@@ -374,6 +388,67 @@ fn find_walls(map: &OccupancyArray, cfg: &WallConfig) -> Vec<Wall> {
             support_cells: sg.support,
         })
         .collect()
+}
+
+/// Removes 8-connected clusters of occupied cells with at most `speck_max_cells` cells whose strongest cell
+/// is at most `speck_max_value` and that touch no wall (they become unknown).
+fn remove_specks(map: &mut OccupancyArray, cfg: &WallConfig, walls: &[Seg]) {
+    let near_wall = (cfg.absorb_m / map.resolution_m).max(cfg.keep_cells);
+    let (w, h) = (map.width as usize, map.height as usize);
+    let mut seen = vec![false; w * h];
+    let mut stack = Vec::new();
+    let mut cluster = Vec::new();
+    for start in 0..w * h {
+        if seen[start] || map.data.get(start).is_none_or(|v| *v < cfg.occupied_value) {
+            continue;
+        }
+        cluster.clear();
+        stack.push(start);
+        seen[start] = true;
+        while let Some(i) = stack.pop() {
+            cluster.push(i);
+            let (x, y) = ((i % w) as i64, (i / w) as i64);
+            for (dx, dy) in [
+                (-1, -1),
+                (0, -1),
+                (1, -1),
+                (-1, 0),
+                (1, 0),
+                (-1, 1),
+                (0, 1),
+                (1, 1),
+            ] {
+                let (nx, ny) = (x + dx, y + dy);
+                if nx < 0 || ny < 0 || nx >= w as i64 || ny >= h as i64 {
+                    continue;
+                }
+                let j = ny as usize * w + nx as usize;
+                if !seen[j] && map.data.get(j).is_some_and(|v| *v >= cfg.occupied_value) {
+                    seen[j] = true;
+                    stack.push(j);
+                }
+            }
+        }
+        let strongest = cluster
+            .iter()
+            .filter_map(|&i| map.data.get(i))
+            .max()
+            .copied()
+            .unwrap_or(0);
+        let on_a_wall = || {
+            cluster.iter().any(|&i| {
+                let c = [(i % w) as f64 + 0.5, (i / w) as f64 + 0.5];
+                walls.iter().any(|sg| dist_to_segment(c, sg.a, sg.b) <= near_wall)
+            })
+        };
+        if cluster.len() <= cfg.speck_max_cells && strongest <= cfg.speck_max_value && !on_a_wall() {
+            for &i in &cluster {
+                if let Some(v) = map.data.get_mut(i) {
+                    *v = -1;
+                }
+            }
+        }
+    }
 }
 
 /// Which of `walls` are mirror images of another wall as seen from `observers_m` (see
@@ -763,8 +838,11 @@ mod tests {
                 set(&mut m, x, 20 + dy, 80);
             }
         }
-        // A post well away from the wall stays.
-        set(&mut m, 40, 35, 100);
+        // A pillar well away from the wall stays (6 cells: more than a speck); a lone weak cell goes.
+        for (x, y) in [(40, 35), (41, 35), (42, 35), (40, 36), (41, 36), (42, 36)] {
+            set(&mut m, x, y, 100);
+        }
+        set(&mut m, 60, 36, 70);
         let out = extract_walls(&m, &WallConfig::default());
         assert_eq!(out.walls.len(), 1);
         for x in (10..70).step_by(10) {
@@ -773,6 +851,7 @@ mod tests {
             }
         }
         assert_eq!(get(&out.map, 40, 35), 100);
+        assert_eq!(get(&out.map, 60, 36), -1);
     }
 
     #[test]
