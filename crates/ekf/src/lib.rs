@@ -12,6 +12,9 @@
 //!    a differential drive's "no sideways slip" prior fused with each body velocity; out-of-order
 //!    measurements within a short window applied in time order, older ones refused or, as robot_localization
 //!    does, applied correct-only).
+//! 3. **Map pose** ([`Ekf::update_pose`]): an `[x, y, yaw]` with its covariance, e.g. from matching a radar
+//!    scan against the map built so far (`ogm::OccupancyGrid::match_scan`); it keeps the odometry's drift from
+//!    growing where the radar sees the same landmarks for metres.
 //!
 //! The crate is pure and deterministic: no clocks, no I/O, no global RNG. RANSAC draws from a SplitMix64
 //! seeded by the caller (the daemon passes the radar frame number), so live and replayed runs agree bit for bit.

@@ -10,6 +10,13 @@
 //!   pixel-identical to OctoMap's); [`OccupancyGrid::insert_radar_scan`] is the radar model radarmap uses by
 //!   default (angular spread, SNR weighting, conservative clearing, multipath-ghost rejection;
 //!   [`RadarModelConfig`]).
+//! * Scan-to-map matching ([`OccupancyGrid::match_scan`], [`ScanMatchConfig`]): a correlative search of the
+//!   sensor pose that puts a scan's detections on the map's occupied cells, with a covariance, for the
+//!   estimator to fuse (it holds odometry drift to where landmarks were first seen).
+//! * Wall extraction ([`extract_walls`], [`extract_walls_seen_from`], [`WallConfig`]): straight walls fitted to
+//!   an exported map (Hough, total least squares, cut at doors) and drawn back thin; the beam's spread around
+//!   them, small specks, and mirror-image ghosts behind walls removed; free cells beside a wall made unknown.
+//!   A radar sees a wall as a few bright spots, so this is what turns dashed blobs into walls.
 //! * Exports: [`OccupancyArray`] (ROS `OccupancyGrid` convention), map_saver PGM + YAML ([`save_map`],
 //!   ROS1 exact or nav2), PNG ([`save_png`]), and a loader with map_server semantics ([`load_map`]).
 //!

@@ -48,7 +48,7 @@ impl Default for ScanMatchConfig {
         ScanMatchConfig {
             enabled: true,
             window_xy_m: 0.12,
-            step_xy_m: 0.03,
+            step_xy_m: 0.02,
             window_yaw_rad: 0.02,
             step_yaw_rad: 0.005,
             min_points: 6,
