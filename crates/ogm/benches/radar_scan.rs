@@ -2,7 +2,10 @@
 //! and a batch of 64 OctoMap-model scans at 2 cm, 16 m, serial and with the walker thread.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use ogm::{GridConfig, OccupancyGrid, OctomapScan, Pose2, RadarHit, RadarModelConfig};
+use ogm::{
+    GridConfig, OccupancyArray, OccupancyGrid, OctomapScan, Pose2, RadarHit, RadarModelConfig,
+    ScanMatchConfig, WallConfig,
+};
 
 /// 32 detections over +-50 degrees of a 2 m wide corridor (walls at y = +-1) seen from (x, 0).
 fn corridor_hits() -> Vec<RadarHit> {
@@ -41,6 +44,60 @@ fn bench(c: &mut Criterion) {
     };
     c.bench_function("radar_scan_32_hits_2cm", |b| {
         b.iter(|| grid.insert_radar_scan(pose, &hits, &model))
+    });
+
+    // Scan-to-map matching of the same 32 detections, from a prior 4 cm and 0.01 rad off, at 5 cm (the
+    // daemon's default cell) and 2 cm.
+    for res in [0.05, 0.02] {
+        let mut g = OccupancyGrid::new(GridConfig::with_resolution(res)).unwrap();
+        for k in 0..200 {
+            let p = Pose2 {
+                x_m: k as f64 * 0.01,
+                y_m: 0.0,
+                yaw_rad: 0.0,
+            };
+            g.insert_radar_scan(p, &hits, &model);
+        }
+        let prior = Pose2 {
+            x_m: 1.04,
+            y_m: 0.0,
+            yaw_rad: 0.01,
+        };
+        let cfg = ScanMatchConfig::default();
+        c.bench_function(&format!("match_scan_32_hits_{}cm", (res * 100.0) as u32), |b| {
+            b.iter(|| g.match_scan(prior, &hits, &cfg))
+        });
+    }
+
+    // Wall extraction on a 12 m x 8 m room map at 5 cm: four dashed walls and clutter.
+    let (w, h) = (240u32, 160u32);
+    let mut data = vec![0i8; (w * h) as usize];
+    for x in 0..w {
+        if x % 9 < 3 {
+            data[(10 * w + x) as usize] = 90;
+            data[(150 * w + x) as usize] = 90;
+        }
+    }
+    for y in 0..h {
+        if y % 11 < 3 {
+            data[(y * w + 10) as usize] = 90;
+            data[(y * w + 230) as usize] = 90;
+        }
+    }
+    for k in 0..300u32 {
+        data[((37 * k % 140 + 10) * w + (53 * k % 220 + 10)) as usize] = 70;
+    }
+    let room = OccupancyArray {
+        width: w,
+        height: h,
+        resolution_m: 0.05,
+        origin_x_m: 0.0,
+        origin_y_m: 0.0,
+        data,
+    };
+    let wall_cfg = WallConfig::default();
+    c.bench_function("extract_walls_12x8m_5cm", |b| {
+        b.iter(|| ogm::extract_walls(&room, &wall_cfg))
     });
 
     let pts: Vec<[f32; 2]> = hits
