@@ -299,6 +299,8 @@ pub struct Core {
     /// Where the radar mapped from: a position every `OBSERVER_STEP_M` (the wall fit tells mirror ghosts
     /// by it).
     observers: Vec<[f64; 2]>,
+    /// Measurement time of the last scan-to-map match.
+    last_match_ns: Option<u64>,
 }
 
 /// Spacing of the remembered sensor positions, m.
@@ -328,6 +330,7 @@ impl Core {
             points_xy: Vec::new(),
             headers,
             observers: Vec::new(),
+            last_match_ns: None,
         })
     }
 
@@ -444,6 +447,13 @@ impl Core {
     ) {
         let m = &self.cfg.mapping;
         let Ok(v) = ego else { return };
+        let interval_ns = (m.scan_match.min_interval_s * 1e9) as u64;
+        if self
+            .last_match_ns
+            .is_some_and(|last| t.saturating_sub(last) < interval_ns && t >= last)
+        {
+            return;
+        }
         self.hits.clear();
         for (d, class) in detections.iter().zip(&v.classes) {
             if *class != PointClass::Inlier || !(d.z_m >= m.min_z_m && d.z_m <= m.max_z_m) {
@@ -459,6 +469,7 @@ impl Core {
             }
         }
         let prior = self.sensor_pose_of(self.ekf.pose());
+        self.last_match_ns = Some(t);
         let Some(found) = self.grid.match_scan(prior, &self.hits, &m.scan_match) else {
             self.stats.scan_match_skipped += 1;
             return;

@@ -41,6 +41,9 @@ pub struct ScanMatchConfig {
     pub sigma_floor_yaw_rad: f64,
     /// Detections farther than this are not matched, m (their azimuth spread is too wide).
     pub max_range_m: f64,
+    /// The caller matches at most this often, s (the daemon: 0.2, every third frame at 15 Hz; drift grows
+    /// slowly, and each match costs about a millisecond).
+    pub min_interval_s: f64,
 }
 
 impl Default for ScanMatchConfig {
@@ -57,6 +60,7 @@ impl Default for ScanMatchConfig {
             sigma_floor_xy_m: 0.02,
             sigma_floor_yaw_rad: 0.005,
             max_range_m: 8.0,
+            min_interval_s: 0.2,
         }
     }
 }
@@ -97,6 +101,7 @@ impl ScanMatchConfig {
             ("window_xy_m", self.window_xy_m),
             ("window_yaw_rad", self.window_yaw_rad),
             ("min_score_per_point", self.min_score_per_point),
+            ("min_interval_s", self.min_interval_s),
         ];
         for (field, value) in non_negative {
             if !(value.is_finite() && value >= 0.0) {
@@ -211,40 +216,60 @@ impl OccupancyGrid {
             let v11 = f64::from(patch.at(kx + 1, ky + 1));
             (v00 * (1.0 - ax) + v10 * ax) * (1.0 - ay) + (v01 * (1.0 - ax) + v11 * ax) * ay
         };
-        let side = (2 * nxy + 1) as usize;
-        let mut scores: Vec<(f64, [f64; 3])> = Vec::with_capacity((2 * nyaw + 1) as usize * side * side);
+        // Scores of a grid of offsets `centre + (jx, jy, k) * step` for |jx|, |jy| <= n_xy and |k| <= n_yaw,
+        // in (yaw, y, x) order.
         let mut rotated = vec![[0.0f64; 2]; pts.len()];
-        for iy in -nyaw..=nyaw {
-            let dyaw = f64::from(iy) * cfg.step_yaw_rad;
-            let (c, s) = ((prior.yaw_rad + dyaw).cos(), (prior.yaw_rad + dyaw).sin());
-            for (r, p) in rotated.iter_mut().zip(&pts) {
-                *r = [c * p[0] - s * p[1], s * p[0] + c * p[1]];
-            }
-            for jy in -nxy..=nxy {
-                let oy = prior.y_m + f64::from(jy) * cfg.step_xy_m;
-                for jx in -nxy..=nxy {
-                    let ox = prior.x_m + f64::from(jx) * cfg.step_xy_m;
-                    let score: f64 = rotated
-                        .iter()
-                        .zip(&patches)
-                        .map(|(r, patch)| field(patch, ox + r[0], oy + r[1]))
-                        .sum();
-                    scores.push((score, [ox - prior.x_m, oy - prior.y_m, dyaw]));
+        let mut grid_scores = |centre: [f64; 3], step: [f64; 2], n_xy: i32, n_yaw: i32| {
+            let side = (2 * n_xy + 1) as usize;
+            let mut out: Vec<(f64, [f64; 3])> = Vec::with_capacity((2 * n_yaw + 1) as usize * side * side);
+            for k in -n_yaw..=n_yaw {
+                let dyaw = centre[2] + f64::from(k) * step[1];
+                let (c, s) = ((prior.yaw_rad + dyaw).cos(), (prior.yaw_rad + dyaw).sin());
+                for (r, p) in rotated.iter_mut().zip(&pts) {
+                    *r = [c * p[0] - s * p[1], s * p[0] + c * p[1]];
+                }
+                for jy in -n_xy..=n_xy {
+                    let dy = centre[1] + f64::from(jy) * step[0];
+                    for jx in -n_xy..=n_xy {
+                        let dx = centre[0] + f64::from(jx) * step[0];
+                        let score: f64 = rotated
+                            .iter()
+                            .zip(&patches)
+                            .map(|(r, patch)| field(patch, prior.x_m + dx + r[0], prior.y_m + dy + r[1]))
+                            .sum();
+                        out.push((score, [dx, dy, dyaw]));
+                    }
                 }
             }
-        }
+            out
+        };
+        // Coarse to fine: the whole window at twice the steps (its scores give the covariance), then the
+        // steps around the best coarse pose.
+        let coarse_step = [2.0 * cfg.step_xy_m, 2.0 * cfg.step_yaw_rad];
+        let coarse = grid_scores(
+            [0.0; 3],
+            coarse_step,
+            (f64::from(nxy) / 2.0).ceil() as i32,
+            (f64::from(nyaw) / 2.0).ceil() as i32,
+        );
+        let coarse_best = coarse.iter().fold(
+            (f64::NEG_INFINITY, [0.0; 3]),
+            |b, s| if s.0 > b.0 { *s } else { b },
+        );
+        let scores = grid_scores(coarse_best.1, [cfg.step_xy_m, cfg.step_yaw_rad], 2, 2);
+        let side = 5usize;
         let mut best = f64::NEG_INFINITY;
         let mut best_i = 0usize;
-        let mut prior_score = 0.0;
-        for (i, (s, off)) in scores.iter().enumerate() {
+        for (i, (s, _)) in scores.iter().enumerate() {
             if *s > best {
                 best = *s;
                 best_i = i;
             }
-            if off.iter().all(|v| *v == 0.0) {
-                prior_score = *s;
-            }
         }
+        let prior_score = coarse
+            .iter()
+            .find(|(_, off)| off.iter().all(|v| *v == 0.0))
+            .map_or(0.0, |s| s.0);
         if !(best.is_finite() && best >= cfg.min_score_per_point * pts.len() as f64) {
             return None;
         }
@@ -287,12 +312,12 @@ impl OccupancyGrid {
         ];
         // Covariance of the offsets about the best under exp((s - best) / T) weights.
         let t = (cfg.temperature * best).max(1e-9);
-        let wsum: f64 = scores.iter().map(|(s, _)| ((s - best) / t).exp()).sum();
+        let wsum: f64 = coarse.iter().map(|(s, _)| ((s - best) / t).exp()).sum();
         if wsum.is_nan() || wsum <= 0.0 {
             return None;
         }
         let mut cov = [[0.0f64; 3]; 3];
-        for (s, off) in &scores {
+        for (s, off) in &coarse {
             let w = ((s - best) / t).exp() / wsum;
             for i in 0..3 {
                 for j in 0..3 {
