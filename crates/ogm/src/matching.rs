@@ -41,7 +41,7 @@ pub struct ScanMatchConfig {
     pub sigma_floor_yaw_rad: f64,
     /// Detections farther than this are not matched, m (their azimuth spread is too wide).
     pub max_range_m: f64,
-    /// The caller matches at most this often, s (the daemon: 0.2, every third frame at 15 Hz; drift grows
+    /// The caller matches at most this often, s (the daemon: 0.1, every other frame at 15 Hz; drift grows
     /// slowly, and each match costs about a millisecond).
     pub min_interval_s: f64,
 }
@@ -60,7 +60,7 @@ impl Default for ScanMatchConfig {
             sigma_floor_xy_m: 0.02,
             sigma_floor_yaw_rad: 0.005,
             max_range_m: 8.0,
-            min_interval_s: 0.2,
+            min_interval_s: 0.1,
         }
     }
 }
@@ -205,17 +205,6 @@ impl OccupancyGrid {
                 Patch { kx0, ky0, w, h, v }
             })
             .collect();
-        let field = |patch: &Patch, x: f64, y: f64| -> f64 {
-            let (u, v) = (x / res - 0.5, y / res - 0.5);
-            let (fu, fv) = (u.floor(), v.floor());
-            let (ax, ay) = (u - fu, v - fv);
-            let (kx, ky) = (fu as i32, fv as i32);
-            let v00 = f64::from(patch.at(kx, ky));
-            let v10 = f64::from(patch.at(kx + 1, ky));
-            let v01 = f64::from(patch.at(kx, ky + 1));
-            let v11 = f64::from(patch.at(kx + 1, ky + 1));
-            (v00 * (1.0 - ax) + v10 * ax) * (1.0 - ay) + (v01 * (1.0 - ax) + v11 * ax) * ay
-        };
         // Scores of a grid of offsets `centre + (jx, jy, k) * step` for |jx|, |jy| <= n_xy and |k| <= n_yaw,
         // in (yaw, y, x) order.
         let mut rotated = vec![[0.0f64; 2]; pts.len()];
@@ -228,16 +217,43 @@ impl OccupancyGrid {
                 for (r, p) in rotated.iter_mut().zip(&pts) {
                     *r = [c * p[0] - s * p[1], s * p[0] + c * p[1]];
                 }
-                for jy in -n_xy..=n_xy {
-                    let dy = centre[1] + f64::from(jy) * step[0];
-                    for jx in -n_xy..=n_xy {
-                        let dx = centre[0] + f64::from(jx) * step[0];
-                        let score: f64 = rotated
-                            .iter()
-                            .zip(&patches)
-                            .map(|(r, patch)| field(patch, prior.x_m + dx + r[0], prior.y_m + dy + r[1]))
-                            .sum();
-                        out.push((score, [dx, dy, dyaw]));
+                // Points outer, so each point's row (y) part of the bilinear lookup is computed once per
+                // row of offsets; every pose's sum still adds the points in the same order.
+                let base = out.len();
+                out.extend((0..side * side).map(|i| {
+                    let (jx, jy) = ((i % side) as i32 - n_xy, (i / side) as i32 - n_xy);
+                    (
+                        0.0,
+                        [
+                            centre[0] + f64::from(jx) * step[0],
+                            centre[1] + f64::from(jy) * step[0],
+                            dyaw,
+                        ],
+                    )
+                }));
+                for (r, patch) in rotated.iter().zip(&patches) {
+                    for jy in 0..side {
+                        let dy = centre[1] + f64::from(jy as i32 - n_xy) * step[0];
+                        let v = (prior.y_m + dy + r[1]) / res - 0.5;
+                        let fv = v.floor();
+                        let ay = v - fv;
+                        let ky = fv as i32;
+                        for jx in 0..side {
+                            let dx = centre[0] + f64::from(jx as i32 - n_xy) * step[0];
+                            let u = (prior.x_m + dx + r[0]) / res - 0.5;
+                            let fu = u.floor();
+                            let ax = u - fu;
+                            let kx = fu as i32;
+                            let v00 = f64::from(patch.at(kx, ky));
+                            let v10 = f64::from(patch.at(kx + 1, ky));
+                            let v01 = f64::from(patch.at(kx, ky + 1));
+                            let v11 = f64::from(patch.at(kx + 1, ky + 1));
+                            let f = (v00 * (1.0 - ax) + v10 * ax) * (1.0 - ay)
+                                + (v01 * (1.0 - ax) + v11 * ax) * ay;
+                            if let Some(slot) = out.get_mut(base + jy * side + jx) {
+                                slot.0 += f;
+                            }
+                        }
                     }
                 }
             }
