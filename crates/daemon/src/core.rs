@@ -303,6 +303,16 @@ pub struct Core {
     last_match_ns: Option<u64>,
 }
 
+/// A detection as the radar model's hit, at its horizontal range `range_xy`. TI azimuth is positive to the
+/// right; the grid's is counter-clockwise (to the left).
+fn radar_hit(d: &Detection, range_xy: f32) -> RadarHit {
+    RadarHit {
+        range_m: range_xy,
+        azimuth_rad: (-d.x_m).atan2(d.y_m),
+        snr_db: d.snr_db,
+    }
+}
+
 /// Spacing of the remembered sensor positions, m.
 const OBSERVER_STEP_M: f64 = 0.1;
 /// At most this many are kept (every other one is dropped when full: about 2 km at 10 cm).
@@ -461,11 +471,7 @@ impl Core {
             }
             let range_xy = (d.x_m * d.x_m + d.y_m * d.y_m).sqrt();
             if range_xy.is_finite() && range_xy >= m.radar_model.min_range_m {
-                self.hits.push(RadarHit {
-                    range_m: range_xy,
-                    azimuth_rad: (-d.x_m).atan2(d.y_m),
-                    snr_db: d.snr_db,
-                });
+                self.hits.push(radar_hit(d, range_xy));
             }
         }
         let prior = self.sensor_pose_of(self.ekf.pose());
@@ -566,13 +572,7 @@ impl Core {
         // Map the frame from the pose at its measurement time.
         let m = &self.cfg.mapping;
         if have_velocity || m.map_without_velocity {
-            let pose = self.ekf.pose();
-            let (c, s) = (pose.yaw_rad.cos(), pose.yaw_rad.sin());
-            let sensor_pose = ogm::Pose2 {
-                x_m: pose.x_m + c * self.mount.x_m - s * self.mount.y_m,
-                y_m: pose.y_m + s * self.mount.x_m + c * self.mount.y_m,
-                yaw_rad: ekf::wrap_angle_rad(pose.yaw_rad + self.mount.yaw_rad),
-            };
+            let sensor_pose = self.sensor_pose_of(self.ekf.pose());
             let classes = ego.as_ref().map(|v| v.classes.as_slice()).unwrap_or(&[]);
             self.hits.clear();
             self.points_xy.clear();
@@ -596,12 +596,7 @@ impl Core {
                     *flag = true;
                 }
                 match m.sensor_model {
-                    SensorModel::Radar => self.hits.push(RadarHit {
-                        range_m: range_xy,
-                        // TI azimuth is positive to the right; the grid's is CCW (to the left).
-                        azimuth_rad: (-d.x_m).atan2(d.y_m),
-                        snr_db: d.snr_db,
-                    }),
+                    SensorModel::Radar => self.hits.push(radar_hit(d, range_xy)),
                     SensorModel::Octomap => {
                         // Sensor frame (x forward = TI y, y left = -TI x) to map.
                         let (fx, fy) = (f64::from(d.y_m), f64::from(-d.x_m));

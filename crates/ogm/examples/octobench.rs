@@ -16,9 +16,7 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use ogm::scanlog::ScanLog;
-use ogm::{
-    CellValues, GridConfig, OccupancyGrid, OctomapScan, Pose2, RadarHit, RadarModelConfig, SensorModel,
-};
+use ogm::{CellValues, GridConfig, OccupancyGrid, Pose2, RadarHit, RadarModelConfig, SensorModel};
 
 /// CPU time this thread has run, from `/proc/thread-self/schedstat` (ns resolution; the machine may be
 /// shared, so wall time alone over-states the cost). `None` where unavailable.
@@ -85,14 +83,7 @@ fn run() -> Result<(), String> {
             .collect(),
         SensorModel::Octomap => Vec::new(),
     };
-    let octo_scans: Vec<OctomapScan<'_>> = log
-        .scans
-        .iter()
-        .map(|s| OctomapScan {
-            origin_xy: [s.x_m as f32, s.y_m as f32],
-            points_xy: &s.world_xy,
-        })
-        .collect();
+    let octo_scans = log.octomap_scans();
 
     let c0 = thread_cpu_s();
     let t0 = Instant::now();

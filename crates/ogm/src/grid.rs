@@ -27,6 +27,23 @@ pub(crate) struct Cell {
     pub stamp: u32,
 }
 
+impl Cell {
+    /// One ray's clamped miss, once per scan: a cell not yet updated in scan `tag` gets
+    /// `max(lo + miss, clamp_min)` and the stamp; returns 1 if it was fresh. A stale cell gets
+    /// `max(lo + 0, clamp_min) == lo` (lo >= clamp_min always), so the update needs no branch that
+    /// mispredicts where a ray leaves the cells earlier rays of the scan already updated. `miss_bits` comes
+    /// in as bits so that LLVM keeps the select an integer `cmov` (an f32 select becomes a branch).
+    #[inline(always)]
+    pub(crate) fn apply_miss(&mut self, tag: u32, miss_bits: u32, clamp_min: f32) -> usize {
+        let fresh = self.stamp != tag;
+        let add = f32::from_bits(std::hint::select_unpredictable(fresh, miss_bits, 0));
+        let v = self.lo + add;
+        self.lo = if v < clamp_min { clamp_min } else { v };
+        self.stamp = tag;
+        usize::from(fresh)
+    }
+}
+
 pub(crate) struct Tile {
     pub tx: i32,
     pub ty: i32,
@@ -488,16 +505,8 @@ impl OccupancyGrid {
         let mut left = runs.visits;
         let mut cells = &mut *self.tiles[ti as usize].cells;
         loop {
-            let c = &mut cells[((ly << TILE_BITS) | lx) as usize & (TILE_CELLS - 1)];
-            let fresh = c.stamp != tag;
-            // A stale cell gets `max(lo + 0, clamp_min) == lo` (lo >= clamp_min always): bit-identical to
-            // updating fresh cells only, without a branch that mispredicts where a ray leaves the cells
-            // earlier rays of the scan already updated.
-            let add = f32::from_bits(std::hint::select_unpredictable(fresh, miss_bits, 0));
-            let v = c.lo + add;
-            c.lo = if v < clamp_min { clamp_min } else { v };
-            c.stamp = tag;
-            updated += usize::from(fresh);
+            updated += cells[((ly << TILE_BITS) | lx) as usize & (TILE_CELLS - 1)]
+                .apply_miss(tag, miss_bits, clamp_min);
             left -= 1;
             if left == 0 {
                 break;
@@ -551,15 +560,8 @@ impl OccupancyGrid {
         let miss_bits = miss.to_bits();
         let mut cells = &mut *self.tiles[ti as usize].cells;
         loop {
-            let c = &mut cells[((ly << TILE_BITS) | lx) as usize & (TILE_CELLS - 1)];
-            // fresh: all ones if the cell was not updated yet in this scan. A stale cell gets
-            // `max(lo + 0, clamp_min) == lo` (lo is always >= clamp_min), a fresh one the clamped miss:
-            // bit-identical to `if fresh { max(lo + miss, clamp_min) }` without a data-dependent branch.
-            let fresh = u32::from(c.stamp != tag).wrapping_neg();
-            let v = c.lo + f32::from_bits(miss_bits & fresh);
-            c.lo = if v < clamp_min { clamp_min } else { v };
-            c.stamp = tag;
-            updated += (fresh & 1) as usize;
+            updated += cells[((ly << TILE_BITS) | lx) as usize & (TILE_CELLS - 1)]
+                .apply_miss(tag, miss_bits, clamp_min);
             if tmx < tmy {
                 tmx += tdx;
                 rx -= 1;
@@ -753,15 +755,7 @@ impl OccupancyGrid {
             rest = after;
             let cells = &mut *self.tiles[ti as usize].cells;
             for &e in seg {
-                let c = &mut cells[usize::from(e) & (TILE_CELLS - 1)];
-                let fresh = c.stamp != tag;
-                // A stale cell gets `max(lo + 0, clamp_min) == lo` (lo >= clamp_min always):
-                // bit-identical to updating fresh cells only.
-                let add = f32::from_bits(std::hint::select_unpredictable(fresh, miss_bits, 0));
-                let v = c.lo + add;
-                c.lo = if v < clamp_min { clamp_min } else { v };
-                c.stamp = tag;
-                updated += usize::from(fresh);
+                updated += cells[usize::from(e) & (TILE_CELLS - 1)].apply_miss(tag, miss_bits, clamp_min);
             }
         }
         updated

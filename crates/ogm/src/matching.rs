@@ -1,10 +1,11 @@
 //! Scan-to-map matching: where a radar scan fits the map best, near a prior pose.
 //!
-//! [`OccupancyGrid::match_scan`] is a correlative matcher (Olson's real-time correlative scan matching, the
-//! front end of Cartographer and Hector SLAM in its brute-force form): it moves the scan's detections over
-//! a window of sensor poses around the prior, scores each pose by the map's positive log-odds under the
-//! detections (bilinear between cell centres, so sub-cell steps mean something), and returns the best pose
-//! with a covariance from the spread of the scores (`exp((s − s_max) / T)` weights over the window). A
+//! [`OccupancyGrid::match_scan`] is a correlative matcher (Olson's real-time correlative scan matching, as
+//! Cartographer's front end uses it): it moves the scan's detections over a window of sensor poses around
+//! the prior, scores each pose by the map's positive log-odds under the detections (bilinear between cell
+//! centres, so sub-cell steps mean something), coarse to fine (the window at twice the steps, then the steps
+//! around its best), and returns the best pose refined by parabolas, with a covariance from the spread of
+//! the coarse scores (`exp((s − s_max) / T)` weights over the window). A
 //! forward-looking radar sees the same bright spots (a box corner, a pillar, the end wall) for many metres,
 //! so matching against the map built from earlier scans holds the pose to where those spots were first
 //! seen, and the drift of Doppler odometry (a few percent of the distance) stops growing.

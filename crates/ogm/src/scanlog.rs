@@ -37,6 +37,18 @@ pub struct ScanLogError {
 }
 
 impl ScanLog {
+    /// The scans as [`crate::OctomapScan`]s (origin and world points), for
+    /// [`crate::OccupancyGrid::insert_scans_octomap`].
+    pub fn octomap_scans(&self) -> Vec<crate::OctomapScan<'_>> {
+        self.scans
+            .iter()
+            .map(|s| crate::OctomapScan {
+                origin_xy: [s.x_m as f32, s.y_m as f32],
+                points_xy: &s.world_xy,
+            })
+            .collect()
+    }
+
     /// Parses the whole text.
     pub fn parse(text: &str) -> Result<ScanLog, ScanLogError> {
         let mut scans = Vec::new();

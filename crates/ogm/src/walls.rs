@@ -8,15 +8,20 @@
 //!
 //! 1. the occupied cells vote in a Hough accumulator (1° × one cell);
 //! 2. the strongest line collects the cells within [`WallConfig::tolerance_m`], is refitted by total least
-//!    squares, and is cut where consecutive cells are more than [`WallConfig::max_gap_m`] apart (doors,
-//!    ends of walls);
+//!    squares (weighted by how far each cell is above the occupied threshold), and is cut where consecutive
+//!    cells are more than [`WallConfig::max_gap_m`] apart (doors, ends of walls); stray end clusters go;
 //! 3. a piece with at least [`WallConfig::min_support_m`] of occupied cells over at least
-//!    [`WallConfig::min_length_m`] is a wall; its cells leave the vote, and the next strongest line follows;
-//! 4. the walls are drawn into the map (their cells become occupied), and occupied cells within
-//!    [`WallConfig::absorb_m`] of a wall that lie on no wall (the beam's spread around the spots) become
-//!    unknown.
+//!    [`WallConfig::min_length_m`] is a wall (3x the support off the main axes, the strongest walls'
+//!    direction mod 90°); its cells and the spread around it leave the vote, and the next line follows;
+//! 4. with the sensor positions ([`extract_walls_seen_from`]), a wall parallel behind another at once or
+//!    twice the sensor's distance in front of it is a mirror ghost: it and its cells are removed;
+//! 5. the walls are drawn into the map one cell thick; occupied cells within [`WallConfig::absorb_m`] of a
+//!    wall but more than [`WallConfig::keep_cells`] off its line (the beam's spread) become unknown, and so
+//!    do free cells within [`WallConfig::guard_band_m`] of it;
+//! 6. small weak clusters that touch no wall ([`WallConfig::speck_max_cells`]: floor clutter, false alarms)
+//!    become unknown.
 //!
-//! Occupied cells that belong to no wall (a post, a chair leg, a box too small to fit) are left as they are.
+//! Other occupied cells (a pillar, a box too small to fit) are left as they are.
 //! The function is pure and deterministic: the same array gives the same walls, bit for bit.
 //!
 //! ```
@@ -210,35 +215,40 @@ pub fn extract_walls_seen_from(map: &OccupancyArray, cfg: &WallConfig, observers
     if !cfg.enabled || cfg.validate().is_err() || map.data.len() != w * h || res.is_nan() || res <= 0.0 {
         return unchanged();
     }
-    let mut walls = find_walls(map, cfg);
-    if walls.is_empty() {
-        return unchanged();
-    }
-    let ghosts = mirror_ghosts(&walls, observers_m, cfg);
-    // Walls in this map's cell units.
-    let to_cells = |p: [f64; 2]| [(p[0] - map.origin_x_m) / res, (p[1] - map.origin_y_m) / res];
-    let segs: Vec<Seg> = walls
-        .iter()
-        .map(|wl| Seg {
-            a: to_cells(wl.a_m),
-            b: to_cells(wl.b_m),
-            support: wl.support_cells,
-        })
-        .collect();
+    // Occupied cell centres, in cells, and their fit weights: how far above the occupied threshold a
+    // cell is (the spots' centres weigh most).
+    let occupied = |v: &&i8| **v >= cfg.occupied_value;
     let pts: Vec<[f64; 2]> = map
         .data
         .iter()
         .enumerate()
-        .filter(|(_, v)| **v >= cfg.occupied_value)
+        .filter(|(_, v)| occupied(v))
         .map(|(i, _)| [(i % w) as f64 + 0.5, (i / w) as f64 + 0.5])
         .collect();
+    let wts: Vec<f64> = map
+        .data
+        .iter()
+        .filter(occupied)
+        .map(|v| f64::from(*v - cfg.occupied_value) + 1.0)
+        .collect();
+    let segs = find_walls(&pts, &wts, w, h, res, cfg);
+    if segs.is_empty() {
+        return unchanged();
+    }
+    let to_m = |p: [f64; 2]| [map.origin_x_m + p[0] * res, map.origin_y_m + p[1] * res];
+    let all: Vec<Wall> = segs
+        .iter()
+        .map(|sg| Wall {
+            a_m: to_m(sg.a),
+            b_m: to_m(sg.b),
+            support_cells: sg.support,
+        })
+        .collect();
+    let ghosts = mirror_ghosts(&all, observers_m, cfg);
     let mut out = map.clone();
     // Ghost walls: their cells go, and they are not drawn.
     let absorb = cfg.absorb_m / res;
-    for (j, sg) in segs.iter().enumerate() {
-        if !ghosts.get(j).copied().unwrap_or(false) {
-            continue;
-        }
+    for (sg, _) in segs.iter().zip(&ghosts).filter(|(_, g)| **g) {
         for p in &pts {
             if dist_to_segment(*p, sg.a, sg.b) <= absorb.max(cfg.tolerance_m / res) {
                 let (x, y) = (p[0] as usize, p[1] as usize);
@@ -248,23 +258,17 @@ pub fn extract_walls_seen_from(map: &OccupancyArray, cfg: &WallConfig, observers
             }
         }
     }
-    let keep: Vec<bool> = (0..segs.len())
-        .map(|j| !ghosts.get(j).copied().unwrap_or(false))
-        .collect();
-    let segs: Vec<Seg> = segs
+    let (segs, walls): (Vec<Seg>, Vec<Wall>) = segs
         .into_iter()
-        .zip(&keep)
-        .filter(|(_, k)| **k)
-        .map(|(sg, _)| sg)
-        .collect();
-    let mut kept = keep.iter();
-    walls.retain(|_| kept.next().copied().unwrap_or(true));
-    let found = Extraction { segs };
+        .zip(all)
+        .zip(&ghosts)
+        .filter(|(_, g)| !**g)
+        .map(|(pair, _)| pair)
+        .unzip();
     // The spread around the walls: occupied cells near a wall that are on none.
     if absorb > 0.0 {
         for p in &pts {
-            let d = found
-                .segs
+            let d = segs
                 .iter()
                 .map(|sg| dist_to_segment(*p, sg.a, sg.b))
                 .fold(f64::INFINITY, f64::min);
@@ -279,7 +283,7 @@ pub fn extract_walls_seen_from(map: &OccupancyArray, cfg: &WallConfig, observers
     // The guard band: free cells beside a wall are not known free.
     let band = cfg.guard_band_m / res;
     if band > 0.0 {
-        for sg in &found.segs {
+        for sg in &segs {
             let (lo_x, hi_x) = (sg.a[0].min(sg.b[0]) - band, sg.a[0].max(sg.b[0]) + band);
             let (lo_y, hi_y) = (sg.a[1].min(sg.b[1]) - band, sg.a[1].max(sg.b[1]) + band);
             let (x0, x1) = (
@@ -306,10 +310,10 @@ pub fn extract_walls_seen_from(map: &OccupancyArray, cfg: &WallConfig, observers
     // Specks: small, weak clusters of occupied cells away from every wall (floor clutter, a false alarm
     // seen twice) go; a post or a chair leg returns strongly and stays.
     if cfg.speck_max_cells > 0 {
-        remove_specks(&mut out, cfg, &found.segs);
+        remove_specks(&mut out, cfg, &segs);
     }
     // Draw the walls.
-    for sg in &found.segs {
+    for sg in &segs {
         let (a, b) = (sg.a, sg.b);
         let len = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
         let steps = (len * 2.0).ceil().max(1.0) as usize;
@@ -331,26 +335,9 @@ pub fn extract_walls_seen_from(map: &OccupancyArray, cfg: &WallConfig, observers
     WallMap { map: out, walls }
 }
 
-/// The walls of `map` in metres (the fitting half of [`extract_walls`]).
-fn find_walls(map: &OccupancyArray, cfg: &WallConfig) -> Vec<Wall> {
-    let (w, h) = (map.width as usize, map.height as usize);
-    let res = map.resolution_m;
-    let occupied = |v: &&i8| **v >= cfg.occupied_value;
-    // Occupied cell centres, in cells, and their fit weights: how far above the occupied threshold a
-    // cell is (the spots' centres weigh most).
-    let pts: Vec<[f64; 2]> = map
-        .data
-        .iter()
-        .enumerate()
-        .filter(|(_, v)| occupied(v))
-        .map(|(i, _)| [(i % w) as f64 + 0.5, (i / w) as f64 + 0.5])
-        .collect();
-    let wts: Vec<f64> = map
-        .data
-        .iter()
-        .filter(occupied)
-        .map(|v| f64::from(*v - cfg.occupied_value) + 1.0)
-        .collect();
+/// The walls through the occupied cell centres `pts` (cell units, weights `wts`) of a `w` x `h` map with
+/// cells of `res` metres: the fitting half of [`extract_walls`].
+fn find_walls(pts: &[[f64; 2]], wts: &[f64], w: usize, h: usize, res: f64, cfg: &WallConfig) -> Vec<Seg> {
     if pts.len() < 2 {
         return Vec::new();
     }
@@ -358,8 +345,8 @@ fn find_walls(map: &OccupancyArray, cfg: &WallConfig) -> Vec<Wall> {
     // The main axes: the direction (mod 90°) of the walls that are strong without any prior.
     let axis = if cfg.off_axis_support_factor > 0.0 {
         let strong = extract(
-            &pts,
-            &wts,
+            pts,
+            wts,
             &hough,
             cfg,
             res,
@@ -367,7 +354,7 @@ fn find_walls(map: &OccupancyArray, cfg: &WallConfig) -> Vec<Wall> {
             cfg.off_axis_support_factor.max(1.0),
         );
         let (mut sx, mut sy) = (0.0, 0.0);
-        for seg in &strong.segs {
+        for seg in &strong {
             let ang = (seg.b[1] - seg.a[1]).atan2(seg.b[0] - seg.a[0]);
             let wgt = seg.support as f64;
             sx += wgt * (4.0 * ang).cos();
@@ -377,17 +364,7 @@ fn find_walls(map: &OccupancyArray, cfg: &WallConfig) -> Vec<Wall> {
     } else {
         None
     };
-    let found = extract(&pts, &wts, &hough, cfg, res, axis, 1.0);
-    let to_m = |p: [f64; 2]| [map.origin_x_m + p[0] * res, map.origin_y_m + p[1] * res];
-    found
-        .segs
-        .iter()
-        .map(|sg| Wall {
-            a_m: to_m(sg.a),
-            b_m: to_m(sg.b),
-            support_cells: sg.support,
-        })
-        .collect()
+    extract(pts, wts, &hough, cfg, res, axis, 1.0)
 }
 
 /// Removes 8-connected clusters of occupied cells with at most `speck_max_cells` cells whose strongest cell
@@ -562,10 +539,6 @@ struct Seg {
     support: usize,
 }
 
-struct Extraction {
-    segs: Vec<Seg>,
-}
-
 /// One extraction pass. Support thresholds are multiplied by `factor`, and by
 /// `cfg.off_axis_support_factor` for walls more than `cfg.axis_tolerance_rad` off `axis` (mod 90°).
 fn extract(
@@ -576,7 +549,7 @@ fn extract(
     res: f64,
     axis: Option<f64>,
     factor: f64,
-) -> Extraction {
+) -> Vec<Seg> {
     let tol = cfg.tolerance_m / res;
     let max_gap = cfg.max_gap_m / res;
     let min_support = ((cfg.min_support_m / res).ceil().max(2.0) * factor).ceil() as usize;
@@ -688,7 +661,7 @@ fn extract(
             *d = true;
         }
     }
-    Extraction { segs }
+    segs
 }
 
 /// Drops clusters (cells within 1.5 cells of each other along the line) of fewer than `min_cells` cells

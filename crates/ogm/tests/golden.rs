@@ -10,7 +10,7 @@ use std::io::Read;
 use std::path::{Path, PathBuf};
 
 use ogm::scanlog::ScanLog;
-use ogm::{CellValues, GridConfig, InsertStats, MapSaverFlavor, OccupancyGrid, OctomapScan};
+use ogm::{CellValues, GridConfig, InsertStats, MapSaverFlavor, OccupancyGrid};
 
 fn bench_dir() -> Option<PathBuf> {
     let d = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/bench/octobench");
@@ -45,14 +45,7 @@ fn build(log: &ScanLog, res: f64, maxrange: f64, threads: usize) -> (OccupancyGr
             .map(|s| grid.insert_scan_octomap([s.x_m as f32, s.y_m as f32], &s.world_xy, Some(maxrange)))
             .collect()
     } else {
-        let scans: Vec<OctomapScan<'_>> = log
-            .scans
-            .iter()
-            .map(|s| OctomapScan {
-                origin_xy: [s.x_m as f32, s.y_m as f32],
-                points_xy: &s.world_xy,
-            })
-            .collect();
+        let scans = log.octomap_scans();
         grid.insert_scans_octomap(&scans, Some(maxrange), threads)
     };
     (grid, stats)
