@@ -212,6 +212,8 @@ pub enum CoreError {
     Ekf(#[from] ekf::EkfError),
     #[error("mapping.grid: {0}")]
     Grid(#[from] ogm::ConfigError),
+    #[error("mapping.grid: {0}")]
+    Centroids(#[from] ogm::CentroidsError),
 }
 
 /// What one radar frame did.
@@ -301,6 +303,8 @@ pub struct Core {
     observers: Vec<[f64; 2]>,
     /// Measurement time of the last scan-to-map match.
     last_match_ns: Option<u64>,
+    /// Where in their cells the mapped detections fell (sub-cell wall fits).
+    centroids: ogm::HitCentroids,
 }
 
 /// A detection as the radar model's hit, at its horizontal range `range_xy`. TI azimuth is positive to the
@@ -324,6 +328,7 @@ impl Core {
         let ego = EgoVelocityEstimator::new(cfg.ego_velocity.clone())?;
         let ekf = Ekf::new(cfg.ekf.clone())?;
         let grid = OccupancyGrid::new(cfg.mapping.grid.clone())?;
+        let centroids = ogm::HitCentroids::new(grid.resolution_m())?;
         let headers =
             awr1843::integrity::HeaderContinuity::new(cfg.quantisation.map_or(0.0, |q| q.frame_period_s));
         Ok(Self {
@@ -341,6 +346,7 @@ impl Core {
             headers,
             observers: Vec::new(),
             last_match_ns: None,
+            centroids,
         })
     }
 
@@ -355,13 +361,20 @@ impl Core {
     }
 
     /// The map as it is saved (map_server files, replay, eval): the grid exported with
-    /// [`crate::MAP_CELL_VALUES`], with straight walls fitted and drawn in when `mapping.walls.enabled`.
+    /// [`crate::MAP_CELL_VALUES`], with straight walls fitted and drawn in when `mapping.walls.enabled`
+    /// (their offsets fitted through where the detections fell inside the cells, [`ogm::HitCentroids`]).
     /// Deterministic: the same grid gives the same array. The live shared-memory map is the grid itself
     /// (`grid().to_occupancy_array`), since fitting walls at the publish rate would cost a Pi too much.
     pub fn map_array(&self) -> ogm::OccupancyArray {
         let array = self.grid.to_occupancy_array(crate::MAP_CELL_VALUES);
         if self.cfg.mapping.walls.enabled {
-            ogm::extract_walls_seen_from(&array, &self.cfg.mapping.walls, &self.observers).map
+            ogm::extract_walls_with(
+                &array,
+                &self.cfg.mapping.walls,
+                &self.observers,
+                Some(&self.centroids),
+            )
+            .map
         } else {
             array
         }
@@ -608,9 +621,12 @@ impl Core {
                 }
             }
             let stats = match m.sensor_model {
-                SensorModel::Radar => self
-                    .grid
-                    .insert_radar_scan(sensor_pose, &self.hits, &m.radar_model),
+                SensorModel::Radar => self.grid.insert_radar_scan_with_centroids(
+                    sensor_pose,
+                    &self.hits,
+                    &m.radar_model,
+                    m.walls.enabled.then_some(&mut self.centroids),
+                ),
                 SensorModel::Octomap => self.grid.insert_scan_octomap(
                     [sensor_pose.x_m as f32, sensor_pose.y_m as f32],
                     &self.points_xy,

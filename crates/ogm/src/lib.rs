@@ -17,6 +17,8 @@
 //!   an exported map (Hough, total least squares, cut at doors) and drawn back thin; the beam's spread around
 //!   them, small specks, and mirror-image ghosts behind walls removed; free cells beside a wall made unknown.
 //!   A radar sees a wall as a few bright spots, so this is what turns dashed blobs into walls.
+//!   [`HitCentroids`] (filled by [`OccupancyGrid::insert_radar_scan_with_centroids`]) remembers where in
+//!   each cell the detections fell, and [`extract_walls_with`] fits the walls through them: sub-cell walls.
 //! * Exports: [`OccupancyArray`] (ROS `OccupancyGrid` convention), map_saver PGM + YAML ([`save_map`],
 //!   ROS1 exact or nav2), PNG ([`save_png`]), and a loader with map_server semantics ([`load_map`]).
 //!
@@ -46,6 +48,7 @@
 //! ```
 
 mod batch;
+mod centroids;
 mod config;
 mod dda;
 mod export;
@@ -56,6 +59,7 @@ pub mod scanlog;
 mod walls;
 
 pub use batch::OctomapScan;
+pub use centroids::{CellCentroid, CentroidsError, HitCentroids};
 pub use config::{
     ConfigError, GridConfig, MAX_RESOLUTION_M, MIN_RESOLUTION_M, RadarModelConfig, SensorModel, logodds,
     probability,
@@ -70,4 +74,6 @@ pub use grid::{
 };
 pub use matching::{ScanMatch, ScanMatchConfig, ScanMatchConfigError};
 pub use radar::{Pose2, RadarHit};
-pub use walls::{Wall, WallConfig, WallConfigError, WallMap, extract_walls, extract_walls_seen_from};
+pub use walls::{
+    Wall, WallConfig, WallConfigError, WallMap, extract_walls, extract_walls_seen_from, extract_walls_with,
+};

@@ -27,6 +27,7 @@
 //! 5. like OctoMap, updates each cell at most once per scan, and occupied wins over free (the hit patch
 //!    is applied first, with the largest weight any detection gave the cell).
 
+use crate::centroids::HitCentroids;
 use crate::config::{RadarModelConfig, logodds, probability};
 use crate::dda::{Dda, key};
 use crate::grid::{InsertStats, OccupancyGrid, coord_ok};
@@ -96,6 +97,20 @@ impl OccupancyGrid {
         sensor_pose: Pose2,
         hits: &[RadarHit],
         model: &RadarModelConfig,
+    ) -> InsertStats {
+        self.insert_radar_scan_with_centroids(sensor_pose, hits, model, None)
+    }
+
+    /// [`Self::insert_radar_scan`] that also adds each detection that marked cells occupied (not a
+    /// ghost, not clearing-only) to `centroids`, at its measured position with its SNR and range weight:
+    /// where in the cells the surfaces are, for [`crate::extract_walls_with`]. The grid is updated exactly
+    /// as by `insert_radar_scan`.
+    pub fn insert_radar_scan_with_centroids(
+        &mut self,
+        sensor_pose: Pose2,
+        hits: &[RadarHit],
+        model: &RadarModelConfig,
+        mut centroids: Option<&mut HitCentroids>,
     ) -> InsertStats {
         let mut stats = InsertStats::default();
         let Pose2 { x_m, y_m, yaw_rad } = sensor_pose;
@@ -181,6 +196,9 @@ impl OccupancyGrid {
                     stats.ghosts += 1;
                     clear_len = clear_len.min(d);
                 } else {
+                    if let Some(c) = centroids.as_deref_mut() {
+                        c.add(x_m + cos * range, y_m + sin * range, w_snr * w_range);
+                    }
                     // Spread the hit over its azimuth / range uncertainty.
                     arc.clear();
                     // One angular grid for the whole patch (fine enough at its far edge), with its
@@ -406,6 +424,39 @@ mod tests {
             CellState::Unknown,
             "no free space behind the wall"
         );
+    }
+
+    #[test]
+    fn centroids_get_the_mapping_hits_and_the_grid_is_unchanged() {
+        let m = RadarModelConfig::default();
+        let (mut plain, mut with) = (grid(), grid());
+        let mut c = HitCentroids::new(plain.resolution_m()).unwrap();
+        let wall: Vec<RadarHit> = (-5..=5)
+            .map(|i| {
+                let az = i as f32 * 0.05;
+                hit(2.0 / az.cos(), az)
+            })
+            .collect();
+        for _ in 0..10 {
+            plain.insert_radar_scan(P0, &wall, &m);
+            with.insert_radar_scan_with_centroids(P0, &wall, &m, Some(&mut c));
+        }
+        assert!(plain.known_cells().eq(with.known_cells()), "the grid is the same");
+        // The hit at boresight: its cell's centroid is where it fell.
+        let inv = 1.0 / plain.resolution_m();
+        let p = c.centroid(key(inv, 2.0), key(inv, 0.0)).unwrap();
+        assert!((p.x_m - 2.0).abs() < 1e-4 && p.y_m.abs() < 1e-4, "{p:?}");
+        assert!(p.weight > 0.0);
+        let n = c.len();
+        // A ghost behind the wall, a weak hit and one beyond the beam's lateral cap add nothing.
+        with.insert_radar_scan_with_centroids(P0, &[hit(4.0, 0.0)], &m, Some(&mut c));
+        let weak = RadarHit {
+            snr_db: 1.0,
+            ..hit(1.0, 0.5)
+        };
+        with.insert_radar_scan_with_centroids(P0, &[weak, hit(9.0, 1.2)], &m, Some(&mut c));
+        assert_eq!(c.len(), n);
+        assert!(c.centroid(key(inv, 4.0), key(inv, 0.0)).is_none());
     }
 
     /// A wall seen a few times (occupied, not yet confident) blocks a detection behind it only with a lower

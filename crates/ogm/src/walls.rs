@@ -8,8 +8,13 @@
 //!
 //! 1. the occupied cells vote in a Hough accumulator (1° × one cell);
 //! 2. the strongest line collects the cells within [`WallConfig::tolerance_m`], is refitted by total least
-//!    squares (weighted by how far each cell is above the occupied threshold), and is cut where consecutive
-//!    cells are more than [`WallConfig::max_gap_m`] apart (doors, ends of walls); stray end clusters go;
+//!    squares (weighted by how far each cell is above the occupied threshold; three times, on the cells
+//!    near the fitted line), and is cut where consecutive cells are more than [`WallConfig::max_gap_m`]
+//!    apart (doors, ends of walls); stray end clusters go. With the grid's hit centroids
+//!    ([`extract_walls_with`], [`HitCentroids`]) the cells vote at the centroid of the detections that fell
+//!    in them, and each piece's final line is fitted on every detection around it, occupied cell or not:
+//!    clearing removes the beam's spread in front of a wall but not behind it, so the occupied cells alone
+//!    put the wall a centimetre or two behind the surface, which is a whole cell at 2 cm;
 //! 3. a piece with at least [`WallConfig::min_support_m`] of occupied cells over at least
 //!    [`WallConfig::min_length_m`] is a wall (3x the support off the main axes, the strongest walls'
 //!    direction mod 90°); its cells and the spread around it leave the vote, and the next line follows;
@@ -42,6 +47,7 @@
 //! assert!((0..75).all(|x| out.map.data[(20 * w + x) as usize] >= 65));
 //! ```
 
+use crate::centroids::HitCentroids;
 use crate::export::OccupancyArray;
 
 /// Parameters of [`extract_walls`]. All lengths in metres, so they hold at any cell size.
@@ -206,6 +212,19 @@ pub fn extract_walls(map: &OccupancyArray, cfg: &WallConfig) -> WallMap {
 /// the first-order image, or the echo that crossed the room and back first), and it and its cells are
 /// removed instead of drawn.
 pub fn extract_walls_seen_from(map: &OccupancyArray, cfg: &WallConfig, observers_m: &[[f64; 2]]) -> WallMap {
+    extract_walls_with(map, cfg, observers_m, None)
+}
+
+/// [`extract_walls_seen_from`] knowing where in each cell the detections fell: the lines are fitted
+/// through the hit centroids of the occupied cells ([`HitCentroids`], kept beside the grid) instead of
+/// the cell centres, so a wall lands on the right row of small cells. Cells without a centroid vote at
+/// their centre; which cells are occupied is still the map's call.
+pub fn extract_walls_with(
+    map: &OccupancyArray,
+    cfg: &WallConfig,
+    observers_m: &[[f64; 2]],
+    centroids: Option<&HitCentroids>,
+) -> WallMap {
     let unchanged = || WallMap {
         map: map.clone(),
         walls: Vec::new(),
@@ -218,12 +237,41 @@ pub fn extract_walls_seen_from(map: &OccupancyArray, cfg: &WallConfig, observers
     // Occupied cell centres, in cells, and their fit weights: how far above the occupied threshold a
     // cell is (the spots' centres weigh most).
     let occupied = |v: &&i8| **v >= cfg.occupied_value;
+    let sub = centroids.map(|c| c.for_array(map));
     let pts: Vec<[f64; 2]> = map
         .data
         .iter()
         .enumerate()
         .filter(|(_, v)| occupied(v))
-        .map(|(i, _)| [(i % w) as f64 + 0.5, (i / w) as f64 + 0.5])
+        .map(|(i, _)| {
+            let (x, y) = ((i % w) as f64, (i / w) as f64);
+            match sub.as_ref().and_then(|s| s.get(i).copied().flatten()) {
+                Some(c) => [
+                    ((c.x_m - map.origin_x_m) / res).clamp(x, x + 0.999_999),
+                    ((c.y_m - map.origin_y_m) / res).clamp(y, y + 0.999_999),
+                ],
+                None => [x + 0.5, y + 0.5],
+            }
+        })
+        .collect();
+    // Every cell's hits, occupied or not (cell units, weights): the final offset of a wall is fitted on
+    // these, since the beam's spread is cleared on the sensor's side of a wall and kept behind it, so the
+    // occupied cells alone lie a little behind the surface.
+    let hits: Vec<([f64; 2], f64)> = sub
+        .iter()
+        .flatten()
+        .enumerate()
+        .filter_map(|(i, c)| {
+            let c = (*c)?;
+            let (x, y) = ((i % w) as f64, (i / w) as f64);
+            Some((
+                [
+                    ((c.x_m - map.origin_x_m) / res).clamp(x, x + 0.999_999),
+                    ((c.y_m - map.origin_y_m) / res).clamp(y, y + 0.999_999),
+                ],
+                f64::from(c.weight),
+            ))
+        })
         .collect();
     let wts: Vec<f64> = map
         .data
@@ -231,7 +279,7 @@ pub fn extract_walls_seen_from(map: &OccupancyArray, cfg: &WallConfig, observers
         .filter(occupied)
         .map(|v| f64::from(*v - cfg.occupied_value) + 1.0)
         .collect();
-    let segs = find_walls(&pts, &wts, w, h, res, cfg);
+    let segs = find_walls(&pts, &wts, &hits, w, h, res, cfg);
     if segs.is_empty() {
         return unchanged();
     }
@@ -337,7 +385,16 @@ pub fn extract_walls_seen_from(map: &OccupancyArray, cfg: &WallConfig, observers
 
 /// The walls through the occupied cell centres `pts` (cell units, weights `wts`) of a `w` x `h` map with
 /// cells of `res` metres: the fitting half of [`extract_walls`].
-fn find_walls(pts: &[[f64; 2]], wts: &[f64], w: usize, h: usize, res: f64, cfg: &WallConfig) -> Vec<Seg> {
+#[allow(clippy::too_many_arguments)]
+fn find_walls(
+    pts: &[[f64; 2]],
+    wts: &[f64],
+    hits: &[([f64; 2], f64)],
+    w: usize,
+    h: usize,
+    res: f64,
+    cfg: &WallConfig,
+) -> Vec<Seg> {
     if pts.len() < 2 {
         return Vec::new();
     }
@@ -347,6 +404,7 @@ fn find_walls(pts: &[[f64; 2]], wts: &[f64], w: usize, h: usize, res: f64, cfg: 
         let strong = extract(
             pts,
             wts,
+            hits,
             &hough,
             cfg,
             res,
@@ -364,7 +422,7 @@ fn find_walls(pts: &[[f64; 2]], wts: &[f64], w: usize, h: usize, res: f64, cfg: 
     } else {
         None
     };
-    extract(pts, wts, &hough, cfg, res, axis, 1.0)
+    extract(pts, wts, hits, &hough, cfg, res, axis, 1.0)
 }
 
 /// Removes 8-connected clusters of occupied cells with at most `speck_max_cells` cells whose strongest cell
@@ -487,6 +545,11 @@ fn mirror_ghosts(walls: &[Wall], observers_m: &[[f64; 2]], cfg: &WallConfig) -> 
     ghost
 }
 
+/// Refits of a line on the cells near it, and of a wall's line on the hits around it (either settles in
+/// two or three).
+const LINE_REFITS: usize = 3;
+const HIT_REFITS: usize = 3;
+
 const N_THETA: usize = 180;
 
 /// The Hough accumulator's geometry: 1° × one cell.
@@ -541,9 +604,11 @@ struct Seg {
 
 /// One extraction pass. Support thresholds are multiplied by `factor`, and by
 /// `cfg.off_axis_support_factor` for walls more than `cfg.axis_tolerance_rad` off `axis` (mod 90°).
+#[allow(clippy::too_many_arguments)]
 fn extract(
     pts: &[[f64; 2]],
     wts: &[f64],
+    hits: &[([f64; 2], f64)],
     hough: &Hough,
     cfg: &WallConfig,
     res: f64,
@@ -591,10 +656,23 @@ fn extract(
                 alive[i] && (pts[i][0] * hough.cos_t[k] + pts[i][1] * hough.sin_t[k] - rho).abs() <= tol + 0.5
             })
             .collect();
-        let Some((c, dir)) = fit_line(pts, wts, &near) else {
+        let Some((mut c, mut dir)) = fit_line(pts, wts, &near) else {
             dead_bins[best.1] = true;
             continue;
         };
+        // Refit on the cells near the fitted line rather than near the Hough line (1° x one cell).
+        for _ in 0..LINE_REFITS {
+            let n = [-dir[1], dir[0]];
+            let band: Vec<usize> = near
+                .iter()
+                .copied()
+                .filter(|&i| ((pts[i][0] - c[0]) * n[0] + (pts[i][1] - c[1]) * n[1]).abs() <= tol)
+                .collect();
+            match fit_line(pts, wts, &band) {
+                Some(f) => (c, dir) = f,
+                None => break,
+            }
+        }
         let normal = [-dir[1], dir[0]];
         let mut along: Vec<(f64, usize)> = (0..pts.len())
             .filter(|&i| alive[i])
@@ -627,9 +705,44 @@ fn extract(
             }
             // Refit on the run alone; ends are the extreme projections.
             let idx: Vec<usize> = run.iter().map(|r| r.1).collect();
-            let Some((rc, rdir)) = fit_line(pts, wts, &idx) else {
+            let Some((mut rc, mut rdir)) = fit_line(pts, wts, &idx) else {
                 continue;
             };
+            // The offset and direction from every hit along the run (see `extract_walls_with`).
+            if !hits.is_empty() {
+                let (t_lo, t_hi) = idx
+                    .iter()
+                    .map(|&i| (pts[i][0] - rc[0]) * rdir[0] + (pts[i][1] - rc[1]) * rdir[1])
+                    .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), t| {
+                        (a.min(t), b.max(t))
+                    });
+                for _ in 0..HIT_REFITS {
+                    let n = [-rdir[1], rdir[0]];
+                    let (band, bw): (Vec<[f64; 2]>, Vec<f64>) = hits
+                        .iter()
+                        .filter(|(p, _)| {
+                            let d = [p[0] - rc[0], p[1] - rc[1]];
+                            let t = d[0] * rdir[0] + d[1] * rdir[1];
+                            (d[0] * n[0] + d[1] * n[1]).abs() <= tol && t >= t_lo - 0.5 && t <= t_hi + 0.5
+                        })
+                        .copied()
+                        .unzip();
+                    let all: Vec<usize> = (0..band.len()).collect();
+                    match fit_line(&band, &bw, &all) {
+                        Some((c2, d2)) => {
+                            // Keep the orientation, so the run's projections stay ordered.
+                            let s = if d2[0] * rdir[0] + d2[1] * rdir[1] < 0.0 {
+                                -1.0
+                            } else {
+                                1.0
+                            };
+                            rc = c2;
+                            rdir = [s * d2[0], s * d2[1]];
+                        }
+                        None => break,
+                    }
+                }
+            }
             let proj = |i: usize| (pts[i][0] - rc[0]) * rdir[0] + (pts[i][1] - rc[1]) * rdir[1];
             let (mut t0, mut t1) = (f64::INFINITY, f64::NEG_INFINITY);
             for &i in &idx {
@@ -780,6 +893,55 @@ mod tests {
             .copied();
         let b = bottom.map(|w| w.a_m[1]).unwrap_or(f64::NAN);
         assert!((b - (2.0 + 10.5 * 0.05)).abs() < 1e-6, "{b}");
+    }
+
+    /// A 2 cm map of a wall at y = 0.505 m seen from below: the occupied cells are the beam's spread that
+    /// survived clearing, i.e. the wall's row and two rows behind it, while the detections themselves
+    /// (centroids) scatter evenly about the true surface, some in the cleared cells in front.
+    fn wall_seen_from_below() -> (OccupancyArray, HitCentroids) {
+        let res = 0.02;
+        let (w, h) = (150u32, 50u32);
+        let mut m = OccupancyArray {
+            width: w,
+            height: h,
+            resolution_m: res,
+            origin_x_m: 0.0,
+            origin_y_m: 0.0,
+            data: vec![0; (w * h) as usize],
+        };
+        // y = 0.505 is in row 25.
+        for x in 10..140 {
+            for y in 25..28 {
+                m.data[(y * w + x) as usize] = 100;
+            }
+        }
+        let mut c = HitCentroids::new(res).unwrap();
+        for (k, x) in (10..140).enumerate() {
+            // Offsets -3..+3 cm about the wall, symmetric.
+            let off = [-0.03, -0.015, 0.0, 0.015, 0.03][k % 5];
+            c.add((f64::from(x) + 0.5) * res, 0.505 + off, 1.0);
+        }
+        (m, c)
+    }
+
+    #[test]
+    fn hit_centroids_put_the_wall_on_the_surface_not_behind_it() {
+        let (m, c) = wall_seen_from_below();
+        let cfg = WallConfig::default();
+        let plain = extract_walls(&m, &cfg);
+        let with = extract_walls_with(&m, &cfg, &[], Some(&c));
+        assert_eq!(plain.walls.len(), 1, "{:?}", plain.walls);
+        assert_eq!(with.walls.len(), 1, "{:?}", with.walls);
+        let y = |wl: &Wall| (wl.a_m[1] + wl.b_m[1]) / 2.0;
+        // The cell centres of rows 25..27 put the wall 2.5 cm behind the surface; the hits put it on it.
+        assert!((y(&plain.walls[0]) - 0.53).abs() < 0.003, "{:?}", plain.walls);
+        assert!((y(&with.walls[0]) - 0.505).abs() < 0.003, "{:?}", with.walls);
+        // Drawn on the surface's row (25), with the spread behind it gone.
+        assert!(get(&with.map, 70, 25) >= 65);
+        assert!(get(&with.map, 70, 27) < 65);
+        // Centroids of another lattice are ignored: the plain fit.
+        let other = HitCentroids::new(0.05).unwrap();
+        assert_eq!(extract_walls_with(&m, &cfg, &[], Some(&other)), plain);
     }
 
     #[test]
