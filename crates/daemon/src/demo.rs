@@ -223,6 +223,10 @@ pub fn run(opts: &DemoOptions) -> Result<DemoReport, DemoError> {
         firmware: awr1843::emulator::Firmware::SDK_3_5,
         ..sim::pty::SimOptions::default()
     };
+    // Segments left in OUT/log by an earlier demo stay where they are, but are not this run's: the thesis
+    // re-map reads only the segments this run writes.
+    let earlier_segments: Vec<PathBuf> =
+        crate::record::reader::expand_paths(&[opts.out.join("log")]).unwrap_or_default();
     let t_start_ns = monotonic_ns();
     let handle = sim::pty::SimWorld::start(world.clone(), sim_opts).map_err(DemoError::Sim)?;
     let t_sim_ns = (t_start_ns + monotonic_ns()) / 2;
@@ -274,7 +278,7 @@ pub fn run(opts: &DemoOptions) -> Result<DemoReport, DemoError> {
     }];
 
     // The thesis pipeline on the same recorded inputs.
-    if let Some(thesis) = remap_thesis(&opts.out, &world, opts.resolution_m)? {
+    if let Some(thesis) = remap_thesis(&opts.out, &earlier_segments, &world, opts.resolution_m)? {
         let (map, est) = thesis;
         let pgm = write_map(&map, &opts.out.join("map_thesis"))?;
         let est = on_sim_clock(&est, t_sim_ns);
@@ -308,9 +312,11 @@ pub fn run(opts: &DemoOptions) -> Result<DemoReport, DemoError> {
 }
 
 /// The thesis preset over the recorded inputs of the run in `out/log` (None when nothing was recorded): the
-/// same raw radar packets and IMU samples, in the same order, through the thesis pipeline.
+/// same raw radar packets and IMU samples, in the same order, through the thesis pipeline. Segments in
+/// `earlier` (there before the run) are not read.
 fn remap_thesis(
     out: &Path,
+    earlier: &[PathBuf],
     world: &World,
     resolution_m: f64,
 ) -> Result<Option<(ogm::OccupancyArray, Vec<crate::record::PoseRecord>)>, DemoError> {
@@ -318,7 +324,14 @@ fn remap_thesis(
     if !log.is_dir() {
         return Ok(None);
     }
-    let paths = vec![log];
+    let paths: Vec<PathBuf> = crate::record::reader::expand_paths(std::slice::from_ref(&log))
+        .unwrap_or_default()
+        .into_iter()
+        .filter(|p| !earlier.contains(p))
+        .collect();
+    if paths.is_empty() {
+        return Ok(None);
+    }
     let replay_err = |e: crate::record::ReplayError| DemoError::Write {
         path: out.join("log"),
         reason: e.to_string(),

@@ -121,6 +121,12 @@ pub struct EkfConfig {
     pub min_variance: f64,
     /// Longest single prediction step, seconds; longer gaps are split into equal steps. Default 0.02.
     pub max_predict_step_s: f64,
+    /// A gap between inputs longer than this, seconds, is not integrated: nothing is known of the motion
+    /// during it (a daemon restarted, a sensor that stalled, two recorded runs replayed back to back), so
+    /// the pose is held, the velocities and the yaw rate return to zero with their initial variances, and
+    /// the pose's variance grows by the process noise of the whole gap. Integrating instead turns a stale
+    /// yaw rate of 0.02 °/s into a full turn over two hours. 0 = always integrate. Default 2.0.
+    pub max_motion_gap_s: f64,
 }
 
 impl Default for EkfConfig {
@@ -149,6 +155,7 @@ impl Default for EkfConfig {
             history_capacity: 512,
             min_variance: 1e-9,
             max_predict_step_s: 0.02,
+            max_motion_gap_s: 2.0,
         }
     }
 }
@@ -187,6 +194,7 @@ impl EkfConfig {
             history_capacity: 512,
             min_variance: 1e-9,
             max_predict_step_s: 0.02,
+            max_motion_gap_s: 2.0,
         }
     }
 
@@ -240,6 +248,12 @@ impl EkfConfig {
             return Err(EkfError::InvalidConfig {
                 field: "min_variance",
                 reason: "must be finite and > 0",
+            });
+        }
+        if !(self.max_motion_gap_s.is_finite() && self.max_motion_gap_s >= 0.0) {
+            return Err(EkfError::InvalidConfig {
+                field: "max_motion_gap_s",
+                reason: "must be finite and >= 0",
             });
         }
         if !(self.max_predict_step_s.is_finite() && self.max_predict_step_s > 0.0) {
@@ -371,6 +385,9 @@ pub struct EkfStats {
     pub late_corrections: u64,
     /// `predict_to` calls earlier than the filter time (ignored).
     pub late_predictions: u64,
+    /// Gaps longer than `max_motion_gap_s` bridged without integrating the motion.
+    #[serde(default)]
+    pub gaps: u64,
 }
 
 /// The filter state, named.
@@ -404,6 +421,7 @@ enum Event {
 #[derive(Debug, Clone, Copy, Default)]
 struct Counters {
     predictions: u64,
+    gaps: u64,
     body_velocity: SourceStats,
     yaw: SourceStats,
     yaw_rate: SourceStats,
@@ -543,6 +561,7 @@ impl Ekf {
         let c = &self.s.counters;
         EkfStats {
             predictions: c.predictions,
+            gaps: c.gaps,
             body_velocity: c.body_velocity,
             yaw: c.yaw,
             yaw_rate: c.yaw_rate,
@@ -921,6 +940,13 @@ impl Ekf {
             return;
         }
         let dt_total = (stamp_ns - t0) as f64 * 1e-9;
+        if self.cfg.max_motion_gap_s > 0.0 && dt_total > self.cfg.max_motion_gap_s {
+            self.bridge_gap(dt_total);
+            self.s.time_ns = Some(stamp_ns);
+            self.s.counters.predictions += 1;
+            self.s.counters.gaps += 1;
+            return;
+        }
         // At most MAX_PREDICT_SUBSTEPS sub-steps: a gap longer than that many `max_predict_step_s` (a stalled
         // sensor, a bogus stamp) is integrated in coarser steps rather than stalling the caller.
         let steps = (dt_total / self.cfg.max_predict_step_s)
@@ -932,6 +958,29 @@ impl Ekf {
         }
         self.s.time_ns = Some(stamp_ns);
         self.s.counters.predictions += 1;
+    }
+
+    /// A gap of `dt` seconds with no input (see [`EkfConfig::max_motion_gap_s`]): hold the pose, forget the
+    /// motion, grow the pose's uncertainty by the gap's process noise.
+    fn bridge_gap(&mut self, dt: f64) {
+        let init = [
+            (IVF, self.cfg.initial_velocity_var_m2ps2),
+            (IVL, self.cfg.initial_velocity_var_m2ps2),
+            (IWZ, self.cfg.initial_yaw_rate_var_rad2ps2),
+        ];
+        for (i, var) in init {
+            self.s.x[i] = 0.0;
+            for j in 0..STATE_DIM {
+                self.s.p[(i, j)] = 0.0;
+                self.s.p[(j, i)] = 0.0;
+            }
+            self.s.p[(i, i)] = var;
+        }
+        for (i, q) in self.q.iter().enumerate() {
+            if ![IVF, IVL, IWZ].contains(&i) {
+                self.s.p[(i, i)] += q * dt;
+            }
+        }
     }
 
     fn predict_step(&mut self, dt: f64) {

@@ -121,6 +121,8 @@ fn arc_is_integrated_exactly_by_the_motion_model() {
     // arc must match the circle to integration round-off, however long the step.
     let cfg = EkfConfig {
         max_predict_step_s: 10.0,
+        // One 5 s step: a gap the default would bridge without integrating.
+        max_motion_gap_s: 0.0,
         ..EkfConfig::default()
     };
     let mut ekf = Ekf::new(cfg).unwrap();
@@ -667,4 +669,74 @@ fn a_bad_map_pose_is_refused_or_gated() {
     let outcome = ekf.update_pose(t, [p.x_m + 5.0, p.y_m, p.yaw_rad], cov).unwrap();
     assert!(matches!(outcome, UpdateOutcome::Rejected { .. }), "{outcome:?}");
     assert_eq!(ekf.stats().pose.rejected, 1);
+}
+
+/// Two recorded runs replayed back to back, or a daemon restarted: hours without an input. The motion of the
+/// gap is unknown, so the filter holds the pose instead of integrating a stale twist over it.
+#[test]
+fn a_long_gap_holds_the_pose_and_forgets_the_motion() {
+    let run = |max_motion_gap_s: f64| {
+        let cfg = EkfConfig {
+            max_motion_gap_s,
+            ..EkfConfig::default()
+        };
+        // 5 s at 0.1 m/s turning at 0.02 rad/s, then nothing for two hours.
+        let mut ekf = drive(cfg, 0.1, 0.0, 0.02, 0.0, 5.0);
+        let before = ekf.pose();
+        let p_before = ekf.covariance();
+        let t_gap = 5 * 1_000_000_000 + 7200 * 1_000_000_000;
+        ekf.predict_to(t_gap);
+        (before, p_before, ekf)
+    };
+    let (before, p_before, ekf) = run(2.0);
+    let after = ekf.pose();
+    assert_eq!(
+        (after.x_m, after.y_m, after.yaw_rad),
+        (before.x_m, before.y_m, before.yaw_rad)
+    );
+    let st = ekf.state();
+    assert_eq!(
+        (st.v_forward_mps, st.v_lateral_mps, st.yaw_rate_rps),
+        (0.0, 0.0, 0.0)
+    );
+    let p = ekf.covariance();
+    // The pose's variance grew by the process noise of two hours (1e-4 m²/s and 1e-5 rad²/s by default).
+    assert!((p[0][0] - p_before[0][0] - 0.72).abs() < 1e-6, "{}", p[0][0]);
+    assert!((p[2][2] - p_before[2][2] - 0.072).abs() < 1e-6, "{}", p[2][2]);
+    assert_eq!(ekf.stats().gaps, 1);
+    assert_covariance_healthy(&ekf);
+    // Integrating instead: 0.02 rad/s for two hours is 144 rad of turning, and the pose runs off.
+    let (before, _, ekf) = run(0.0);
+    let after = ekf.pose();
+    assert!(
+        wrap_angle_rad(after.yaw_rad - before.yaw_rad).abs() > 0.1 || (after.x_m - before.x_m).abs() > 1.0
+    );
+    assert_eq!(ekf.stats().gaps, 0);
+    // A short pause (1 s) is integrated as usual.
+    let mut ekf = drive(EkfConfig::default(), 0.1, 0.0, 0.0, 0.0, 5.0);
+    let x0 = ekf.pose().x_m;
+    ekf.predict_to(6 * 1_000_000_000);
+    assert!(
+        (ekf.pose().x_m - x0 - 0.1).abs() < 1e-3,
+        "{}",
+        ekf.pose().x_m - x0
+    );
+    assert_eq!(ekf.stats().gaps, 0);
+}
+
+#[test]
+fn max_motion_gap_must_be_finite_and_not_negative() {
+    for bad in [-1.0, f64::NAN, f64::INFINITY] {
+        let cfg = EkfConfig {
+            max_motion_gap_s: bad,
+            ..EkfConfig::default()
+        };
+        assert!(matches!(
+            Ekf::new(cfg),
+            Err(EkfError::InvalidConfig {
+                field: "max_motion_gap_s",
+                ..
+            })
+        ));
+    }
 }

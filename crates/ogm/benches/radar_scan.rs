@@ -99,6 +99,19 @@ fn bench(c: &mut Criterion) {
     c.bench_function("extract_walls_12x8m_5cm", |b| {
         b.iter(|| ogm::extract_walls(&room, &wall_cfg))
     });
+    // The same with hit centroids: three detections in every occupied cell and one in every tenth other
+    // cell (about 4 000 cells with hits).
+    let mut centroids = ogm::HitCentroids::new(0.05).expect("resolution");
+    for (i, v) in room.data.iter().enumerate() {
+        let (x, y) = ((i as u32 % w) as f64 * 0.05, (i as u32 / w) as f64 * 0.05);
+        let n = if *v >= 65 { 3 } else { u32::from(i % 10 == 0) };
+        for k in 0..n {
+            centroids.add(x + 0.01 + 0.01 * f64::from(k), y + 0.02, 1.0);
+        }
+    }
+    c.bench_function("extract_walls_with_centroids_12x8m_5cm", |b| {
+        b.iter(|| ogm::extract_walls_with(&room, &wall_cfg, &[], Some(&centroids)))
+    });
 
     let pts: Vec<[f32; 2]> = hits
         .iter()
