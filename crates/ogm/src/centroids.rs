@@ -5,8 +5,8 @@
 //! fell in a cell is a better estimate of the surface than the cell's centre, and at 2 cm cells that is the
 //! difference between a wall on the right row and one a cell beside it. [`HitCentroids`] keeps, per cell
 //! of the grid's indexing, the weighted sum of the hit positions (relative to the cell's corner, so f32
-//! keeps micrometres anywhere in the map) and hands [`crate::extract_walls_with`] the centroid of each
-//! cell of an exported [`OccupancyArray`].
+//! keeps micrometres anywhere in the map) and hands [`crate::extract_walls_with`] the centroids of the cells
+//! of an exported [`OccupancyArray`].
 //!
 //! Which cells are occupied is still the grid's call (free space, ghost rejection, decay); the centroids
 //! only say where inside those cells the surface is. Pure and deterministic: the same hits in the same
@@ -21,8 +21,9 @@
 //! c.add(1.018, 0.540, 1.0);
 //! // An array whose cell (0, 0) is the grid cell with corner (1.0, 0.5).
 //! let array = OccupancyArray { width: 1, height: 1, resolution_m: 0.05, origin_x_m: 1.0, origin_y_m: 0.5, data: vec![100] };
-//! let cells = c.for_array(&array);
-//! let p = cells[0].unwrap();
+//! let cells = c.in_array(&array);
+//! let (index, p) = cells[0];
+//! assert_eq!(index, 0);
 //! assert!((p.x_m - 1.015).abs() < 1e-6 && (p.y_m - 0.535).abs() < 1e-6 && p.weight == 2.0);
 //! ```
 
@@ -134,25 +135,32 @@ impl HitCentroids {
         })
     }
 
-    /// The centroid of every cell of `array` (row-major, like its data), `None` where no hit fell or when
-    /// the array's cells are not this grid's (another resolution, or an origin off the cell lattice).
-    pub fn for_array(&self, array: &OccupancyArray) -> Vec<Option<CellCentroid>> {
-        let (w, h) = (array.width as usize, array.height as usize);
-        let mut out = vec![None; w * h];
+    /// The cells of `array` that were hit, as `(index into array.data, centroid)` in index order; empty when
+    /// the array's cells are not this grid's (another resolution, or an origin off the cell lattice). Sparse:
+    /// the work and memory follow the cells that were hit, not the array's size.
+    pub fn in_array(&self, array: &OccupancyArray) -> Vec<(usize, CellCentroid)> {
+        let (w, h) = (i64::from(array.width), i64::from(array.height));
         if (array.resolution_m - self.res).abs() > 1e-9 * self.res {
-            return out;
+            return Vec::new();
         }
         let (ox, oy) = (array.origin_x_m * self.inv_res, array.origin_y_m * self.inv_res);
         if (ox - ox.round()).abs() > 1e-6 || (oy - oy.round()).abs() > 1e-6 {
-            return out;
+            return Vec::new();
         }
         let (kx0, ky0) = (ox.round() as i64, oy.round() as i64);
-        for (i, slot) in out.iter_mut().enumerate() {
-            let (kx, ky) = (kx0 + (i % w) as i64, ky0 + (i / w) as i64);
-            if let (Ok(kx), Ok(ky)) = (i32::try_from(kx), i32::try_from(ky)) {
-                *slot = self.centroid(kx, ky);
-            }
-        }
+        let mut out: Vec<(usize, CellCentroid)> = self
+            .cells
+            .keys()
+            .filter_map(|&k| {
+                let (kx, ky) = ((k >> 32) as u32 as i32, k as u32 as i32);
+                let (x, y) = (i64::from(kx) - kx0, i64::from(ky) - ky0);
+                if !(0..w).contains(&x) || !(0..h).contains(&y) {
+                    return None;
+                }
+                Some(((y * w + x) as usize, self.centroid(kx, ky)?))
+            })
+            .collect();
+        out.sort_unstable_by_key(|(i, _)| *i);
         out
     }
 }
@@ -194,25 +202,30 @@ mod tests {
     fn arrays_on_another_lattice_get_no_centroids() {
         let mut c = HitCentroids::new(0.05).unwrap();
         c.add(0.01, 0.01, 1.0);
+        c.add(-0.04, 0.06, 2.0);
+        // Outside the array below: ignored.
+        c.add(5.0, 5.0, 1.0);
         let on = OccupancyArray {
             width: 2,
-            height: 1,
+            height: 2,
             resolution_m: 0.05,
             origin_x_m: -0.05,
             origin_y_m: 0.0,
-            data: vec![0, 100],
+            data: vec![0, 100, 0, 0],
         };
-        assert_eq!(c.for_array(&on)[0], None);
-        assert!(c.for_array(&on)[1].is_some());
+        let got = c.in_array(&on);
+        assert_eq!(got.iter().map(|(i, _)| *i).collect::<Vec<_>>(), vec![1, 2]);
+        assert!((got[0].1.x_m - 0.01).abs() < 1e-6 && got[0].1.weight == 1.0);
+        assert!((got[1].1.y_m - 0.06).abs() < 1e-6 && got[1].1.weight == 2.0);
         let shifted = OccupancyArray {
             origin_x_m: -0.045,
             ..on.clone()
         };
-        assert!(c.for_array(&shifted).iter().all(Option::is_none));
+        assert!(c.in_array(&shifted).is_empty());
         let finer = OccupancyArray {
             resolution_m: 0.02,
             ..on
         };
-        assert!(c.for_array(&finer).iter().all(Option::is_none));
+        assert!(c.in_array(&finer).is_empty());
     }
 }

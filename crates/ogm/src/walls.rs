@@ -47,7 +47,7 @@
 //! assert!((0..75).all(|x| out.map.data[(20 * w + x) as usize] >= 65));
 //! ```
 
-use crate::centroids::HitCentroids;
+use crate::centroids::{CellCentroid, HitCentroids};
 use crate::export::OccupancyArray;
 
 /// Parameters of [`extract_walls`]. All lengths in metres, so they hold at any cell size.
@@ -237,20 +237,26 @@ pub fn extract_walls_with(
     // Occupied cell centres, in cells, and their fit weights: how far above the occupied threshold a
     // cell is (the spots' centres weigh most).
     let occupied = |v: &&i8| **v >= cfg.occupied_value;
-    let sub = centroids.map(|c| c.for_array(map));
+    // Every hit cell's centroid (cell units) and weight, in cell order.
+    let to_cells = |i: usize, c: &CellCentroid| {
+        let (x, y) = ((i % w) as f64, (i / w) as f64);
+        [
+            ((c.x_m - map.origin_x_m) / res).clamp(x, x + 0.999_999),
+            ((c.y_m - map.origin_y_m) / res).clamp(y, y + 0.999_999),
+        ]
+    };
+    let sub: Vec<(usize, CellCentroid)> = centroids.map(|c| c.in_array(map)).unwrap_or_default();
+    let mut next = sub.iter().peekable();
     let pts: Vec<[f64; 2]> = map
         .data
         .iter()
         .enumerate()
         .filter(|(_, v)| occupied(v))
         .map(|(i, _)| {
-            let (x, y) = ((i % w) as f64, (i / w) as f64);
-            match sub.as_ref().and_then(|s| s.get(i).copied().flatten()) {
-                Some(c) => [
-                    ((c.x_m - map.origin_x_m) / res).clamp(x, x + 0.999_999),
-                    ((c.y_m - map.origin_y_m) / res).clamp(y, y + 0.999_999),
-                ],
-                None => [x + 0.5, y + 0.5],
+            while next.next_if(|(j, _)| *j < i).is_some() {}
+            match next.peek() {
+                Some((j, c)) if *j == i => to_cells(i, c),
+                _ => [(i % w) as f64 + 0.5, (i / w) as f64 + 0.5],
             }
         })
         .collect();
@@ -259,19 +265,7 @@ pub fn extract_walls_with(
     // occupied cells alone lie a little behind the surface.
     let hits: Vec<([f64; 2], f64)> = sub
         .iter()
-        .flatten()
-        .enumerate()
-        .filter_map(|(i, c)| {
-            let c = (*c)?;
-            let (x, y) = ((i % w) as f64, (i / w) as f64);
-            Some((
-                [
-                    ((c.x_m - map.origin_x_m) / res).clamp(x, x + 0.999_999),
-                    ((c.y_m - map.origin_y_m) / res).clamp(y, y + 0.999_999),
-                ],
-                f64::from(c.weight),
-            ))
-        })
+        .map(|(i, c)| (to_cells(*i, c), f64::from(c.weight)))
         .collect();
     let wts: Vec<f64> = map
         .data
