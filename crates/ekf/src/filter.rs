@@ -121,11 +121,12 @@ pub struct EkfConfig {
     pub min_variance: f64,
     /// Longest single prediction step, seconds; longer gaps are split into equal steps. Default 0.02.
     pub max_predict_step_s: f64,
-    /// A gap between inputs longer than this, seconds, is not integrated: nothing is known of the motion
-    /// during it (a daemon restarted, a sensor that stalled, two recorded runs replayed back to back), so
-    /// the pose is held, the velocities and the yaw rate return to zero with their initial variances, and
-    /// the pose's variance grows by the process noise of the whole gap. Integrating instead turns a stale
-    /// yaw rate of 0.02 °/s into a full turn over two hours. 0 = always integrate. Default 2.0.
+    /// A gap between inputs longer than this, seconds, is dead-reckoned for this long only: nothing is known
+    /// of the motion after that (a daemon restarted, sensors that stalled, two recorded runs replayed back
+    /// to back), so for the rest of the gap the pose is held, the velocities and the yaw rate return to zero
+    /// with their initial variances, and the pose's variance grows by the process noise. Integrating the
+    /// whole gap instead turns a stale yaw rate of 0.02 °/s into a full turn over two hours. 0 = always
+    /// integrate. Default 2.0.
     pub max_motion_gap_s: f64,
 }
 
@@ -940,28 +941,29 @@ impl Ekf {
             return;
         }
         let dt_total = (stamp_ns - t0) as f64 * 1e-9;
-        if self.cfg.max_motion_gap_s > 0.0 && dt_total > self.cfg.max_motion_gap_s {
-            self.bridge_gap(dt_total);
-            self.s.time_ns = Some(stamp_ns);
-            self.s.counters.predictions += 1;
-            self.s.counters.gaps += 1;
-            return;
-        }
+        // A gap longer than `max_motion_gap_s`: its first `max_motion_gap_s` are dead-reckoned, the rest
+        // bridged without motion.
+        let gap = self.cfg.max_motion_gap_s > 0.0 && dt_total > self.cfg.max_motion_gap_s;
+        let dt_motion = if gap { self.cfg.max_motion_gap_s } else { dt_total };
         // At most MAX_PREDICT_SUBSTEPS sub-steps: a gap longer than that many `max_predict_step_s` (a stalled
         // sensor, a bogus stamp) is integrated in coarser steps rather than stalling the caller.
-        let steps = (dt_total / self.cfg.max_predict_step_s)
+        let steps = (dt_motion / self.cfg.max_predict_step_s)
             .ceil()
             .clamp(1.0, MAX_PREDICT_SUBSTEPS) as u32;
-        let dt = dt_total / f64::from(steps);
+        let dt = dt_motion / f64::from(steps);
         for _ in 0..steps {
             self.predict_step(dt);
+        }
+        if gap {
+            self.bridge_gap(dt_total - dt_motion);
+            self.s.counters.gaps += 1;
         }
         self.s.time_ns = Some(stamp_ns);
         self.s.counters.predictions += 1;
     }
 
-    /// A gap of `dt` seconds with no input (see [`EkfConfig::max_motion_gap_s`]): hold the pose, forget the
-    /// motion, grow the pose's uncertainty by the gap's process noise.
+    /// The part of a gap beyond [`EkfConfig::max_motion_gap_s`], `dt` seconds: hold the pose, forget the
+    /// motion, grow the pose's uncertainty by the process noise.
     fn bridge_gap(&mut self, dt: f64) {
         let init = [
             (IVF, self.cfg.initial_velocity_var_m2ps2),

@@ -671,28 +671,32 @@ fn a_bad_map_pose_is_refused_or_gated() {
     assert_eq!(ekf.stats().pose.rejected, 1);
 }
 
-/// Two recorded runs replayed back to back, or a daemon restarted: hours without an input. The motion of the
-/// gap is unknown, so the filter holds the pose instead of integrating a stale twist over it.
+/// Two recorded runs replayed back to back, or a daemon restarted: hours without an input. The first
+/// `max_motion_gap_s` of the gap are dead-reckoned; after that the motion is unknown, so the filter holds the
+/// pose instead of integrating a stale twist over hours.
 #[test]
-fn a_long_gap_holds_the_pose_and_forgets_the_motion() {
-    let run = |max_motion_gap_s: f64| {
+fn a_long_gap_is_dead_reckoned_briefly_then_the_pose_is_held() {
+    let t5 = 5 * 1_000_000_000;
+    let run = |max_motion_gap_s: f64, gap_s: u64| {
         let cfg = EkfConfig {
             max_motion_gap_s,
             ..EkfConfig::default()
         };
-        // 5 s at 0.1 m/s turning at 0.02 rad/s, then nothing for two hours.
+        // 5 s at 0.1 m/s turning at 0.02 rad/s, then nothing.
         let mut ekf = drive(cfg, 0.1, 0.0, 0.02, 0.0, 5.0);
-        let before = ekf.pose();
-        let p_before = ekf.covariance();
-        let t_gap = 5 * 1_000_000_000 + 7200 * 1_000_000_000;
-        ekf.predict_to(t_gap);
-        (before, p_before, ekf)
+        ekf.predict_to(t5 + gap_s * 1_000_000_000);
+        ekf
     };
-    let (before, p_before, ekf) = run(2.0);
+    // What 2 s of dead reckoning gives.
+    let reckoned = run(0.0, 2);
+    let (r, p_r) = (reckoned.pose(), reckoned.covariance());
+    let ekf = run(2.0, 7200);
     let after = ekf.pose();
-    assert_eq!(
-        (after.x_m, after.y_m, after.yaw_rad),
-        (before.x_m, before.y_m, before.yaw_rad)
+    assert!(
+        (after.x_m - r.x_m).abs() < 1e-9
+            && (after.y_m - r.y_m).abs() < 1e-9
+            && (after.yaw_rad - r.yaw_rad).abs() < 1e-9,
+        "{after:?} vs {r:?}"
     );
     let st = ekf.state();
     assert_eq!(
@@ -700,28 +704,23 @@ fn a_long_gap_holds_the_pose_and_forgets_the_motion() {
         (0.0, 0.0, 0.0)
     );
     let p = ekf.covariance();
-    // The pose's variance grew by the process noise of two hours (1e-4 m²/s and 1e-5 rad²/s by default).
-    assert!((p[0][0] - p_before[0][0] - 0.72).abs() < 1e-6, "{}", p[0][0]);
-    assert!((p[2][2] - p_before[2][2] - 0.072).abs() < 1e-6, "{}", p[2][2]);
+    // The pose's variance grew by the process noise of the rest of the gap (1e-4 m²/s, 1e-5 rad²/s).
+    assert!((p[0][0] - p_r[0][0] - 1e-4 * 7198.0).abs() < 1e-6, "{}", p[0][0]);
+    assert!((p[2][2] - p_r[2][2] - 1e-5 * 7198.0).abs() < 1e-6, "{}", p[2][2]);
     assert_eq!(ekf.stats().gaps, 1);
     assert_covariance_healthy(&ekf);
-    // Integrating instead: 0.02 rad/s for two hours is 144 rad of turning, and the pose runs off.
-    let (before, _, ekf) = run(0.0);
-    let after = ekf.pose();
+    // Integrating the whole gap instead: 0.02 rad/s for two hours is 144 rad of turning, and the pose runs off.
+    let ekf = run(0.0, 7200);
     assert!(
-        wrap_angle_rad(after.yaw_rad - before.yaw_rad).abs() > 0.1 || (after.x_m - before.x_m).abs() > 1.0
+        (ekf.pose().x_m - r.x_m).abs() > 1.0 || (ekf.pose().y_m - r.y_m).abs() > 1.0,
+        "{:?}",
+        ekf.pose()
     );
     assert_eq!(ekf.stats().gaps, 0);
-    // A short pause (1 s) is integrated as usual.
-    let mut ekf = drive(EkfConfig::default(), 0.1, 0.0, 0.0, 0.0, 5.0);
-    let x0 = ekf.pose().x_m;
-    ekf.predict_to(6 * 1_000_000_000);
-    assert!(
-        (ekf.pose().x_m - x0 - 0.1).abs() < 1e-3,
-        "{}",
-        ekf.pose().x_m - x0
-    );
-    assert_eq!(ekf.stats().gaps, 0);
+    // A 1 s pause is integrated as usual.
+    let short = run(2.0, 1);
+    assert_eq!(short.stats().gaps, 0);
+    assert_eq!(short.pose(), run(0.0, 1).pose());
 }
 
 #[test]
