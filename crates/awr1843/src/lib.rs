@@ -5,7 +5,7 @@
 //! - [`FrameDecoder`]: a streaming decoder fed arbitrary UART chunks that yields borrowed [`FrameView`]s,
 //!   from which [`Detection`]s (points merged with SNR/noise) are iterated, and counts what it dropped;
 //! - [`Frame`]: the owned, typed frame (TLVs 1-9, unknown kept raw) and its byte-exact encoder;
-//! - [`cfg`]: the `.cfg` parser and the derived [`RadarParams`] (range/velocity resolution, ...);
+//! - [`cfg`](mod@cfg): the `.cfg` parser and the derived [`RadarParams`] (range/velocity resolution, ...);
 //! - [`cli`]: a CLI session over any `Read + Write` port (send a `.cfg`, `sensorStart`, `version`);
 //! - [`emulator`]: a byte-level model of the board's CLI, for tests and the simulator;
 //! - [`integrity`]: the demo's exact range, angle and Doppler grids, which catch corrupted payload bytes;

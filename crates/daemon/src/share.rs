@@ -17,7 +17,7 @@
 //! can open the services with structs of the same layout (see `examples/listen_map.py`, a Python client).
 //!
 //! Ports of `ipc::Service` are `!Send`: a [`Publisher`] lives on the thread that created it. The daemon runs it
-//! on a dedicated thread fed by a bounded channel ([`spawn_publisher`]).
+//! on a dedicated thread fed by a bounded channel ([`run_publisher`]).
 
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{Receiver, RecvTimeoutError};

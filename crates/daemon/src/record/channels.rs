@@ -703,7 +703,7 @@ pub struct Encoded {
 }
 
 /// Encodes an event into `out` (cleared first) and says where it goes. `Pose` events give two messages:
-/// call [`encode_pose_extras`] for the `/pose/state` and `/tf` ones.
+/// call [`encode_pose_state`] and [`encode_transform`] for the `/pose/state` and `/tf` ones.
 pub fn encode_event(ev: &RecordEvent, out: &mut Vec<u8>) -> Result<Encoded, EncodeError> {
     out.clear();
     let (ch, t) = match ev {

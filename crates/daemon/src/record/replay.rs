@@ -157,7 +157,7 @@ fn read_batches(mut inputs: Inputs, tx: std::sync::mpsc::SyncSender<Batch>) {
 /// Feeds the raw inputs of `paths` into a new core built from `cfg`, in `seq` order, and returns the core.
 /// Reading (decompression, decoding) runs on its own thread, a few batches ahead of the core, so that on a
 /// machine with a spare core the replay takes as long as the core alone. `progress` is called every
-/// [`REPLAY_BATCH`] inputs.
+/// 512 inputs (one batch).
 pub fn replay_core(
     paths: &[PathBuf],
     cfg: CoreConfig,
