@@ -211,6 +211,14 @@ pub struct RadarModelConfig {
     /// mirror ghosts behind walls seen only briefly (a metal wall returns only near normal incidence, so
     /// most of it is never confidently mapped) at the cost of real targets seen through thin walls.
     pub ghost_block_prob: Option<f64>,
+    /// A detection at least this strong, dB, shadows the beam behind it within the same scan: a detection
+    /// farther by more than `ghost_margin_m`, within a quarter of `azimuth_resolution_rad` of its azimuth,
+    /// is a multipath ghost (the echo that bounced off that strong, specular surface) even before the map
+    /// knows the surface. Unset = off (the default). For rooms with metal walls: 38 dB is a metal plate's
+    /// glint within a few metres in the simulated radar, while weak reflectors (plastic, drywall) stay far
+    /// below it, so returns seen through them are kept. The value follows the board's SNR scale: check it
+    /// against your own captures.
+    pub shadow_snr_db: Option<f32>,
 }
 
 impl Default for RadarModelConfig {
@@ -236,6 +244,7 @@ impl Default for RadarModelConfig {
             min_weight: 0.05,
             hit_range_ref_m: 0.0,
             ghost_block_prob: None,
+            shadow_snr_db: None,
         }
     }
 }
@@ -368,6 +377,9 @@ impl RadarModelConfig {
         )?;
         if let Some(p) = self.ghost_block_prob {
             check("ghost_block_prob", p, open(p) && p > 0.5, "must be in (0.5, 1)")?;
+        }
+        if let Some(v) = self.shadow_snr_db {
+            check("shadow_snr_db", f(v), v.is_finite(), "must be finite")?;
         }
         check(
             "hit_range_ref_m",

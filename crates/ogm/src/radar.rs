@@ -11,7 +11,9 @@
 //! 2. walks each detection's central ray through the current map: if a *confidently occupied* cell
 //!    (probability >= `ghost_block_prob`, by default `confident_prob`) lies nearer than
 //!    `range - ghost_margin_m`, the detection is a likely multipath ghost (a second bounce seen "through" a
-//!    known wall) and marks nothing occupied;
+//!    known wall) and marks nothing occupied; so is a detection behind a strong one of the same scan
+//!    (`shadow_snr_db`, within a quarter of the azimuth resolution), which catches the mirror images of a
+//!    metal plate before the map knows the plate;
 //! 3. spreads every other detection over its uncertainty: a patch `+-azimuth_spread_sigmas` sigmas (the
 //!    accuracy sigma, `azimuth_sigma_rad`) wide in azimuth and `+-range_spread_sigmas` sigmas deep in range,
 //!    each cell weighted by the Gaussians in azimuth and range times the detection's weight, so cells where
@@ -154,6 +156,22 @@ impl OccupancyGrid {
         let mut dirs: Vec<(f64, f64, f64)> = Vec::new();
         let pack = |kx: i32, ky: i32| (i64::from(ky) << 32) | i64::from(kx as u32);
 
+        // Strong detections of this scan (range, azimuth): each shadows its beam behind it.
+        let shadow_half = 0.25 * f64::from(model.azimuth_resolution_rad);
+        let shadows: Vec<(f64, f64)> = match model.shadow_snr_db {
+            Some(min_snr) => hits
+                .iter()
+                .filter(|h| {
+                    h.snr_db >= min_snr
+                        && h.range_m.is_finite()
+                        && h.azimuth_rad.is_finite()
+                        && h.range_m >= model.min_range_m
+                })
+                .map(|h| (f64::from(h.range_m), f64::from(h.azimuth_rad)))
+                .collect(),
+            None => Vec::new(),
+        };
+
         for h in hits {
             let (range, az, snr) = (f64::from(h.range_m), f64::from(h.azimuth_rad), h.snr_db);
             if !(range.is_finite() && az.is_finite() && snr.is_finite())
@@ -189,7 +207,19 @@ impl OccupancyGrid {
                 stats.points_beyond_range += 1;
             } else {
                 let end = (x_m + cos * range, y_m + sin * range);
-                let block = self.first_confident(origin, end, ghost_lo, f64::from(model.min_range_m));
+                let margin = f64::from(model.ghost_margin_m);
+                let shadowed = shadows
+                    .iter()
+                    .filter(|(r2, a2)| *r2 < range - margin && (a2 - az).abs() <= shadow_half)
+                    .map(|(r2, _)| *r2)
+                    .fold(None, |m: Option<f64>, r2| Some(m.map_or(r2, |m| m.min(r2))));
+                let block = match (
+                    self.first_confident(origin, end, ghost_lo, f64::from(model.min_range_m)),
+                    shadowed,
+                ) {
+                    (Some(a), Some(b)) => Some(a.min(b)),
+                    (a, b) => a.or(b),
+                };
                 if let Some(d) = block
                     && d < range - f64::from(model.ghost_margin_m)
                 {
@@ -423,6 +453,55 @@ mod tests {
             g.state_at(3.0, 0.0),
             CellState::Unknown,
             "no free space behind the wall"
+        );
+    }
+
+    #[test]
+    fn a_strong_detection_shadows_its_beam_within_the_scan() {
+        let strong = RadarHit {
+            snr_db: 45.0,
+            ..hit(1.0, 0.0)
+        };
+        // Behind it on its azimuth (a mirror image), and behind it but 0.2 rad aside (another wall).
+        let scan = [strong, hit(2.0, 0.01), hit(2.0, 0.2)];
+        let m = RadarModelConfig {
+            shadow_snr_db: Some(38.0),
+            ..RadarModelConfig::default()
+        };
+        let mut g = grid();
+        let s = g.insert_radar_scan(P0, &scan, &m);
+        assert_eq!(s.ghosts, 1);
+        assert!(g.is_occupied(1.0, 0.0));
+        assert_eq!(
+            g.state_at(2.0, 0.02),
+            CellState::Unknown,
+            "the shadowed hit marks nothing"
+        );
+        let aside = (2.0 * 0.2f64.cos(), 2.0 * 0.2f64.sin());
+        assert!(g.is_occupied(aside.0, aside.1), "outside the shadow");
+        // Off, or with a weaker first detection, the hit behind is mapped.
+        for (model, first) in [
+            (
+                RadarModelConfig {
+                    shadow_snr_db: None,
+                    ..m.clone()
+                },
+                strong,
+            ),
+            (m.clone(), hit(1.0, 0.0)),
+        ] {
+            let mut g = grid();
+            let s = g.insert_radar_scan(P0, &[first, hit(2.0, 0.01)], &model);
+            assert_eq!(s.ghosts, 0);
+            assert!(g.is_occupied(2.0, 0.02));
+        }
+        let bad = RadarModelConfig {
+            shadow_snr_db: Some(f32::NAN),
+            ..m
+        };
+        assert!(
+            bad.validate()
+                .is_err_and(|e| e.to_string().contains("shadow_snr_db"))
         );
     }
 
