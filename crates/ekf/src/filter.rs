@@ -386,7 +386,7 @@ pub struct EkfStats {
     pub late_corrections: u64,
     /// `predict_to` calls earlier than the filter time (ignored).
     pub late_predictions: u64,
-    /// Gaps longer than `max_motion_gap_s` bridged without integrating the motion.
+    /// Gaps longer than `max_motion_gap_s`, dead-reckoned for that long and bridged without motion after.
     #[serde(default)]
     pub gaps: u64,
 }
@@ -965,22 +965,22 @@ impl Ekf {
     /// The part of a gap beyond [`EkfConfig::max_motion_gap_s`], `dt` seconds: hold the pose, forget the
     /// motion, grow the pose's uncertainty by the process noise.
     fn bridge_gap(&mut self, dt: f64) {
-        let init = [
+        let motion = [
             (IVF, self.cfg.initial_velocity_var_m2ps2),
             (IVL, self.cfg.initial_velocity_var_m2ps2),
             (IWZ, self.cfg.initial_yaw_rate_var_rad2ps2),
         ];
-        for (i, var) in init {
-            self.s.x[i] = 0.0;
-            for j in 0..STATE_DIM {
-                self.s.p[(i, j)] = 0.0;
-                self.s.p[(j, i)] = 0.0;
-            }
-            self.s.p[(i, i)] = var;
-        }
         for (i, q) in self.q.iter().enumerate() {
-            if ![IVF, IVL, IWZ].contains(&i) {
-                self.s.p[(i, i)] += q * dt;
+            match motion.iter().find(|(m, _)| *m == i) {
+                Some(&(_, var)) => {
+                    self.s.x[i] = 0.0;
+                    for j in 0..STATE_DIM {
+                        self.s.p[(i, j)] = 0.0;
+                        self.s.p[(j, i)] = 0.0;
+                    }
+                    self.s.p[(i, i)] = var;
+                }
+                None => self.s.p[(i, i)] += q * dt,
             }
         }
     }

@@ -162,6 +162,18 @@ impl Patch {
     }
 }
 
+/// The fine search's half width, in steps on each axis (5 x 5 x 5 poses around the best coarse one).
+const FINE_HALF_STEPS: i32 = 2;
+
+/// The lower cell of the bilinear lookup at map coordinate `coord_m` (between cell centres) and the
+/// fraction towards the next: `(floor(u), u - floor(u))` with `u = coord / res - 0.5`.
+#[inline(always)]
+fn bilinear_cell(coord_m: f64, res: f64) -> (i32, f64) {
+    let u = coord_m / res - 0.5;
+    let f = u.floor();
+    (f as i32, u - f)
+}
+
 impl OccupancyGrid {
     /// Matches `hits` (sensor frame) against the map around the sensor pose `prior` (see the module docs).
     pub fn match_scan(&self, prior: Pose2, hits: &[RadarHit], cfg: &ScanMatchConfig) -> Option<ScanMatch> {
@@ -235,16 +247,10 @@ impl OccupancyGrid {
                 for (r, patch) in rotated.iter().zip(&patches) {
                     for jy in 0..side {
                         let dy = centre[1] + f64::from(jy as i32 - n_xy) * step[0];
-                        let v = (prior.y_m + dy + r[1]) / res - 0.5;
-                        let fv = v.floor();
-                        let ay = v - fv;
-                        let ky = fv as i32;
+                        let (ky, ay) = bilinear_cell(prior.y_m + dy + r[1], res);
                         for jx in 0..side {
                             let dx = centre[0] + f64::from(jx as i32 - n_xy) * step[0];
-                            let u = (prior.x_m + dx + r[0]) / res - 0.5;
-                            let fu = u.floor();
-                            let ax = u - fu;
-                            let kx = fu as i32;
+                            let (kx, ax) = bilinear_cell(prior.x_m + dx + r[0], res);
                             let v00 = f64::from(patch.at(kx, ky));
                             let v10 = f64::from(patch.at(kx + 1, ky));
                             let v01 = f64::from(patch.at(kx, ky + 1));
@@ -273,8 +279,13 @@ impl OccupancyGrid {
             (f64::NEG_INFINITY, [0.0; 3]),
             |b, s| if s.0 > b.0 { *s } else { b },
         );
-        let scores = grid_scores(coarse_best.1, [cfg.step_xy_m, cfg.step_yaw_rad], 2, 2);
-        let side = 5usize;
+        let scores = grid_scores(
+            coarse_best.1,
+            [cfg.step_xy_m, cfg.step_yaw_rad],
+            FINE_HALF_STEPS,
+            FINE_HALF_STEPS,
+        );
+        let side = (2 * FINE_HALF_STEPS + 1) as usize;
         let mut best = f64::NEG_INFINITY;
         let mut best_i = 0usize;
         for (i, (s, _)) in scores.iter().enumerate() {
@@ -292,10 +303,9 @@ impl OccupancyGrid {
         }
         // The best pose, refined between the window's steps by a parabola through its neighbours on each
         // axis (the scores are ordered yaw, y, x).
-        let (nx, ny) = (side, side);
-        let (ix, rest) = (best_i % nx, best_i / nx);
-        let (iy, iyaw) = (rest % ny, rest / ny);
-        let at = |x: usize, y: usize, k: usize| scores.get((k * ny + y) * nx + x).map(|s| s.0);
+        let (ix, rest) = (best_i % side, best_i / side);
+        let (iy, iyaw) = (rest % side, rest / side);
+        let at = |x: usize, y: usize, k: usize| scores.get((k * side + y) * side + x).map(|s| s.0);
         let refine = |lo: Option<f64>, hi: Option<f64>| -> f64 {
             match (lo, hi) {
                 (Some(l), Some(h)) => {
@@ -311,11 +321,11 @@ impl OccupancyGrid {
         };
         let fx = refine(
             ix.checked_sub(1).and_then(|x| at(x, iy, iyaw)),
-            (ix + 1 < nx).then(|| at(ix + 1, iy, iyaw)).flatten(),
+            (ix + 1 < side).then(|| at(ix + 1, iy, iyaw)).flatten(),
         );
         let fy = refine(
             iy.checked_sub(1).and_then(|y| at(ix, y, iyaw)),
-            (iy + 1 < ny).then(|| at(ix, iy + 1, iyaw)).flatten(),
+            (iy + 1 < side).then(|| at(ix, iy + 1, iyaw)).flatten(),
         );
         let fyaw = refine(
             iyaw.checked_sub(1).and_then(|k| at(ix, iy, k)),

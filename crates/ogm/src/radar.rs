@@ -207,19 +207,18 @@ impl OccupancyGrid {
                 stats.points_beyond_range += 1;
             } else {
                 let end = (x_m + cos * range, y_m + sin * range);
-                let margin = f64::from(model.ghost_margin_m);
-                let shadowed = shadows
-                    .iter()
-                    .filter(|(r2, a2)| *r2 < range - margin && (a2 - az).abs() <= shadow_half)
-                    .map(|(r2, _)| *r2)
-                    .fold(None, |m: Option<f64>, r2| Some(m.map_or(r2, |m| m.min(r2))));
-                let block = match (
-                    self.first_confident(origin, end, ghost_lo, f64::from(model.min_range_m)),
-                    shadowed,
-                ) {
-                    (Some(a), Some(b)) => Some(a.min(b)),
-                    (a, b) => a.or(b),
-                };
+                // The nearest blocker: a confidently occupied cell on the ray, or a strong detection of
+                // this scan in the same beam.
+                let block = self
+                    .first_confident(origin, end, ghost_lo, f64::from(model.min_range_m))
+                    .into_iter()
+                    .chain(
+                        shadows
+                            .iter()
+                            .filter(|(_, a2)| (a2 - az).abs() <= shadow_half)
+                            .map(|(r2, _)| *r2),
+                    )
+                    .reduce(f64::min);
                 if let Some(d) = block
                     && d < range - f64::from(model.ghost_margin_m)
                 {

@@ -263,7 +263,7 @@ pub fn extract_walls_with(
     // Every cell's hits, occupied or not (cell units, weights): the final offset of a wall is fitted on
     // these, since the beam's spread is cleared on the sensor's side of a wall and kept behind it, so the
     // occupied cells alone lie a little behind the surface.
-    let hits: Vec<([f64; 2], f64)> = sub
+    let hits: Vec<Weighted> = sub
         .iter()
         .map(|(i, c)| (to_cells(*i, c), f64::from(c.weight)))
         .collect();
@@ -273,7 +273,12 @@ pub fn extract_walls_with(
         .filter(occupied)
         .map(|v| f64::from(*v - cfg.occupied_value) + 1.0)
         .collect();
-    let segs = find_walls(&pts, &wts, &hits, w, h, res, cfg);
+    let cloud = Cloud {
+        pts: &pts,
+        wts: &wts,
+        hits: &hits,
+    };
+    let segs = find_walls(&cloud, w, h, res, cfg);
     if segs.is_empty() {
         return unchanged();
     }
@@ -377,18 +382,20 @@ pub fn extract_walls_with(
     WallMap { map: out, walls }
 }
 
-/// The walls through the occupied cell centres `pts` (cell units, weights `wts`) of a `w` x `h` map with
-/// cells of `res` metres: the fitting half of [`extract_walls`].
-#[allow(clippy::too_many_arguments)]
-fn find_walls(
-    pts: &[[f64; 2]],
-    wts: &[f64],
-    hits: &[([f64; 2], f64)],
-    w: usize,
-    h: usize,
-    res: f64,
-    cfg: &WallConfig,
-) -> Vec<Seg> {
+/// What the walls are fitted to, in cell units.
+struct Cloud<'a> {
+    /// the occupied cells: their hit centroids, or their centres
+    pts: &'a [[f64; 2]],
+    /// the occupied cells' fit weights
+    wts: &'a [f64],
+    /// every hit cell's centroid and hit weight (empty without centroids)
+    hits: &'a [Weighted],
+}
+
+/// The walls through `cloud` in a `w` x `h` map with cells of `res` metres: the fitting half of
+/// [`extract_walls_with`].
+fn find_walls(cloud: &Cloud<'_>, w: usize, h: usize, res: f64, cfg: &WallConfig) -> Vec<Seg> {
+    let pts = cloud.pts;
     if pts.len() < 2 {
         return Vec::new();
     }
@@ -396,9 +403,7 @@ fn find_walls(
     // The main axes: the direction (mod 90°) of the walls that are strong without any prior.
     let axis = if cfg.off_axis_support_factor > 0.0 {
         let strong = extract(
-            pts,
-            wts,
-            hits,
+            cloud,
             &hough,
             cfg,
             res,
@@ -416,7 +421,7 @@ fn find_walls(
     } else {
         None
     };
-    extract(pts, wts, hits, &hough, cfg, res, axis, 1.0)
+    extract(cloud, &hough, cfg, res, axis, 1.0)
 }
 
 /// Removes 8-connected clusters of occupied cells with at most `speck_max_cells` cells whose strongest cell
@@ -598,17 +603,15 @@ struct Seg {
 
 /// One extraction pass. Support thresholds are multiplied by `factor`, and by
 /// `cfg.off_axis_support_factor` for walls more than `cfg.axis_tolerance_rad` off `axis` (mod 90°).
-#[allow(clippy::too_many_arguments)]
 fn extract(
-    pts: &[[f64; 2]],
-    wts: &[f64],
-    hits: &[([f64; 2], f64)],
+    cloud: &Cloud<'_>,
     hough: &Hough,
     cfg: &WallConfig,
     res: f64,
     axis: Option<f64>,
     factor: f64,
 ) -> Vec<Seg> {
+    let Cloud { pts, wts, hits } = *cloud;
     let tol = cfg.tolerance_m / res;
     let max_gap = cfg.max_gap_m / res;
     let min_support = ((cfg.min_support_m / res).ceil().max(2.0) * factor).ceil() as usize;
@@ -650,23 +653,13 @@ fn extract(
                 alive[i] && (pts[i][0] * hough.cos_t[k] + pts[i][1] * hough.sin_t[k] - rho).abs() <= tol + 0.5
             })
             .collect();
-        let Some((mut c, mut dir)) = fit_line(pts, wts, &near) else {
+        let Some(first) = fit_line(pts, wts, &near) else {
             dead_bins[best.1] = true;
             continue;
         };
         // Refit on the cells near the fitted line rather than near the Hough line (1° x one cell).
-        for _ in 0..LINE_REFITS {
-            let n = [-dir[1], dir[0]];
-            let band: Vec<usize> = near
-                .iter()
-                .copied()
-                .filter(|&i| ((pts[i][0] - c[0]) * n[0] + (pts[i][1] - c[1]) * n[1]).abs() <= tol)
-                .collect();
-            match fit_line(pts, wts, &band) {
-                Some(f) => (c, dir) = f,
-                None => break,
-            }
-        }
+        let cell = |i: usize| (pts[i], wts.get(i).copied().unwrap_or(1.0));
+        let (c, dir) = refit_near(near.iter().map(|&i| cell(i)), first, tol, None, LINE_REFITS);
         let normal = [-dir[1], dir[0]];
         let mut along: Vec<(f64, usize)> = (0..pts.len())
             .filter(|&i| alive[i])
@@ -699,44 +692,22 @@ fn extract(
             }
             // Refit on the run alone; ends are the extreme projections.
             let idx: Vec<usize> = run.iter().map(|r| r.1).collect();
-            let Some((mut rc, mut rdir)) = fit_line(pts, wts, &idx) else {
+            let Some(line) = fit_line(pts, wts, &idx) else {
                 continue;
             };
             // The offset and direction from every hit along the run (see `extract_walls_with`).
-            if !hits.is_empty() {
-                let (t_lo, t_hi) = idx
+            let (rc, rdir) = if hits.is_empty() {
+                line
+            } else {
+                let (c0, d0) = line;
+                let extent = idx
                     .iter()
-                    .map(|&i| (pts[i][0] - rc[0]) * rdir[0] + (pts[i][1] - rc[1]) * rdir[1])
+                    .map(|&i| (pts[i][0] - c0[0]) * d0[0] + (pts[i][1] - c0[1]) * d0[1])
                     .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), t| {
                         (a.min(t), b.max(t))
                     });
-                for _ in 0..HIT_REFITS {
-                    let n = [-rdir[1], rdir[0]];
-                    let (band, bw): (Vec<[f64; 2]>, Vec<f64>) = hits
-                        .iter()
-                        .filter(|(p, _)| {
-                            let d = [p[0] - rc[0], p[1] - rc[1]];
-                            let t = d[0] * rdir[0] + d[1] * rdir[1];
-                            (d[0] * n[0] + d[1] * n[1]).abs() <= tol && t >= t_lo - 0.5 && t <= t_hi + 0.5
-                        })
-                        .copied()
-                        .unzip();
-                    let all: Vec<usize> = (0..band.len()).collect();
-                    match fit_line(&band, &bw, &all) {
-                        Some((c2, d2)) => {
-                            // Keep the orientation, so the run's projections stay ordered.
-                            let s = if d2[0] * rdir[0] + d2[1] * rdir[1] < 0.0 {
-                                -1.0
-                            } else {
-                                1.0
-                            };
-                            rc = c2;
-                            rdir = [s * d2[0], s * d2[1]];
-                        }
-                        None => break,
-                    }
-                }
-            }
+                refit_near(hits.iter().copied(), line, tol, Some(extent), HIT_REFITS)
+            };
             let proj = |i: usize| (pts[i][0] - rc[0]) * rdir[0] + (pts[i][1] - rc[1]) * rdir[1];
             let (mut t0, mut t1) = (f64::INFINITY, f64::NEG_INFINITY);
             for &i in &idx {
@@ -794,29 +765,35 @@ fn trim_ends(run: &[(f64, usize)], min_cells: usize) -> &[(f64, usize)] {
     }
 }
 
-/// Total least squares through `pts[idx]`: centroid and unit direction.
+/// A point (cell units) and its weight in a fit.
+type Weighted = ([f64; 2], f64);
+
+/// Total least squares through `pts[idx]` (weights `wts`, 1 where missing): centroid and unit direction.
 fn fit_line(pts: &[[f64; 2]], wts: &[f64], idx: &[usize]) -> Option<([f64; 2], [f64; 2])> {
-    if idx.len() < 2 {
-        return None;
+    fit_weighted(idx.iter().map(|&i| (pts[i], wts.get(i).copied().unwrap_or(1.0))))
+}
+
+/// Weighted total least squares through `items` (at least two): centroid and unit direction, the direction
+/// with a non-negative x component.
+fn fit_weighted(items: impl Iterator<Item = Weighted> + Clone) -> Option<([f64; 2], [f64; 2])> {
+    let (mut count, mut n, mut mx, mut my) = (0usize, 0.0, 0.0, 0.0);
+    for (p, w) in items.clone() {
+        count += 1;
+        n += w;
+        mx += w * p[0];
+        my += w * p[1];
     }
-    let weight = |i: usize| wts.get(i).copied().unwrap_or(1.0);
-    let n: f64 = idx.iter().map(|&i| weight(i)).sum();
-    if n.is_nan() || n <= 0.0 {
+    if count < 2 || n.is_nan() || n <= 0.0 {
         return None;
-    }
-    let (mut mx, mut my) = (0.0, 0.0);
-    for &i in idx {
-        mx += weight(i) * pts[i][0];
-        my += weight(i) * pts[i][1];
     }
     mx /= n;
     my /= n;
     let (mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0);
-    for &i in idx {
-        let (dx, dy) = (pts[i][0] - mx, pts[i][1] - my);
-        sxx += weight(i) * dx * dx;
-        syy += weight(i) * dy * dy;
-        sxy += weight(i) * dx * dy;
+    for (p, w) in items {
+        let (dx, dy) = (p[0] - mx, p[1] - my);
+        sxx += w * dx * dx;
+        syy += w * dy * dy;
+        sxy += w * dx * dy;
     }
     if sxx + syy <= 0.0 {
         return None;
@@ -824,6 +801,38 @@ fn fit_line(pts: &[[f64; 2]], wts: &[f64], idx: &[usize]) -> Option<([f64; 2], [
     // Principal axis angle of the scatter matrix.
     let theta = 0.5 * (2.0 * sxy).atan2(sxx - syy);
     Some(([mx, my], [theta.cos(), theta.sin()]))
+}
+
+/// Refits `line` (centroid, direction) up to `times` times on the `items` within `tol` of the current
+/// line and, with `extent` `(lo, hi)`, whose projection from the current centroid lies within
+/// `lo - 0.5 ..= hi + 0.5` (the direction then keeps its orientation from fit to fit). Stops early when
+/// too few items are left.
+fn refit_near(
+    items: impl Iterator<Item = Weighted> + Clone,
+    mut line: ([f64; 2], [f64; 2]),
+    tol: f64,
+    extent: Option<(f64, f64)>,
+    times: usize,
+) -> ([f64; 2], [f64; 2]) {
+    let (lo, hi) = extent.map_or((f64::NEG_INFINITY, f64::INFINITY), |(lo, hi)| {
+        (lo - 0.5, hi + 0.5)
+    });
+    for _ in 0..times {
+        let (c, dir) = line;
+        let band = items.clone().filter(move |(p, _)| {
+            let d = [p[0] - c[0], p[1] - c[1]];
+            let t = d[0] * dir[0] + d[1] * dir[1];
+            (d[0] * -dir[1] + d[1] * dir[0]).abs() <= tol && t >= lo && t <= hi
+        });
+        match fit_weighted(band) {
+            Some((c2, d2)) => {
+                let flip = extent.is_some() && d2[0] * dir[0] + d2[1] * dir[1] < 0.0;
+                line = (c2, if flip { [-d2[0], -d2[1]] } else { d2 });
+            }
+            None => break,
+        }
+    }
+    line
 }
 
 fn dist_to_segment(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
