@@ -128,6 +128,12 @@ pub struct EkfConfig {
     /// whole gap instead turns a stale yaw rate of 0.02 °/s into a full turn over two hours. 0 = always
     /// integrate. Default 2.0.
     pub max_motion_gap_s: f64,
+    /// The map frame's yaw offset (IMU yaw − map yaw) is the circular mean of `yaw − state yaw` over the
+    /// absolute yaws of this long from the first one, seconds; they are not fused (the gyro carries the
+    /// yaw meanwhile), and the first yaw after the window fixes the offset and is fused. 0 takes the first
+    /// yaw alone. Default 0.5: one sample leaves its noise (σ 0.2° on a BNO055) as a permanent heading
+    /// error of the whole map, 12 mm per 7 m of corridor at 1σ; the mean of 50 leaves a seventh of it.
+    pub yaw_frame_window_s: f64,
 }
 
 impl Default for EkfConfig {
@@ -157,6 +163,7 @@ impl Default for EkfConfig {
             min_variance: 1e-9,
             max_predict_step_s: 0.02,
             max_motion_gap_s: 2.0,
+            yaw_frame_window_s: 0.5,
         }
     }
 }
@@ -196,6 +203,7 @@ impl EkfConfig {
             min_variance: 1e-9,
             max_predict_step_s: 0.02,
             max_motion_gap_s: 2.0,
+            yaw_frame_window_s: 0.0,
         }
     }
 
@@ -217,7 +225,10 @@ impl EkfConfig {
                 self.initial_gyro_bias_var_rad2ps2,
             ),
         ];
-        for (field, v) in non_negative {
+        for (field, v) in non_negative
+            .into_iter()
+            .chain([("yaw_frame_window_s", self.yaw_frame_window_s)])
+        {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(EkfError::InvalidConfig {
                     field,
@@ -346,10 +357,16 @@ pub enum UpdateOutcome {
         /// Squared Mahalanobis distance of the innovation.
         mahalanobis_sq: f64,
     },
-    /// The first absolute yaw: it defined the map frame (offset = yaw − state yaw) and set the yaw variance.
+    /// The first absolute yaw after [`EkfConfig::yaw_frame_window_s`]: it fixed the map frame (the offset
+    /// is the mean of `yaw − state yaw` over the window, this one included) and set the yaw variance.
     FrameDefined {
         /// The offset between the IMU's yaw and the map yaw, radians.
         yaw_offset_rad: f64,
+    },
+    /// An absolute yaw inside the frame window: it went into the offset's mean and was not fused.
+    FrameAveraging {
+        /// Yaws averaged so far, this one included.
+        samples: u32,
     },
 }
 
@@ -436,9 +453,19 @@ struct Snapshot {
     p: Mat7,
     time_ns: Option<u64>,
     yaw_offset_rad: Option<f64>,
+    frame: FrameWindow,
     counters: Counters,
     /// Start of the current run of gate rejections per source (body velocity, yaw, yaw rate).
     reject_since_ns: [Option<u64>; 4],
+}
+
+/// The absolute yaws averaged into the map frame's offset so far.
+#[derive(Debug, Clone, Copy, Default)]
+struct FrameWindow {
+    first_ns: Option<u64>,
+    sin_sum: f64,
+    cos_sum: f64,
+    samples: u32,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -492,6 +519,7 @@ impl Ekf {
                 p,
                 time_ns: None,
                 yaw_offset_rad: None,
+                frame: FrameWindow::default(),
                 counters: Counters::default(),
                 reject_since_ns: [None; 4],
             },
@@ -661,10 +689,11 @@ impl Ekf {
 
     /// Fuse an absolute yaw from the IMU (any frame, radians, wrapped or not) with its variance (rad²).
     ///
-    /// The first one defines the map frame: the offset `yaw_rad - state yaw` is stored, the state's yaw is kept
-    /// and its variance becomes `var_rad2` (the map frame is then exact up to that measurement's noise); it
-    /// returns [`UpdateOutcome::FrameDefined`]. Later ones are fused as `wrap(yaw_rad - offset)` with the
-    /// innovation wrapped across ±π.
+    /// The first ones define the map frame: those within [`EkfConfig::yaw_frame_window_s`] of the first are
+    /// averaged (`yaw_rad - state yaw`, a circular mean) and not fused ([`UpdateOutcome::FrameAveraging`]);
+    /// the first one after the window is averaged in too, the mean becomes the offset, the state's yaw is kept
+    /// and its variance becomes `var_rad2` ([`UpdateOutcome::FrameDefined`]). Later ones are fused as
+    /// `wrap(yaw_rad - offset)` with the innovation wrapped across ±π.
     pub fn update_yaw(
         &mut self,
         stamp_ns: u64,
@@ -890,16 +919,7 @@ impl Ekf {
             }
             Event::Yaw { yaw_rad, var } => {
                 let Some(offset) = self.s.yaw_offset_rad else {
-                    let offset = wrap_angle_rad(yaw_rad - self.s.x[IYAW]);
-                    self.s.yaw_offset_rad = Some(offset);
-                    for i in 0..STATE_DIM {
-                        self.s.p[(IYAW, i)] = 0.0;
-                        self.s.p[(i, IYAW)] = 0.0;
-                    }
-                    self.s.p[(IYAW, IYAW)] = var;
-                    return UpdateOutcome::FrameDefined {
-                        yaw_offset_rad: offset,
-                    };
+                    return self.define_frame(stamp_ns, yaw_rad, var);
                 };
                 let z_map = wrap_angle_rad(yaw_rad - offset);
                 let mut h = SMatrix::<f64, 1, STATE_DIM>::zeros();
@@ -960,6 +980,31 @@ impl Ekf {
         }
         self.s.time_ns = Some(stamp_ns);
         self.s.counters.predictions += 1;
+    }
+
+    /// An absolute yaw before the map frame's offset is fixed: averaged in while inside the window from the
+    /// first one, else it closes the window (with itself included) and defines the frame.
+    fn define_frame(&mut self, stamp_ns: u64, yaw_rad: f64, var: f64) -> UpdateOutcome {
+        let w = &mut self.s.frame;
+        let first_ns = *w.first_ns.get_or_insert(stamp_ns);
+        let (sin, cos) = wrap_angle_rad(yaw_rad - self.s.x[IYAW]).sin_cos();
+        w.sin_sum += sin;
+        w.cos_sum += cos;
+        w.samples = w.samples.saturating_add(1);
+        let window_ns = (self.cfg.yaw_frame_window_s * 1e9) as u64;
+        if stamp_ns.saturating_sub(first_ns) < window_ns {
+            return UpdateOutcome::FrameAveraging { samples: w.samples };
+        }
+        let offset = w.sin_sum.atan2(w.cos_sum);
+        self.s.yaw_offset_rad = Some(offset);
+        for i in 0..STATE_DIM {
+            self.s.p[(IYAW, i)] = 0.0;
+            self.s.p[(i, IYAW)] = 0.0;
+        }
+        self.s.p[(IYAW, IYAW)] = var;
+        UpdateOutcome::FrameDefined {
+            yaw_offset_rad: offset,
+        }
     }
 
     /// The part of a gap beyond [`EkfConfig::max_motion_gap_s`], `dt` seconds: hold the pose, forget the

@@ -26,9 +26,10 @@ fn drive(
 ) -> Ekf {
     let mut ekf = Ekf::new(cfg).unwrap();
     let steps = (duration_s * 100.0).round() as u64;
+    // Inside the frame window (default 0.5 s) the yaws are averaged into the offset, not fused.
     assert!(matches!(
         ekf.update_yaw(0, yaw0_abs, 1e-6).unwrap(),
-        UpdateOutcome::FrameDefined { .. }
+        UpdateOutcome::FrameDefined { .. } | UpdateOutcome::FrameAveraging { samples: 1 }
     ));
     for k in 1..=steps {
         let t = k * IMU_DT_NS;
@@ -140,7 +141,12 @@ fn arc_is_integrated_exactly_by_the_motion_model() {
 
 #[test]
 fn gyro_bias_is_learnt_from_the_absolute_yaw() {
-    let mut ekf = Ekf::new(EkfConfig::default()).unwrap();
+    // The first yaw defines the frame: an averaging window would integrate this large bias uncorrected.
+    let mut ekf = Ekf::new(EkfConfig {
+        yaw_frame_window_s: 0.0,
+        ..EkfConfig::default()
+    })
+    .unwrap();
     let bias = 0.01; // rad/s, within the initial σ
     ekf.update_yaw(0, 1.0, 1e-4).unwrap();
     for k in 1..=6000u64 {
@@ -439,8 +445,10 @@ proptest! {
 fn nees_is_within_its_95_percent_bounds() {
     // The truth here follows the process model, lateral velocity random walk included, so the
     // nonholonomic prior (a differential drive's "no sideways slip") does not hold and is off.
+    // The first yaw defines the frame, so the filter's yaw variance starts at that measurement's.
     let cfg = EkfConfig {
         nonholonomic_lateral_sigma_mps: 0.0,
+        yaw_frame_window_s: 0.0,
         ..EkfConfig::default()
     };
     nees_run(cfg.clone());
@@ -734,6 +742,95 @@ fn max_motion_gap_must_be_finite_and_not_negative() {
             Ekf::new(cfg),
             Err(EkfError::InvalidConfig {
                 field: "max_motion_gap_s",
+                ..
+            })
+        ));
+    }
+}
+
+#[test]
+fn the_frame_offset_is_the_mean_of_the_window_and_nothing_is_fused_inside_it() {
+    let mut ekf = Ekf::new(EkfConfig::default()).unwrap();
+    let yaw_abs = 2.0;
+    // Alternating ±0.01 rad about 2.0 rad: the first sample alone would be 0.01 rad off.
+    let noise = |k: u64| if k.is_multiple_of(2) { 0.01 } else { -0.01 };
+    let mut last = None;
+    for k in 0..=50u64 {
+        let t = k * IMU_DT_NS;
+        ekf.predict_to(t);
+        ekf.update_yaw_rate(t, 0.0, 1e-6).unwrap();
+        let out = ekf.update_yaw(t, yaw_abs + noise(k), 1e-4).unwrap();
+        if k < 50 {
+            assert_eq!(
+                out,
+                UpdateOutcome::FrameAveraging {
+                    samples: k as u32 + 1
+                },
+                "k {k}"
+            );
+            assert_eq!(ekf.yaw_offset_rad(), None);
+            assert_eq!(ekf.state().yaw_rad, 0.0, "k {k}: nothing fused inside the window");
+        }
+        last = Some(out);
+    }
+    // 51 samples (the 50 of the window and the one that closed it): the mean is off by 0.01/51.
+    let Some(UpdateOutcome::FrameDefined { yaw_offset_rad }) = last else {
+        panic!("{last:?}");
+    };
+    assert!((yaw_offset_rad - yaw_abs).abs() < 3e-4, "{yaw_offset_rad}");
+    assert_eq!(ekf.yaw_offset_rad(), Some(yaw_offset_rad));
+    assert_eq!(ekf.stats().yaw.applied, 0);
+    // From then on the yaws are fused.
+    ekf.predict_to(51 * IMU_DT_NS);
+    let out = ekf.update_yaw(51 * IMU_DT_NS, yaw_abs, 1e-4).unwrap();
+    assert!(matches!(out, UpdateOutcome::Applied { .. }), "{out:?}");
+}
+
+#[test]
+fn the_frame_window_cuts_the_heading_error_left_by_the_first_yaw() {
+    // Standing still for 3 s, IMU yaw with the BNO055's 0.2° of white noise: the map's heading error at the
+    // end is what the frame's offset got wrong. Over 40 seeds, the RMS error with the 0.5 s window must be
+    // well under the first-sample one.
+    let sigma = 0.2f64.to_radians();
+    let rms = |window_s: f64| {
+        let mut sum_sq = 0.0;
+        for seed in 0..40u64 {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let n = Normal::new(0.0, sigma).unwrap();
+            let mut ekf = Ekf::new(EkfConfig {
+                yaw_frame_window_s: window_s,
+                ..EkfConfig::default()
+            })
+            .unwrap();
+            for k in 0..=300u64 {
+                let t = k * IMU_DT_NS;
+                ekf.predict_to(t);
+                ekf.update_yaw_rate(t, 0.0, 1e-5).unwrap();
+                ekf.update_yaw(t, 0.7 + n.sample(&mut rng), 3e-4).unwrap();
+            }
+            sum_sq += ekf.state().yaw_rad.powi(2);
+        }
+        (sum_sq / 40.0).sqrt()
+    };
+    let (first, window) = (rms(0.0), rms(0.5));
+    assert!(first > 0.5 * sigma, "first-sample RMS {first} rad");
+    assert!(
+        window < 0.4 * first,
+        "window RMS {window} rad vs first-sample {first} rad"
+    );
+}
+
+#[test]
+fn yaw_frame_window_must_be_finite_and_not_negative() {
+    for bad in [-0.1, f64::NAN, f64::INFINITY] {
+        let cfg = EkfConfig {
+            yaw_frame_window_s: bad,
+            ..EkfConfig::default()
+        };
+        assert!(matches!(
+            Ekf::new(cfg),
+            Err(EkfError::InvalidConfig {
+                field: "yaw_frame_window_s",
                 ..
             })
         ));

@@ -23,7 +23,7 @@
 //! 5. the walls are drawn into the map one cell thick; occupied cells within [`WallConfig::absorb_m`] of a
 //!    wall but more than [`WallConfig::keep_cells`] off its line (the beam's spread) become unknown, and so
 //!    do free cells within [`WallConfig::guard_band_m`] of it;
-//! 6. small weak clusters that touch no wall ([`WallConfig::speck_max_cells`]: floor clutter, false alarms)
+//! 6. small weak clusters that touch no wall ([`WallConfig::speck_max_area_m2`]: floor clutter, false alarms)
 //!    become unknown.
 //!
 //! Other occupied cells (a pillar, a box too small to fit) are left as they are.
@@ -88,10 +88,11 @@ pub struct WallConfig {
     /// A wall parallel behind another at the sensor's distance in front of it, within this fraction of
     /// that distance (at least 0.5 m), is a mirror ghost (0 keeps mirror images).
     pub mirror_tolerance: f64,
-    /// Clusters of at most this many occupied cells that touch no wall, and whose strongest cell is at most
-    /// `speck_max_value`, are removed (0 keeps them): floor clutter and false alarms seen a few times.
-    pub speck_max_cells: usize,
-    /// See `speck_max_cells`.
+    /// Clusters of occupied cells of at most this area that touch no wall, and whose strongest cell is at
+    /// most `speck_max_value`, are removed (0 keeps them): floor clutter and false alarms seen a few times,
+    /// m² (an area, so a speck is the same speck at any cell size: 0.01 is 4 cells at 5 cm, 25 at 2 cm).
+    pub speck_max_area_m2: f64,
+    /// See `speck_max_area_m2`.
     pub speck_max_value: i8,
     /// The value walls are drawn with (0..100; at least `occupied_value`).
     pub wall_value: i8,
@@ -116,7 +117,7 @@ impl Default for WallConfig {
             off_axis_support_factor: 3.0,
             guard_band_m: 0.1,
             mirror_tolerance: 0.35,
-            speck_max_cells: 4,
+            speck_max_area_m2: 0.01,
             speck_max_value: 100,
             free_value: 25,
             wall_value: 100,
@@ -161,6 +162,7 @@ impl WallConfig {
             ("off_axis_support_factor", self.off_axis_support_factor),
             ("guard_band_m", self.guard_band_m),
             ("mirror_tolerance", self.mirror_tolerance),
+            ("speck_max_area_m2", self.speck_max_area_m2),
         ] {
             if !(value.is_finite() && value >= 0.0) {
                 return Err(WallConfigError::Length { field, value });
@@ -356,7 +358,7 @@ pub fn extract_walls_with(
     }
     // Specks: small, weak clusters of occupied cells away from every wall (floor clutter, a false alarm
     // seen twice) go; a post or a chair leg returns strongly and stays.
-    if cfg.speck_max_cells > 0 {
+    if cfg.speck_max_area_m2 > 0.0 {
         remove_specks(&mut out, cfg, &segs);
     }
     // Draw the walls.
@@ -424,9 +426,11 @@ fn find_walls(cloud: &Cloud<'_>, w: usize, h: usize, res: f64, cfg: &WallConfig)
     extract(cloud, &hough, cfg, res, axis, 1.0)
 }
 
-/// Removes 8-connected clusters of occupied cells with at most `speck_max_cells` cells whose strongest cell
-/// is at most `speck_max_value` and that touch no wall (they become unknown).
+/// Removes 8-connected clusters of occupied cells of at most `speck_max_area_m2` whose strongest cell is at
+/// most `speck_max_value` and that touch no wall (they become unknown).
 fn remove_specks(map: &mut OccupancyArray, cfg: &WallConfig, walls: &[Seg]) {
+    // The rounding guard keeps 0.01 m² at 5 cm at 4 cells.
+    let max_cells = (cfg.speck_max_area_m2 / (map.resolution_m * map.resolution_m) + 1e-6).floor() as usize;
     let near_wall = (cfg.absorb_m / map.resolution_m).max(cfg.keep_cells);
     let (w, h) = (map.width as usize, map.height as usize);
     let mut seen = vec![false; w * h];
@@ -475,7 +479,7 @@ fn remove_specks(map: &mut OccupancyArray, cfg: &WallConfig, walls: &[Seg]) {
                 walls.iter().any(|sg| dist_to_segment(c, sg.a, sg.b) <= near_wall)
             })
         };
-        if cluster.len() <= cfg.speck_max_cells && strongest <= cfg.speck_max_value && !on_a_wall() {
+        if cluster.len() <= max_cells && strongest <= cfg.speck_max_value && !on_a_wall() {
             for &i in &cluster {
                 if let Some(v) = map.data.get_mut(i) {
                     *v = -1;
@@ -962,6 +966,37 @@ mod tests {
         let out = extract_walls(&m, &WallConfig::default());
         assert!(out.walls.is_empty(), "{:?}", out.walls);
         assert_eq!(out.map, m);
+    }
+
+    #[test]
+    fn a_speck_is_an_area_so_it_goes_at_any_cell_size() {
+        // A 10 cm x 10 cm blob far from the wall, and a 15 cm x 15 cm one: at 5 cm they are 4 and 9 cells, at
+        // 2 cm 25 and 64 (the two sizes around the default 0.01 m²).
+        for res in [0.05, 0.02] {
+            let n = (4.0 / res) as u32;
+            let mut m = OccupancyArray {
+                resolution_m: res,
+                ..blank(n, n, 0)
+            };
+            let cells = |side_m: f64| (side_m / res).round() as u32;
+            let (small, big) = (cells(0.1), cells(0.15));
+            let (x0, x1, y0) = (cells(0.5), cells(2.5), cells(2.0));
+            // A wall along y = 0.3 m (with no wall at all the map is left as it is).
+            for x in 0..n {
+                set(&mut m, x, cells(0.3), 100);
+            }
+            for (x, side) in [(x0, small), (x1, big)] {
+                for dy in 0..side {
+                    for dx in 0..side {
+                        set(&mut m, x + dx, y0 + dy, 80);
+                    }
+                }
+            }
+            let out = extract_walls(&m, &WallConfig::default());
+            assert_eq!(out.walls.len(), 1, "res {res}: {:?}", out.walls);
+            assert_eq!(get(&out.map, x0, y0), -1, "res {res}: the 0.01 m² speck goes");
+            assert_eq!(get(&out.map, x1, y0), 80, "res {res}: the 0.0225 m² blob stays");
+        }
     }
 
     #[test]
