@@ -836,3 +836,29 @@ fn yaw_frame_window_must_be_finite_and_not_negative() {
         ));
     }
 }
+
+#[test]
+fn a_map_pose_inside_the_frame_window_does_not_move_the_frame() {
+    // Standing still, IMU yaw exactly 1.0 rad; a map pose 0.01 rad off arrives inside the window. The
+    // offset is measured against the yaw the motion integrated, so it stays 1.0, and the yaws fused after
+    // the window pull the state back to 0.
+    let mut ekf = Ekf::new(EkfConfig::default()).unwrap();
+    let mut offset = None;
+    for k in 0..=300u64 {
+        let t = k * IMU_DT_NS;
+        ekf.predict_to(t);
+        ekf.update_yaw_rate(t, 0.0, 1e-6).unwrap();
+        if k == 20 {
+            let cov = [[1e-4, 0.0, 0.0], [0.0, 1e-4, 0.0], [0.0, 0.0, 1e-6]];
+            ekf.update_pose(t, [0.0, 0.0, 0.01], cov).unwrap();
+            assert!(ekf.state().yaw_rad > 0.005, "{:?}", ekf.state());
+        }
+        if let UpdateOutcome::FrameDefined { yaw_offset_rad } = ekf.update_yaw(t, 1.0, 1e-4).unwrap() {
+            offset = Some(yaw_offset_rad);
+        }
+    }
+    let offset = offset.expect("the window closed");
+    // Against the state's yaw, the 31 samples after the shift would put the offset 0.006 rad off.
+    assert!((offset - 1.0).abs() < 1e-3, "offset {offset}");
+    assert!(ekf.state().yaw_rad.abs() < 1e-3, "{:?}", ekf.state());
+}
