@@ -295,6 +295,8 @@ pub struct Core {
     map_version: u64,
     points: Vec<RadarPoint>,
     hits: Vec<RadarHit>,
+    /// The frame's moving detections (they clear the cells around them, see `mover_clear_radius_m`).
+    movers: Vec<RadarHit>,
     points_xy: Vec<[f32; 2]>,
     /// Frame number and cycle counter of the previous accepted radar frame (integrity).
     headers: awr1843::integrity::HeaderContinuity,
@@ -342,6 +344,7 @@ impl Core {
             map_version: 0,
             points: Vec::new(),
             hits: Vec::new(),
+            movers: Vec::new(),
             points_xy: Vec::new(),
             headers,
             observers: Vec::new(),
@@ -588,6 +591,7 @@ impl Core {
             let sensor_pose = self.sensor_pose_of(self.ekf.pose());
             let classes = ego.as_ref().map(|v| v.classes.as_slice()).unwrap_or(&[]);
             self.hits.clear();
+            self.movers.clear();
             self.points_xy.clear();
             let (cs, ss) = (sensor_pose.yaw_rad.cos(), sensor_pose.yaw_rad.sin());
             for (i, d) in detections.iter().enumerate() {
@@ -595,6 +599,16 @@ impl Core {
                 if m.only_static && class != PointClass::Inlier {
                     if matches!(class, PointClass::Moving | PointClass::Unclassified) {
                         self.stats.detections_moving += 1;
+                    }
+                    if class == PointClass::Moving
+                        && d.z_m >= m.min_z_m
+                        && d.z_m <= m.max_z_m
+                        && d.snr_db >= m.min_snr_db
+                    {
+                        let range_xy = (d.x_m * d.x_m + d.y_m * d.y_m).sqrt();
+                        if range_xy.is_finite() {
+                            self.movers.push(radar_hit(d, range_xy));
+                        }
                     }
                     continue;
                 }
@@ -621,12 +635,21 @@ impl Core {
                 }
             }
             let stats = match m.sensor_model {
-                SensorModel::Radar => self.grid.insert_radar_scan_with_centroids(
-                    sensor_pose,
-                    &self.hits,
-                    &m.radar_model,
-                    m.walls.enabled.then_some(&mut self.centroids),
-                ),
+                SensorModel::Radar => {
+                    // Movers first, so that the scan's own hits win over them (occupied wins, as
+                    // within a scan).
+                    let cleared = self
+                        .grid
+                        .clear_around_movers(sensor_pose, &self.movers, &m.radar_model);
+                    let mut stats = self.grid.insert_radar_scan_with_centroids(
+                        sensor_pose,
+                        &self.hits,
+                        &m.radar_model,
+                        m.walls.enabled.then_some(&mut self.centroids),
+                    );
+                    stats.free_updates += cleared.free_updates;
+                    stats
+                }
                 SensorModel::Octomap => self.grid.insert_scan_octomap(
                     [sensor_pose.x_m as f32, sensor_pose.y_m as f32],
                     &self.points_xy,

@@ -459,15 +459,14 @@ struct Snapshot {
     reject_since_ns: [Option<u64>; 4],
 }
 
-/// The absolute yaws averaged into the map frame's offset so far, each against the yaw the motion model
-/// integrated since the first (not the state's yaw, which a map-pose update may move meanwhile).
+/// The absolute yaws averaged into the map frame's offset so far, each against the state's yaw without
+/// what map-pose updates moved it by before the frame was fixed (a scan match against the map being built
+/// says nothing of the IMU's offset).
 #[derive(Debug, Clone, Copy, Default)]
 struct FrameWindow {
     first_ns: Option<u64>,
-    /// The state's yaw at the first one, rad.
-    first_yaw_rad: f64,
-    /// The yaw the predictions integrated since the first one, rad.
-    motion_yaw_rad: f64,
+    /// The yaw that map-pose updates added to the state before the frame was fixed, rad.
+    pose_shift_rad: f64,
     sin_sum: f64,
     cos_sum: f64,
     samples: u32,
@@ -952,7 +951,12 @@ impl Ekf {
                     wrap_angle_rad(pose[2] - self.s.x[IYAW]),
                 );
                 let r = SMatrix::<f64, 3, 3>::from_fn(|i, j| cov[i][j]);
-                self.gated_update(SRC_POSE, stamp_ns, &h, &y, &r, self.cfg.pose_gate_chi2)
+                let yaw_before = self.s.x[IYAW];
+                let out = self.gated_update(SRC_POSE, stamp_ns, &h, &y, &r, self.cfg.pose_gate_chi2);
+                if self.s.yaw_offset_rad.is_none() {
+                    self.s.frame.pose_shift_rad += wrap_angle_rad(self.s.x[IYAW] - yaw_before);
+                }
+                out
             }
         }
     }
@@ -991,13 +995,8 @@ impl Ekf {
     /// first one, else it closes the window (with itself included) and defines the frame.
     fn define_frame(&mut self, stamp_ns: u64, yaw_rad: f64, var: f64) -> UpdateOutcome {
         let w = &mut self.s.frame;
-        if w.first_ns.is_none() {
-            w.first_ns = Some(stamp_ns);
-            w.first_yaw_rad = self.s.x[IYAW];
-            w.motion_yaw_rad = 0.0;
-        }
-        let first_ns = w.first_ns.unwrap_or(stamp_ns);
-        let (sin, cos) = wrap_angle_rad(yaw_rad - w.first_yaw_rad - w.motion_yaw_rad).sin_cos();
+        let first_ns = *w.first_ns.get_or_insert(stamp_ns);
+        let (sin, cos) = wrap_angle_rad(yaw_rad - (self.s.x[IYAW] - w.pose_shift_rad)).sin_cos();
         w.sin_sum += sin;
         w.cos_sum += cos;
         w.samples = w.samples.saturating_add(1);
@@ -1041,9 +1040,6 @@ impl Ekf {
     }
 
     fn predict_step(&mut self, dt: f64) {
-        if self.s.yaw_offset_rad.is_none() && self.s.frame.first_ns.is_some() {
-            self.s.frame.motion_yaw_rad += self.s.x[IWZ] * dt;
-        }
         let x = &mut self.s.x;
         let (yaw, vf, vl, wz) = (x[IYAW], x[IVF], x[IVL], x[IWZ]);
         let half = 0.5 * wz * dt;

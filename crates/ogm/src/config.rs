@@ -219,6 +219,16 @@ pub struct RadarModelConfig {
     /// below it, so returns seen through them are kept. The value follows the board's SNR scale: check it
     /// against your own captures.
     pub shadow_snr_db: Option<f32>,
+    /// Known cells within this distance of a *moving* detection are cleared by
+    /// [`OccupancyGrid::clear_around_movers`](crate::OccupancyGrid::clear_around_movers), m (0 = off): where
+    /// a person walks now there is no wall, so what a person left while standing still (or crossing the
+    /// beam, when their Doppler is that of a static target) goes when they walk on. Default 0.2 m (the
+    /// radius of a person; their detections fall on their near side). A moving detection only clears, it
+    /// never marks anything occupied.
+    pub mover_clear_radius_m: f32,
+    /// Occupancy probability of that clearing, per scan and cell. Default 0.3 (log-odds −0.85: about four
+    /// frames of a walking person undo a cell a standing person filled to the clamp).
+    pub mover_clear_prob: f64,
 }
 
 impl Default for RadarModelConfig {
@@ -245,6 +255,8 @@ impl Default for RadarModelConfig {
             hit_range_ref_m: 0.0,
             ghost_block_prob: None,
             shadow_snr_db: None,
+            mover_clear_radius_m: 0.2,
+            mover_clear_prob: 0.3,
         }
     }
 }
@@ -386,6 +398,18 @@ impl RadarModelConfig {
             f(self.hit_range_ref_m),
             nonneg(self.hit_range_ref_m),
             "must be >= 0",
+        )?;
+        check(
+            "mover_clear_radius_m",
+            f(self.mover_clear_radius_m),
+            nonneg(self.mover_clear_radius_m) && self.mover_clear_radius_m <= 2.0,
+            "must be in [0, 2]",
+        )?;
+        check(
+            "mover_clear_prob",
+            self.mover_clear_prob,
+            open(self.mover_clear_prob) && self.mover_clear_prob < 0.5,
+            "must be in (0, 0.5)",
         )?;
         Ok(())
     }

@@ -28,6 +28,10 @@
 //!    occupied cell (it never clears through a known wall);
 //! 5. like OctoMap, updates each cell at most once per scan, and occupied wins over free (the hit patch
 //!    is applied first, with the largest weight any detection gave the cell).
+//!
+//! The scan's *moving* detections go to [`OccupancyGrid::clear_around_movers`]: the known cells around a
+//! mover (one with another mover nearby, and not behind a known wall) are cleared, so a person who stood
+//! still and walks on takes their cells with them.
 
 use crate::centroids::HitCentroids;
 use crate::config::{RadarModelConfig, logodds, probability};
@@ -57,6 +61,9 @@ pub struct RadarHit {
     /// Signal-to-noise ratio, dB.
     pub snr_db: f32,
 }
+
+/// A moving detection clears only with another one of the same scan this close, m (a person's size).
+const MOVER_COMPANY_M: f64 = 0.3;
 
 /// A clearing ray of the current scan.
 struct ClearRay {
@@ -329,6 +336,108 @@ impl OccupancyGrid {
         }
         stats
     }
+
+    /// Clears the known cells within `model.mover_clear_radius_m` of each *moving* detection (`movers`,
+    /// sensor frame, seen from `sensor_pose`): a cell where a target is moving now is not a wall, so the
+    /// cells a person filled while standing still, or while crossing the beam with a static target's
+    /// Doppler, go when they walk on. Each cell is updated once per call, by `logodds(mover_clear_prob)`,
+    /// down to the clamp; unknown cells stay unknown (a mover says nothing of the space around it) and
+    /// nothing is marked occupied. A mover behind a confidently occupied cell on its ray (as for hits:
+    /// nearer than `range - ghost_margin_m`) is a multipath ghost and clears nothing (`ghosts`). Movers are
+    /// held to the hit bounds: not finite (`points_rejected`),
+    /// nearer than `min_range_m` or weaker than `snr_min_db` (`weak`), farther than `max_range_m` or than
+    /// the range where the lateral spread exceeds `hit_max_lateral_m` (`points_beyond_range`), they are
+    /// skipped. A zero radius does nothing; an invalid model or a non-finite pose does nothing and says so
+    /// (`origin_rejected`). Pure: the same grid and inputs give the same cells.
+    pub fn clear_around_movers(
+        &mut self,
+        sensor_pose: Pose2,
+        movers: &[RadarHit],
+        model: &RadarModelConfig,
+    ) -> InsertStats {
+        let mut stats = InsertStats::default();
+        let Pose2 { x_m, y_m, yaw_rad } = sensor_pose;
+        if model.mover_clear_radius_m <= 0.0 || movers.is_empty() {
+            return stats;
+        }
+        if model.validate().is_err() || !yaw_rad.is_finite() || !coord_ok(x_m as f32) || !coord_ok(y_m as f32)
+        {
+            stats.origin_rejected = true;
+            stats.points_rejected = movers.len();
+            return stats;
+        }
+        let tag = self.next_stamp();
+        let res = self.resolution_m();
+        let p = self.params();
+        let inc = logodds(model.mover_clear_prob);
+        let ghost_lo = logodds(model.ghost_block_prob.unwrap_or(model.confident_prob));
+        let radius = f64::from(model.mover_clear_radius_m);
+        let max_hit_range = f64::from(model.max_range_m)
+            .min(f64::from(model.hit_max_lateral_m) / f64::from(model.beam_sigma_rad()).tan());
+        let reach = (radius / res).ceil() as i32;
+        // Map-frame positions of the usable movers; one clears only with another within a person's size
+        // (a walking person gives several detections a frame; a stray multipath echo with a wrong Doppler
+        // is alone).
+        let mut pts: Vec<(f64, f64, f64)> = Vec::with_capacity(movers.len());
+        for m in movers {
+            let (r, az) = (f64::from(m.range_m), f64::from(m.azimuth_rad));
+            if !(r.is_finite() && az.is_finite() && m.snr_db.is_finite()) {
+                stats.points_rejected += 1;
+                continue;
+            }
+            if r < f64::from(model.min_range_m) || m.snr_db < model.snr_min_db {
+                stats.weak += 1;
+                continue;
+            }
+            if r > max_hit_range {
+                stats.points_beyond_range += 1;
+                continue;
+            }
+            let (px, py) = (x_m + r * (yaw_rad + az).cos(), y_m + r * (yaw_rad + az).sin());
+            if !(coord_ok(px as f32) && coord_ok(py as f32)) {
+                stats.points_rejected += 1;
+                continue;
+            }
+            // A mover seen through a known wall is the mirror image of one in front of it: it clears
+            // nothing (it would clear the wall it seems to stand behind).
+            if self
+                .first_confident((x_m, y_m), (px, py), ghost_lo, f64::from(model.min_range_m))
+                .is_some_and(|d| d < r - f64::from(model.ghost_margin_m))
+            {
+                stats.ghosts += 1;
+                continue;
+            }
+            pts.push((px, py, r));
+        }
+        for (i, &(px, py, _)) in pts.iter().enumerate() {
+            let company = pts
+                .iter()
+                .enumerate()
+                .any(|(j, &(qx, qy, _))| j != i && (qx - px).hypot(qy - py) <= MOVER_COMPANY_M);
+            if !company {
+                continue;
+            }
+            stats.points_used += 1;
+            let (kx, ky) = (key(1.0 / res, px), key(1.0 / res, py));
+            for dy in -reach..=reach {
+                for dx in -reach..=reach {
+                    let (cx, cy) = (kx + dx, ky + dy);
+                    let d = ((f64::from(cx) + 0.5) * res - px).hypot((f64::from(cy) + 0.5) * res - py);
+                    if d > radius || self.logodds_at_key(cx, cy).is_none() {
+                        continue;
+                    }
+                    let c = self.cell_mut(cx, cy);
+                    if c.stamp == 0 || c.stamp == tag {
+                        continue;
+                    }
+                    c.stamp = tag;
+                    c.lo = (c.lo + inc).clamp(p.clamp_min, p.clamp_max);
+                    stats.free_updates += 1;
+                }
+            }
+        }
+        stats
+    }
 }
 
 #[cfg(test)]
@@ -375,6 +484,56 @@ mod tests {
         assert!(!g.is_free(1.9, 0.0));
         // nothing behind
         assert_eq!(g.state_at(2.5, 0.0), CellState::Unknown);
+    }
+
+    #[test]
+    fn movers_clear_what_a_standing_target_left_but_a_lone_echo_or_one_behind_a_wall_does_not() {
+        let m = RadarModelConfig::default();
+        // A target standing 2 m ahead for 20 frames: its cells clamp occupied.
+        let standing = || {
+            let mut g = grid();
+            for _ in 0..20 {
+                g.insert_radar_scan(P0, &[hit(2.0, 0.0)], &m);
+            }
+            assert!(g.is_occupied(2.0, 0.0));
+            g
+        };
+        // It walks off: two detections of it (10 cm apart) at the same spot for 8 frames clear it.
+        let mut g = standing();
+        for _ in 0..8 {
+            let s = g.clear_around_movers(P0, &[hit(2.0, 0.0), hit(2.1, 0.0)], &m);
+            assert_eq!(s.points_used, 2);
+            assert_eq!(s.occupied_updates, 0);
+        }
+        assert!(!g.is_occupied(2.0, 0.0), "{:?}", g.logodds_at(2.0, 0.0));
+        // Unknown cells around it stay unknown: a mover says nothing of the space beside it.
+        assert_eq!(g.state_at(2.05, 0.6), CellState::Unknown);
+
+        // A lone moving echo clears nothing.
+        let mut g = standing();
+        let before = g.logodds_at(2.0, 0.0);
+        for _ in 0..8 {
+            assert_eq!(g.clear_around_movers(P0, &[hit(2.0, 0.0)], &m).free_updates, 0);
+        }
+        assert_eq!(g.logodds_at(2.0, 0.0), before);
+
+        // A pair of movers 1 m behind a known wall (the wall's mirror image of someone in front) clears
+        // nothing either, and the wall stays.
+        let mut g = standing();
+        let s = g.clear_around_movers(P0, &[hit(3.0, 0.0), hit(3.1, 0.0)], &m);
+        assert_eq!((s.ghosts, s.free_updates), (2, 0));
+
+        // Off: radius 0.
+        let mut g = standing();
+        let off = RadarModelConfig {
+            mover_clear_radius_m: 0.0,
+            ..m.clone()
+        };
+        assert_eq!(
+            g.clear_around_movers(P0, &[hit(2.0, 0.0), hit(2.1, 0.0)], &off),
+            InsertStats::default()
+        );
+        assert_eq!(g.logodds_at(2.0, 0.0), before);
     }
 
     #[test]
