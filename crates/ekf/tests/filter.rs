@@ -731,21 +731,25 @@ fn a_long_gap_is_dead_reckoned_briefly_then_the_pose_is_held() {
     assert_eq!(short.pose(), run(0.0, 1).pose());
 }
 
+/// `Ekf::new` refuses each bad value of one field, naming it.
+fn assert_refused(field: &str, set: impl Fn(&mut EkfConfig, f64), bad: &[f64]) {
+    for &v in bad {
+        let mut cfg = EkfConfig::default();
+        set(&mut cfg, v);
+        assert!(
+            matches!(Ekf::new(cfg), Err(EkfError::InvalidConfig { field: f, .. }) if f == field),
+            "{field} = {v}"
+        );
+    }
+}
+
 #[test]
 fn max_motion_gap_must_be_finite_and_not_negative() {
-    for bad in [-1.0, f64::NAN, f64::INFINITY] {
-        let cfg = EkfConfig {
-            max_motion_gap_s: bad,
-            ..EkfConfig::default()
-        };
-        assert!(matches!(
-            Ekf::new(cfg),
-            Err(EkfError::InvalidConfig {
-                field: "max_motion_gap_s",
-                ..
-            })
-        ));
-    }
+    assert_refused(
+        "max_motion_gap_s",
+        |c, v| c.max_motion_gap_s = v,
+        &[-1.0, f64::NAN, f64::INFINITY],
+    );
 }
 
 #[test]
@@ -822,26 +826,18 @@ fn the_frame_window_cuts_the_heading_error_left_by_the_first_yaw() {
 
 #[test]
 fn yaw_frame_window_must_be_finite_and_not_negative() {
-    for bad in [-0.1, f64::NAN, f64::INFINITY] {
-        let cfg = EkfConfig {
-            yaw_frame_window_s: bad,
-            ..EkfConfig::default()
-        };
-        assert!(matches!(
-            Ekf::new(cfg),
-            Err(EkfError::InvalidConfig {
-                field: "yaw_frame_window_s",
-                ..
-            })
-        ));
-    }
+    assert_refused(
+        "yaw_frame_window_s",
+        |c, v| c.yaw_frame_window_s = v,
+        &[-0.1, f64::NAN, f64::INFINITY],
+    );
 }
 
 #[test]
 fn a_map_pose_inside_the_frame_window_does_not_move_the_frame() {
     // Standing still, IMU yaw exactly 1.0 rad; a map pose 0.01 rad off arrives inside the window. The
-    // offset is measured against the yaw the motion integrated, so it stays 1.0, and the yaws fused after
-    // the window pull the state back to 0.
+    // offset is measured against the state's yaw less that shift, so it stays 1.0, and the yaws fused
+    // after the window pull the state back to 0.
     let mut ekf = Ekf::new(EkfConfig::default()).unwrap();
     let mut offset = None;
     for k in 0..=300u64 {

@@ -214,10 +214,13 @@ pub struct RadarModelConfig {
     /// A detection at least this strong, dB, shadows the beam behind it within the same scan: a detection
     /// farther by more than `ghost_margin_m`, within a quarter of `azimuth_resolution_rad` of its azimuth,
     /// is a multipath ghost (the echo that bounced off that strong, specular surface) even before the map
-    /// knows the surface. Unset = off (the default). For rooms with metal walls: 38 dB is a metal plate's
-    /// glint within a few metres in the simulated radar, while weak reflectors (plastic, drywall) stay far
-    /// below it, so returns seen through them are kept. The value follows the board's SNR scale: check it
-    /// against your own captures.
+    /// knows the surface. Unset (or above any SNR, e.g. 200 in a TOML file, which cannot say "unset") = off.
+    /// Default 44 dB: in the simulated radar only a metal glint within a few metres is that strong, and
+    /// weak reflectors (plastic, drywall) stay far below it, so returns seen through them are kept; in the
+    /// real AWR1843 capture of `shared/fixtures` 0.7 % of the detections beyond 0.5 m reach it (99th
+    /// percentile 43.1 dB), none in the dynmer1 capture (max 32 dB). 38 dB catches more mirror images in a
+    /// metal room and costs a little elsewhere (see the ogm NOTES). The value follows the board's SNR scale:
+    /// check it against your own captures.
     pub shadow_snr_db: Option<f32>,
     /// Known cells within this distance of a *moving* detection are cleared by
     /// [`OccupancyGrid::clear_around_movers`](crate::OccupancyGrid::clear_around_movers), m (0 = off): where
@@ -254,7 +257,7 @@ impl Default for RadarModelConfig {
             min_weight: 0.05,
             hit_range_ref_m: 0.0,
             ghost_block_prob: None,
-            shadow_snr_db: None,
+            shadow_snr_db: Some(44.0),
             mover_clear_radius_m: 0.2,
             mover_clear_prob: 0.3,
         }

@@ -73,6 +73,20 @@ struct ClearRay {
     weight: f32,
 }
 
+/// The stats of a scan of `n` detections refused whole: an invalid model or a pose that is not finite or
+/// too far out. `None` when it can be inserted.
+fn refused(pose: Pose2, model: &RadarModelConfig, n: usize) -> Option<InsertStats> {
+    let ok = model.validate().is_ok()
+        && pose.yaw_rad.is_finite()
+        && coord_ok(pose.x_m as f32)
+        && coord_ok(pose.y_m as f32);
+    (!ok).then(|| InsertStats {
+        origin_rejected: true,
+        points_rejected: n,
+        ..InsertStats::default()
+    })
+}
+
 fn gauss(x: f64) -> f64 {
     (-0.5 * x * x).exp()
 }
@@ -123,11 +137,8 @@ impl OccupancyGrid {
     ) -> InsertStats {
         let mut stats = InsertStats::default();
         let Pose2 { x_m, y_m, yaw_rad } = sensor_pose;
-        if model.validate().is_err() || !yaw_rad.is_finite() || !coord_ok(x_m as f32) || !coord_ok(y_m as f32)
-        {
-            stats.origin_rejected = true;
-            stats.points_rejected = hits.len();
-            return stats;
+        if let Some(rejected) = refused(sensor_pose, model, hits.len()) {
+            return rejected;
         }
         let tag = self.next_stamp();
         let res = self.resolution_m();
@@ -360,11 +371,8 @@ impl OccupancyGrid {
         if model.mover_clear_radius_m <= 0.0 || movers.is_empty() {
             return stats;
         }
-        if model.validate().is_err() || !yaw_rad.is_finite() || !coord_ok(x_m as f32) || !coord_ok(y_m as f32)
-        {
-            stats.origin_rejected = true;
-            stats.points_rejected = movers.len();
-            return stats;
+        if let Some(rejected) = refused(sensor_pose, model, movers.len()) {
+            return rejected;
         }
         let tag = self.next_stamp();
         let res = self.resolution_m();
