@@ -73,9 +73,10 @@ pub struct WallConfig {
     pub keep_cells: f64,
     /// A wall's support over its length in cells (occupied cells per cell of length) is at least this.
     pub min_density: f64,
-    /// Clusters of fewer occupied cells than this at a wall's ends are dropped (a stray cell does not
-    /// stretch a wall by a gap).
-    pub min_end_cluster_cells: usize,
+    /// Clusters of occupied cells at a wall's ends with less than this much of cells (cells × cell size)
+    /// are dropped (a stray cell does not stretch a wall by a gap), m: 0.15 is 3 cells at 5 cm, 8 at 2 cm,
+    /// where clutter of 3 cells had stretched a corridor wall 1.6 m across an opening.
+    pub min_end_cluster_m: f64,
     /// Walls within this angle of the main axes (the strongest walls' direction, mod 90°) are ordinary, rad.
     pub axis_tolerance_rad: f64,
     /// Walls at other angles need this many times the support (0 = no axis prior).
@@ -112,7 +113,7 @@ impl Default for WallConfig {
             absorb_m: 0.2,
             keep_cells: 1.0,
             min_density: 0.3,
-            min_end_cluster_cells: 3,
+            min_end_cluster_m: 0.15,
             axis_tolerance_rad: 0.09,
             off_axis_support_factor: 3.0,
             guard_band_m: 0.1,
@@ -162,6 +163,7 @@ impl WallConfig {
             ("off_axis_support_factor", self.off_axis_support_factor),
             ("guard_band_m", self.guard_band_m),
             ("mirror_tolerance", self.mirror_tolerance),
+            ("min_end_cluster_m", self.min_end_cluster_m),
             ("speck_max_area_m2", self.speck_max_area_m2),
         ] {
             if !(value.is_finite() && value >= 0.0) {
@@ -618,6 +620,8 @@ fn extract(
     let Cloud { pts, wts, hits } = *cloud;
     let tol = cfg.tolerance_m / res;
     let max_gap = cfg.max_gap_m / res;
+    // Rounded: 0.15 m is 3 cells at 5 cm and 8 (7.5) at 2 cm.
+    let min_end_cells = (cfg.min_end_cluster_m / res).round() as usize;
     let min_support = ((cfg.min_support_m / res).ceil().max(2.0) * factor).ceil() as usize;
     let min_len = cfg.min_length_m / res;
     let absorb = cfg.absorb_m / res;
@@ -685,7 +689,7 @@ fn extract(
             if j < along.len() && along[j].0 - along[j - 1].0 <= max_gap {
                 continue;
             }
-            let run = trim_ends(&along[start..j], cfg.min_end_cluster_cells);
+            let run = trim_ends(&along[start..j], min_end_cells);
             start = j;
             let (Some(first), Some(last)) = (run.first(), run.last()) else {
                 continue;
@@ -966,6 +970,27 @@ mod tests {
         let out = extract_walls(&m, &WallConfig::default());
         assert!(out.walls.is_empty(), "{:?}", out.walls);
         assert_eq!(out.map, m);
+    }
+
+    #[test]
+    fn a_stray_cluster_does_not_stretch_a_wall_at_small_cells() {
+        // 2 cm cells: a wall of 3.8 m, then 0.5 m of nothing (within max_gap_m), then 4 stray cells (8 cm,
+        // less than min_end_cluster_m): the wall ends where it ends.
+        let mut m = OccupancyArray {
+            resolution_m: 0.02,
+            ..blank(260, 100, 0)
+        };
+        for x in 10..200 {
+            set(&mut m, x, 50, 100);
+        }
+        for x in 225..229 {
+            set(&mut m, x, 50, 100);
+        }
+        let out = extract_walls(&m, &WallConfig::default());
+        assert_eq!(out.walls.len(), 1, "{:?}", out.walls);
+        let end_x = out.walls[0].a_m[0].max(out.walls[0].b_m[0]);
+        assert!(end_x < m.origin_x_m + 201.0 * 0.02, "{:?}", out.walls[0]);
+        assert!(get(&out.map, 212, 50) < 65, "the opening stays open");
     }
 
     #[test]
