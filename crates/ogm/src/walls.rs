@@ -24,7 +24,9 @@
 //!    wall but more than [`WallConfig::keep_cells`] off its line (the beam's spread) become unknown, and so
 //!    do free cells within [`WallConfig::guard_band_m`] of it;
 //! 6. small weak clusters that touch no wall ([`WallConfig::speck_max_area_m2`]: floor clutter, false alarms)
-//!    become unknown.
+//!    become unknown;
+//! 7. with the hit centroids, free cells in which a detection fell become unknown
+//!    ([`WallConfig::hit_cells_not_free`]: a thin wall that rays cross but that echoes now and then).
 //!
 //! Other occupied cells (a pillar, a box too small to fit) are left as they are.
 //! The function is pure and deterministic: the same array gives the same walls, bit for bit.
@@ -86,6 +88,10 @@ pub struct WallConfig {
     pub guard_band_m: f64,
     /// See `guard_band_m` (map_server's free threshold 0.25 is 25).
     pub free_value: i8,
+    /// With the grid's hit centroids ([`extract_walls_with`]): a free cell (at most `free_value`) in which a
+    /// mapped detection fell becomes unknown. Clearing rays cross thin walls (drywall, cardboard) that give
+    /// an echo now and then; the echoes say the cell is not empty.
+    pub hit_cells_not_free: bool,
     /// A wall parallel behind another at the sensor's distance in front of it, within this fraction of
     /// that distance (at least 0.5 m), is a mirror ghost (0 keeps mirror images).
     pub mirror_tolerance: f64,
@@ -121,6 +127,7 @@ impl Default for WallConfig {
             speck_max_area_m2: 0.01,
             speck_max_value: 100,
             free_value: 25,
+            hit_cells_not_free: true,
             wall_value: 100,
             max_walls: 200,
         }
@@ -380,6 +387,17 @@ pub fn extract_walls_with(
                 && let Some(v) = out.data.get_mut(yi * w + xi)
             {
                 *v = (*v).max(cfg.wall_value);
+            }
+        }
+    }
+    // A cell the radar saw a reflection in is not known free: rays through a thin wall (drywall, a
+    // cardboard box) clear it, but its own echoes say something is there.
+    if cfg.hit_cells_not_free {
+        for (i, _) in &sub {
+            if let Some(v) = out.data.get_mut(*i)
+                && (0..=cfg.free_value).contains(v)
+            {
+                *v = -1;
             }
         }
     }
@@ -933,6 +951,25 @@ mod tests {
             c.add((f64::from(x) + 0.5) * res, 0.505 + off, 1.0);
         }
         (m, c)
+    }
+
+    #[test]
+    fn a_free_cell_with_a_hit_is_not_exported_free() {
+        let (m, mut c) = wall_seen_from_below();
+        // A thin wall the rays cleared (rows 10..12 are free), with one echo in cell (70, 10); another echo
+        // in the free row 40 far from the wall.
+        c.add(70.5 * 0.02, 10.5 * 0.02, 1.0);
+        c.add(30.5 * 0.02, 40.5 * 0.02, 1.0);
+        let on = extract_walls_with(&m, &WallConfig::default(), &[], Some(&c)).map;
+        assert_eq!(get(&on, 70, 10), -1);
+        assert_eq!(get(&on, 30, 40), -1);
+        assert_eq!(get(&on, 71, 10), 0, "a cell without an echo stays free");
+        let off = WallConfig {
+            hit_cells_not_free: false,
+            ..WallConfig::default()
+        };
+        let off = extract_walls_with(&m, &off, &[], Some(&c)).map;
+        assert_eq!((get(&off, 70, 10), get(&off, 30, 40)), (0, 0));
     }
 
     #[test]
