@@ -744,12 +744,10 @@ fn assert_refused(field: &str, set: impl Fn(&mut EkfConfig, f64), bad: &[f64]) {
 }
 
 #[test]
-fn max_motion_gap_must_be_finite_and_not_negative() {
-    assert_refused(
-        "max_motion_gap_s",
-        |c, v| c.max_motion_gap_s = v,
-        &[-1.0, f64::NAN, f64::INFINITY],
-    );
+fn the_gap_and_frame_window_durations_must_be_finite_and_not_negative() {
+    let bad = [-0.1, f64::NAN, f64::INFINITY];
+    assert_refused("max_motion_gap_s", |c, v| c.max_motion_gap_s = v, &bad);
+    assert_refused("yaw_frame_window_s", |c, v| c.yaw_frame_window_s = v, &bad);
 }
 
 #[test]
@@ -821,15 +819,6 @@ fn the_frame_window_cuts_the_heading_error_left_by_the_first_yaw() {
     assert!(
         window < 0.4 * first,
         "window RMS {window} rad vs first-sample {first} rad"
-    );
-}
-
-#[test]
-fn yaw_frame_window_must_be_finite_and_not_negative() {
-    assert_refused(
-        "yaw_frame_window_s",
-        |c, v| c.yaw_frame_window_s = v,
-        &[-0.1, f64::NAN, f64::INFINITY],
     );
 }
 
