@@ -97,7 +97,10 @@ pub struct WallConfig {
     pub mirror_tolerance: f64,
     /// Clusters of occupied cells of at most this area that touch no wall, and whose strongest cell is at
     /// most `speck_max_value`, are removed (0 keeps them): floor clutter and false alarms seen a few times,
-    /// m² (an area, so a speck is the same speck at any cell size: 0.01 is 4 cells at 5 cm, 25 at 2 cm).
+    /// m² (an area, so a speck is the same speck at any cell size: 0.03, about 17 cm x 17 cm, is 12 cells
+    /// at 5 cm and 75 at 2 cm). Multipath blobs of a metal room and what a person left are mostly this
+    /// small. So is a chair leg: the saved map is not where a robot should look for obstacles that small
+    /// (the live grid keeps them).
     pub speck_max_area_m2: f64,
     /// See `speck_max_area_m2`.
     pub speck_max_value: i8,
@@ -124,7 +127,7 @@ impl Default for WallConfig {
             off_axis_support_factor: 3.0,
             guard_band_m: 0.1,
             mirror_tolerance: 0.35,
-            speck_max_area_m2: 0.01,
+            speck_max_area_m2: 0.03,
             speck_max_value: 100,
             free_value: 25,
             hit_cells_not_free: true,
@@ -1032,8 +1035,8 @@ mod tests {
 
     #[test]
     fn a_speck_is_an_area_so_it_goes_at_any_cell_size() {
-        // A 10 cm x 10 cm blob far from the wall, and a 15 cm x 15 cm one: at 5 cm they are 4 and 9 cells, at
-        // 2 cm 25 and 64 (the two sizes around the default 0.01 m²).
+        // A 15 cm x 15 cm blob far from the wall, and a 20 cm x 20 cm one: at 5 cm they are 9 and 16 cells,
+        // at 2 cm 64 and 100 (the two sizes around the default 0.03 m²: 12 and 75 cells).
         for res in [0.05, 0.02] {
             let n = (4.0 / res) as u32;
             let mut m = OccupancyArray {
@@ -1041,7 +1044,7 @@ mod tests {
                 ..blank(n, n, 0)
             };
             let cells = |side_m: f64| (side_m / res).round() as u32;
-            let (small, big) = (cells(0.1), cells(0.15));
+            let (small, big) = (cells(0.15), cells(0.2));
             let (x0, x1, y0) = (cells(0.5), cells(2.5), cells(2.0));
             // A wall along y = 0.3 m (with no wall at all the map is left as it is).
             for x in 0..n {
@@ -1056,8 +1059,8 @@ mod tests {
             }
             let out = extract_walls(&m, &WallConfig::default());
             assert_eq!(out.walls.len(), 1, "res {res}: {:?}", out.walls);
-            assert_eq!(get(&out.map, x0, y0), -1, "res {res}: the 0.01 m² speck goes");
-            assert_eq!(get(&out.map, x1, y0), 80, "res {res}: the 0.0225 m² blob stays");
+            assert_eq!(get(&out.map, x0, y0), -1, "res {res}: the 0.0225 m² speck goes");
+            assert_eq!(get(&out.map, x1, y0), 80, "res {res}: the 0.04 m² blob stays");
         }
     }
 
