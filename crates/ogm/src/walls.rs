@@ -23,7 +23,7 @@
 //! 5. the walls are drawn into the map one cell thick; occupied cells within [`WallConfig::absorb_m`] of a
 //!    wall but more than [`WallConfig::keep_cells`] off its line (the beam's spread) become unknown, and so
 //!    do free cells within [`WallConfig::guard_band_m`] of it;
-//! 6. small weak clusters that touch no wall ([`WallConfig::speck_max_area_m2`]: floor clutter, false alarms)
+//! 6. small clusters that touch no wall ([`WallConfig::speck_max_area_m2`]: floor clutter, false alarms)
 //!    become unknown;
 //! 7. with the hit centroids, free cells in which a detection fell become unknown
 //!    ([`WallConfig::hit_cells_not_free`]: a thin wall that rays cross but that echoes now and then).
@@ -368,8 +368,8 @@ pub fn extract_walls_with(
             }
         }
     }
-    // Specks: small, weak clusters of occupied cells away from every wall (floor clutter, a false alarm
-    // seen twice) go; a post or a chair leg returns strongly and stays.
+    // Specks: small clusters of occupied cells away from every wall (floor clutter, multipath blobs, a
+    // false alarm seen twice) go, as strong as `speck_max_value` allows (by default any).
     if cfg.speck_max_area_m2 > 0.0 {
         remove_specks(&mut out, cfg, &segs);
     }
@@ -1076,9 +1076,12 @@ mod tests {
                 set(&mut m, x, 20 + dy, 80);
             }
         }
-        // A pillar well away from the wall stays (6 cells: more than a speck); a lone weak cell goes.
-        for (x, y) in [(40, 35), (41, 35), (42, 35), (40, 36), (41, 36), (42, 36)] {
-            set(&mut m, x, y, 100);
+        // A pillar well away from the wall stays (20 cm x 20 cm, 0.04 m²: more than a speck); a lone weak
+        // cell goes.
+        for y in 33..37 {
+            for x in 40..44 {
+                set(&mut m, x, y, 100);
+            }
         }
         set(&mut m, 60, 36, 70);
         let out = extract_walls(&m, &WallConfig::default());
