@@ -128,11 +128,12 @@ pub struct EkfConfig {
     /// whole gap instead turns a stale yaw rate of 0.02 °/s into a full turn over two hours. 0 = always
     /// integrate. Default 2.0.
     pub max_motion_gap_s: f64,
-    /// The map frame's yaw offset (IMU yaw − map yaw) is the circular mean of `yaw − state yaw` over the
-    /// absolute yaws of this long from the first one, seconds; they are not fused (the gyro carries the
-    /// yaw meanwhile), and the first yaw after the window fixes the offset and is fused. 0 takes the first
-    /// yaw alone. Default 0.5: one sample leaves its noise (σ 0.2° on a BNO055) as a permanent heading
-    /// error of the whole map, 12 mm per 7 m of corridor at 1σ; the mean of 50 leaves a seventh of it.
+    /// The map frame's yaw offset (IMU yaw − map yaw) is the circular mean of `yaw − state yaw` (less what
+    /// map-pose updates moved the state's yaw by meanwhile) over the absolute yaws of this long from the
+    /// first one, seconds; they are not fused (the gyro carries the yaw meanwhile), and the first yaw after
+    /// the window closes it. 0 takes the first yaw alone. Default 0.5: one sample leaves its noise (σ 0.2°
+    /// on a BNO055) as a permanent heading error of the whole map, 24 mm per 7 m of corridor at 1σ; the
+    /// mean of 50 leaves a seventh of it.
     pub yaw_frame_window_s: f64,
 }
 
@@ -358,7 +359,7 @@ pub enum UpdateOutcome {
         mahalanobis_sq: f64,
     },
     /// The first absolute yaw after [`EkfConfig::yaw_frame_window_s`]: it fixed the map frame (the offset
-    /// is the mean of `yaw − state yaw` over the window, this one included) and set the yaw variance.
+    /// is the mean over the window, this one included; see there) and set the yaw variance.
     FrameDefined {
         /// The offset between the IMU's yaw and the map yaw, radians.
         yaw_offset_rad: f64,
@@ -694,7 +695,8 @@ impl Ekf {
     /// Fuse an absolute yaw from the IMU (any frame, radians, wrapped or not) with its variance (rad²).
     ///
     /// The first ones define the map frame: those within [`EkfConfig::yaw_frame_window_s`] of the first are
-    /// averaged (`yaw_rad - state yaw`, a circular mean) and not fused ([`UpdateOutcome::FrameAveraging`]);
+    /// averaged (`yaw_rad - state yaw`, less the map-pose updates' shift of the state's yaw, a circular
+    /// mean) and not fused ([`UpdateOutcome::FrameAveraging`]);
     /// the first one after the window is averaged in too, the mean becomes the offset, the state's yaw is kept
     /// and its variance becomes `var_rad2` ([`UpdateOutcome::FrameDefined`]). Later ones are fused as
     /// `wrap(yaw_rad - offset)` with the innovation wrapped across ±π.

@@ -386,7 +386,7 @@ impl OccupancyGrid {
         // Map-frame positions of the usable movers; one clears only with another within a person's size
         // (a walking person gives several detections a frame; a stray multipath echo with a wrong Doppler
         // is alone).
-        let mut pts: Vec<(f64, f64, f64)> = Vec::with_capacity(movers.len());
+        let mut pts: Vec<(f64, f64)> = Vec::with_capacity(movers.len());
         for m in movers {
             let (r, az) = (f64::from(m.range_m), f64::from(m.azimuth_rad));
             if !(r.is_finite() && az.is_finite() && m.snr_db.is_finite()) {
@@ -415,13 +415,13 @@ impl OccupancyGrid {
                 stats.ghosts += 1;
                 continue;
             }
-            pts.push((px, py, r));
+            pts.push((px, py));
         }
-        for (i, &(px, py, _)) in pts.iter().enumerate() {
+        for (i, &(px, py)) in pts.iter().enumerate() {
             let company = pts
                 .iter()
                 .enumerate()
-                .any(|(j, &(qx, qy, _))| j != i && (qx - px).hypot(qy - py) <= MOVER_COMPANY_M);
+                .any(|(j, &(qx, qy))| j != i && (qx - px).hypot(qy - py) <= MOVER_COMPANY_M);
             if !company {
                 continue;
             }
@@ -431,11 +431,12 @@ impl OccupancyGrid {
                 for dx in -reach..=reach {
                     let (cx, cy) = (kx + dx, ky + dy);
                     let d = ((f64::from(cx) + 0.5) * res - px).hypot((f64::from(cy) + 0.5) * res - py);
+                    // Known cells only (and no tile is created for an unknown one).
                     if d > radius || self.logodds_at_key(cx, cy).is_none() {
                         continue;
                     }
                     let c = self.cell_mut(cx, cy);
-                    if c.stamp == 0 || c.stamp == tag {
+                    if c.stamp == tag {
                         continue;
                     }
                     c.stamp = tag;
@@ -514,8 +515,9 @@ mod tests {
             assert_eq!(s.occupied_updates, 0);
         }
         assert!(!g.is_occupied(2.0, 0.0), "{:?}", g.logodds_at(2.0, 0.0));
-        // Unknown cells around it stay unknown: a mover says nothing of the space beside it.
-        assert_eq!(g.state_at(2.05, 0.6), CellState::Unknown);
+        // Unknown cells within the radius stay unknown: a mover says nothing of the space beside it.
+        assert_eq!(standing().logodds_at(2.0, 0.15), None);
+        assert_eq!(g.logodds_at(2.0, 0.15), None);
 
         // A lone moving echo clears nothing.
         let mut g = standing();
