@@ -596,27 +596,22 @@ impl Core {
             let (cs, ss) = (sensor_pose.yaw_rad.cos(), sensor_pose.yaw_rad.sin());
             for (i, d) in detections.iter().enumerate() {
                 let class = classes.get(i).copied().unwrap_or(PointClass::Unclassified);
+                let range_xy = (d.x_m * d.x_m + d.y_m * d.y_m).sqrt();
+                let usable = d.z_m >= m.min_z_m
+                    && d.z_m <= m.max_z_m
+                    // (not "below": an SNR that does not compare passes, as it always has)
+                    && d.snr_db.partial_cmp(&m.min_snr_db) != Some(std::cmp::Ordering::Less)
+                    && range_xy.is_finite();
                 if m.only_static && class != PointClass::Inlier {
                     if matches!(class, PointClass::Moving | PointClass::Unclassified) {
                         self.stats.detections_moving += 1;
                     }
-                    if class == PointClass::Moving
-                        && d.z_m >= m.min_z_m
-                        && d.z_m <= m.max_z_m
-                        && d.snr_db >= m.min_snr_db
-                    {
-                        let range_xy = (d.x_m * d.x_m + d.y_m * d.y_m).sqrt();
-                        if range_xy.is_finite() {
-                            self.movers.push(radar_hit(d, range_xy));
-                        }
+                    if class == PointClass::Moving && usable {
+                        self.movers.push(radar_hit(d, range_xy));
                     }
                     continue;
                 }
-                if !(d.z_m >= m.min_z_m && d.z_m <= m.max_z_m) || d.snr_db < m.min_snr_db {
-                    continue;
-                }
-                let range_xy = (d.x_m * d.x_m + d.y_m * d.y_m).sqrt();
-                if !range_xy.is_finite() {
+                if !usable {
                     continue;
                 }
                 if let Some(flag) = report.mapped.get_mut(i) {

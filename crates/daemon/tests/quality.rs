@@ -4,12 +4,12 @@
 use radarmap::config::Preset;
 use radarmap::eval;
 
-/// Just under what the default preset reaches on thesis_hallway, seed 1, 5 cm (0.857; crates/daemon/NOTES.md).
+/// Just under what the default preset reaches on thesis_hallway, seed 1, 5 cm (0.849; crates/daemon/NOTES.md).
 const DEFAULT_F1_FLOOR: f64 = 0.84;
-/// Issue 11's margin over the thesis preset (reached there: 0.857 - 0.514 = 0.34).
+/// Issue 11's margin over the thesis preset (reached there: 0.849 - 0.514 = 0.33).
 const MIN_F1_MARGIN: f64 = 0.25;
 /// Issue 11's targets for the default preset: ghosts, free cells on walls, ATE per distance travelled
-/// (reached there: 0.024, 0.011, 0.63 %).
+/// (reached there: 0.003, 0.008, 0.71 %).
 const MAX_GHOST_RATIO: f64 = 0.05;
 const MAX_FREE_ON_WALL: f64 = 0.02;
 const MAX_ATE_PER_DISTANCE: f64 = 0.02;
