@@ -44,7 +44,11 @@ fn child_recorder() {
             CoreInput::Imu(sample) => RecordEvent::ImuRaw { seq, sample },
         };
         tx.send(ev).unwrap();
-        std::fs::write(&progress, seq.to_string()).unwrap();
+        // Write then rename, so that a kill between the truncate and the write of a plain
+        // `fs::write` never leaves the parent an empty progress file.
+        let staged = dir.join("progress.tmp");
+        std::fs::write(&staged, seq.to_string()).unwrap();
+        std::fs::rename(&staged, &progress).unwrap();
     }
     std::thread::sleep(Duration::from_secs(60));
 }
@@ -86,10 +90,9 @@ fn sigkill_leaves_a_readable_part_that_is_recovered_and_loses_at_most_a_second()
     child.wait().unwrap();
     let last_sent = last_sent.max(
         std::fs::read_to_string(&progress)
-            .unwrap()
-            .trim()
-            .parse()
-            .unwrap(),
+            .ok()
+            .and_then(|s| s.trim().parse().ok())
+            .unwrap_or(0),
     );
     let log_dir = tmp.path().join("logs");
     let part = only_part(&log_dir);
