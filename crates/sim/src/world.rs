@@ -502,6 +502,11 @@ const BUILTIN: &[(&str, &str)] = &[
         "hallway_people",
         include_str!("../../../config/worlds/hallway_people.toml"),
     ),
+    ("lab", include_str!("../../../config/worlds/lab.toml")),
+    (
+        "corridor_doors",
+        include_str!("../../../config/worlds/corridor_doors.toml"),
+    ),
 ];
 
 impl World {
@@ -833,6 +838,26 @@ mod tests {
             assert!(!w.plan.is_empty(), "{n}");
         }
         assert!(!World::builtin("hallway_people").unwrap().people.is_empty());
+    }
+
+    /// The planned path keeps the robot clear of every surface (half the track plus 5 cm), so no world
+    /// drives the robot through a wall.
+    #[test]
+    fn planned_paths_keep_clear_of_the_walls() {
+        use crate::robot::{ScriptOptions, scripted_trajectory};
+        for n in World::builtin_names() {
+            let w = World::builtin(n).unwrap();
+            let body = scripted_trajectory(&w.plan, &w.robot, w.start, &ScriptOptions::default());
+            let clearance = body
+                .iter()
+                .flat_map(|b| {
+                    w.segments
+                        .iter()
+                        .map(move |s| point_segment_distance([b.pose.x_m, b.pose.y_m], s))
+                })
+                .fold(f64::INFINITY, f64::min);
+            assert!(clearance >= w.robot.track_m / 2.0 + 0.05, "{n}: {clearance:.3} m");
+        }
     }
 
     #[test]
