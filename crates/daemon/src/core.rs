@@ -77,6 +77,14 @@ pub struct MappingConfig {
     pub min_z_m: f32,
     /// See `min_z_m`.
     pub max_z_m: f32,
+    /// Radius of the robot's footprint around the axle midpoint, metres (0 = off; the thesis preset: off).
+    /// The cells within it of every pose the robot passed are marked free, and detections that fall in
+    /// them are not mapped: the robot drove there, so nothing stands there. This is what keeps the floor
+    /// clutter ahead of a low radar (static, within 1.5 m, no elevation with 2 TX) from becoming a wall
+    /// down the middle of a corridor the robot drives twice. Default 0.1 m: half the track of the thesis
+    /// robot, so it stays inside the body with a few centimetres of pose error. Use half your robot's
+    /// width, less the pose error you expect.
+    pub footprint_radius_m: f64,
     /// Scan-to-map matching of each frame's static detections, fused as a pose into the filter (off in
     /// the thesis preset).
     pub scan_match: ogm::ScanMatchConfig,
@@ -96,6 +104,7 @@ impl Default for MappingConfig {
             min_snr_db: 0.0,
             min_z_m: -0.5,
             max_z_m: 1.5,
+            footprint_radius_m: 0.1,
             scan_match: ogm::ScanMatchConfig::default(),
             walls: ogm::WallConfig::default(),
         }
@@ -271,6 +280,8 @@ pub struct CoreStats {
     pub detections_mapped: u64,
     /// Detections not mapped because they were moving (or unclassified).
     pub detections_moving: u64,
+    /// Detections not mapped because they fell where the robot's body had been (`footprint_radius_m`).
+    pub detections_in_footprint: u64,
     /// IMU samples fused.
     pub imu_samples: u64,
     /// Inputs older than the previous one (applied anyway; the EKF re-runs its short history).
@@ -298,6 +309,8 @@ pub struct Core {
     /// The frame's moving detections (they clear the cells around them, see `mover_clear_radius_m`).
     movers: Vec<RadarHit>,
     points_xy: Vec<[f32; 2]>,
+    /// Where the robot's body has been (`footprint_radius_m`).
+    swept: ogm::SweptArea,
     /// Frame number and cycle counter of the previous accepted radar frame (integrity).
     headers: awr1843::integrity::HeaderContinuity,
     /// Where the radar mapped from: a position every `OBSERVER_STEP_M` (the wall fit tells mirror ghosts
@@ -331,6 +344,7 @@ impl Core {
         let ekf = Ekf::new(cfg.ekf.clone())?;
         let grid = OccupancyGrid::new(cfg.mapping.grid.clone())?;
         let centroids = ogm::HitCentroids::new(grid.resolution_m())?;
+        let swept = ogm::SweptArea::new(grid.resolution_m());
         let headers =
             awr1843::integrity::HeaderContinuity::new(cfg.quantisation.map_or(0.0, |q| q.frame_period_s));
         Ok(Self {
@@ -346,6 +360,7 @@ impl Core {
             hits: Vec::new(),
             movers: Vec::new(),
             points_xy: Vec::new(),
+            swept,
             headers,
             observers: Vec::new(),
             last_match_ns: None,
@@ -588,7 +603,14 @@ impl Core {
         // Map the frame from the pose at its measurement time.
         let m = &self.cfg.mapping;
         if have_velocity || m.map_without_velocity {
-            let sensor_pose = self.sensor_pose_of(self.ekf.pose());
+            let body = self.ekf.pose();
+            let sensor_pose = self.sensor_pose_of(body);
+            let footprint = (m.footprint_radius_m > 0.0).then(|| {
+                self.swept.sweep(body.x_m, body.y_m, m.footprint_radius_m);
+                self.grid
+                    .clear_footprint(body.x_m, body.y_m, m.footprint_radius_m)
+                    .free_updates
+            });
             let classes = ego.as_ref().map(|v| v.classes.as_slice()).unwrap_or(&[]);
             self.hits.clear();
             self.movers.clear();
@@ -613,6 +635,18 @@ impl Core {
                 }
                 if !usable {
                     continue;
+                }
+                if footprint.is_some() {
+                    // Sensor frame (x forward = TI y, y left = -TI x) to map.
+                    let (fx, fy) = (f64::from(d.y_m), f64::from(-d.x_m));
+                    let (px, py) = (
+                        sensor_pose.x_m + cs * fx - ss * fy,
+                        sensor_pose.y_m + ss * fx + cs * fy,
+                    );
+                    if self.swept.contains(px, py) {
+                        self.stats.detections_in_footprint += 1;
+                        continue;
+                    }
                 }
                 if let Some(flag) = report.mapped.get_mut(i) {
                     *flag = true;
@@ -652,7 +686,7 @@ impl Core {
                 ),
             };
             self.stats.detections_mapped += report.mapped.iter().filter(|&&b| b).count() as u64;
-            let changed = (stats.occupied_updates + stats.free_updates) as u64;
+            let changed = (stats.occupied_updates + stats.free_updates + footprint.unwrap_or(0)) as u64;
             if changed > 0 {
                 self.map_version += 1;
                 self.stats.cell_updates += changed;

@@ -396,14 +396,12 @@ pub fn table_markdown(r: &EvalReport) -> String {
     s
 }
 
-/// Gray level of a map value: unknown 205, else 254 (free, 0) to 0 (occupied, 100) as map_saver would show it.
+/// Gray level of a map value as nav2 `map_saver` writes it in trinary mode with its default thresholds
+/// (occupied at 65 and above: 0; free at 25 and below: 254; else unknown: 205), i.e. what the saved PGM
+/// holds and what the scorer counts. A cell a clearing ray crossed once (value about 49) is unknown to
+/// both, so the picture does not draw it as the faint streak a probability shading would.
 fn gray(v: i8) -> u8 {
-    if v < 0 {
-        205
-    } else {
-        let p = f64::from(v.min(100)) / 100.0;
-        (254.0 * (1.0 - p)).round() as u8
-    }
+    ogm::map_saver_pixel(v, ogm::MapSaverFlavor::nav2_default())
 }
 
 /// Pixels per metre of the picture.

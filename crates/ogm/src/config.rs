@@ -211,6 +211,18 @@ pub struct RadarModelConfig {
     /// mirror ghosts behind walls seen only briefly (a metal wall returns only near normal incidence, so
     /// most of it is never confidently mapped) at the cost of real targets seen through thin walls.
     pub ghost_block_prob: Option<f64>,
+    /// A detection less than this far behind the first confidently occupied cell on its ray (see
+    /// `ghost_block_prob`) is a ghost only when that cell is at least `ghost_near_block_prob` occupied, m
+    /// (0 = every confident cell blocks). Returns through a near face come from just behind it: the far
+    /// face of a desk or a box, a wall close behind a partition (wood, drywall and plastic let most of the
+    /// power through), while a mirror image lies at least the distance between two reflectors behind the
+    /// mirror (a corridor's or a room's width). Default 0 (off). Measured (`crates/ogm/NOTES.md`, session
+    /// 6): 0.75 m gives +0.01 to +0.04 F1 at 5 cm cells on six of seven simulated worlds, but at 2 cm it
+    /// costs a corridor driven out and back 0.05-0.08 (the returns it lets in pull the scan match).
+    pub ghost_near_m: f32,
+    /// See `ghost_near_m`. Default 0.97: just below the default upper clamp (0.971), i.e. a cell the map has
+    /// hit to the clamp. With a lower `clamp_max` no cell reaches it and nothing just behind a wall blocks.
+    pub ghost_near_block_prob: f64,
     /// A detection at least this strong, dB, shadows the beam behind it within the same scan: a detection
     /// farther by more than `ghost_margin_m`, within a quarter of `azimuth_resolution_rad` of its azimuth,
     /// is a multipath ghost (the echo that bounced off that strong, specular surface) even before the map
@@ -257,6 +269,8 @@ impl Default for RadarModelConfig {
             min_weight: 0.05,
             hit_range_ref_m: 0.0,
             ghost_block_prob: None,
+            ghost_near_m: 0.0,
+            ghost_near_block_prob: 0.97,
             shadow_snr_db: Some(44.0),
             mover_clear_radius_m: 0.2,
             mover_clear_prob: 0.3,
@@ -393,6 +407,18 @@ impl RadarModelConfig {
         if let Some(p) = self.ghost_block_prob {
             check("ghost_block_prob", p, open(p) && p > 0.5, "must be in (0.5, 1)")?;
         }
+        check(
+            "ghost_near_m",
+            f(self.ghost_near_m),
+            nonneg(self.ghost_near_m) && self.ghost_near_m <= 100.0,
+            "must be in [0, 100]",
+        )?;
+        check(
+            "ghost_near_block_prob",
+            self.ghost_near_block_prob,
+            open(self.ghost_near_block_prob) && self.ghost_near_block_prob > 0.5,
+            "must be in (0.5, 1)",
+        )?;
         if let Some(v) = self.shadow_snr_db {
             check("shadow_snr_db", f(v), v.is_finite(), "must be finite")?;
         }

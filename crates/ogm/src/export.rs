@@ -171,42 +171,45 @@ pub enum ExportError {
     },
 }
 
+/// The trinary pixel map_saver writes for one cell value `d` (0 occupied, 254 free, 205 unknown).
+pub fn map_saver_pixel(d: i8, flavor: MapSaverFlavor) -> u8 {
+    match flavor {
+        MapSaverFlavor::Ros1 => {
+            if (0..=25).contains(&d) {
+                254
+            } else if d >= 65 {
+                0
+            } else {
+                205
+            }
+        }
+        MapSaverFlavor::Nav2 {
+            occupied_thresh,
+            free_thresh,
+        } => {
+            let (occ, free) = (
+                (occupied_thresh * 100.0).round_ties_even(),
+                (free_thresh * 100.0).round_ties_even(),
+            );
+            let d = f64::from(d);
+            if !(0.0..=100.0).contains(&d) {
+                205
+            } else if d <= free {
+                254
+            } else if d >= occ {
+                0
+            } else {
+                205
+            }
+        }
+    }
+}
+
 /// Map trinary pixel values (row 0 = max y) as map_saver computes them from the array.
 pub fn map_saver_pixels(map: &OccupancyArray, flavor: MapSaverFlavor) -> Vec<u8> {
     let (w, h) = (map.width as usize, map.height as usize);
     let mut out = Vec::with_capacity(w * h);
-    let pix = |d: i8| -> u8 {
-        match flavor {
-            MapSaverFlavor::Ros1 => {
-                if (0..=25).contains(&d) {
-                    254
-                } else if d >= 65 {
-                    0
-                } else {
-                    205
-                }
-            }
-            MapSaverFlavor::Nav2 {
-                occupied_thresh,
-                free_thresh,
-            } => {
-                let (occ, free) = (
-                    (occupied_thresh * 100.0).round_ties_even(),
-                    (free_thresh * 100.0).round_ties_even(),
-                );
-                let d = f64::from(d);
-                if !(0.0..=100.0).contains(&d) {
-                    205
-                } else if d <= free {
-                    254
-                } else if d >= occ {
-                    0
-                } else {
-                    205
-                }
-            }
-        }
-    };
+    let pix = |d: i8| map_saver_pixel(d, flavor);
     for row in (0..h).rev() {
         let start = row * w;
         match map.data.get(start..start + w) {

@@ -19,6 +19,8 @@
 //!   A radar sees a wall as a few bright spots, so this is what turns dashed blobs into walls.
 //!   [`HitCentroids`] (filled by [`OccupancyGrid::insert_radar_scan_with_centroids`]) remembers where in
 //!   each cell the detections fell, and [`extract_walls_with`] fits the walls through them: sub-cell walls.
+//! * The robot's footprint ([`SweptArea`], [`OccupancyGrid::clear_footprint`]): cells the robot's body
+//!   covered are free, and detections in them (floor clutter ahead of a low radar) are not mapped.
 //! * Exports: [`OccupancyArray`] (ROS `OccupancyGrid` convention), map_saver PGM + YAML ([`save_map`],
 //!   ROS1 exact or nav2), PNG ([`save_png`]), and a loader with map_server semantics ([`load_map`]).
 //!
@@ -52,6 +54,7 @@ mod centroids;
 mod config;
 mod dda;
 mod export;
+mod footprint;
 mod grid;
 mod matching;
 mod radar;
@@ -66,9 +69,10 @@ pub use config::{
 };
 pub use export::{
     CellValues, ExportError, LoadError, LoadMode, MapFiles, MapMetadata, MapSaverFlavor, OccupancyArray,
-    load_map, map_png, map_saver_pgm, map_saver_pixels, map_saver_yaml, parse_map_yaml, parse_pgm, save_map,
-    save_png,
+    load_map, map_png, map_saver_pgm, map_saver_pixel, map_saver_pixels, map_saver_yaml, parse_map_yaml,
+    parse_pgm, save_map, save_png,
 };
+pub use footprint::SweptArea;
 pub use grid::{
     CellBounds, CellState, InsertStats, KnownCell, LogOddsParams, MAX_ABS_COORD_M, OccupancyGrid,
 };

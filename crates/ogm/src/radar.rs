@@ -11,7 +11,10 @@
 //! 2. walks each detection's central ray through the current map: if a *confidently occupied* cell
 //!    (probability >= `ghost_block_prob`, by default `confident_prob`) lies nearer than
 //!    `range - ghost_margin_m`, the detection is a likely multipath ghost (a second bounce seen "through" a
-//!    known wall) and marks nothing occupied; so is a detection behind a strong one of the same scan
+//!    known wall) and marks nothing occupied, unless it lies less than `ghost_near_m` behind that cell and
+//!    the cell is not at `ghost_near_block_prob` (the far face of a desk, a wall just behind a partition:
+//!    returns through a near face come from close behind it, a mirror image from a reflector's distance
+//!    behind); so is a detection behind a strong one of the same scan
 //!    (`shadow_snr_db`, within a quarter of the azimuth resolution), which catches the mirror images of a
 //!    metal plate before the map knows the plate;
 //! 3. spreads every other detection over its uncertainty: a patch `+-azimuth_spread_sigmas` sigmas (the
@@ -92,10 +95,20 @@ fn gauss(x: f64) -> f64 {
 }
 
 impl OccupancyGrid {
-    /// Distance from `(ox, oy)` to the first confidently occupied cell (log-odds >= `conf_lo`) on the
-    /// segment towards `(ex, ey)`, ignoring cells nearer than `skip_m`. Read-only (creates no tile).
-    fn first_confident(&self, o: (f64, f64), e: (f64, f64), conf_lo: f32, skip_m: f64) -> Option<f64> {
+    /// The distance from `o` of the first cell on the segment `o -> e` (beyond `skip_m`) that makes a
+    /// detection at `e` a ghost: a cell at log-odds `hi_lo` or above blocks anywhere; a cell at `conf_lo` or
+    /// above only when `e` lies more than `near_m` behind it. Read-only (creates no tile).
+    fn first_blocker(
+        &self,
+        o: (f64, f64),
+        e: (f64, f64),
+        conf_lo: f32,
+        hi_lo: f32,
+        near_m: f64,
+        skip_m: f64,
+    ) -> Option<f64> {
         let res = self.resolution_m();
+        let range = (e.0 - o.0).hypot(e.1 - o.1);
         let mut dda = Dda::new(o.0 as f32, o.1 as f32, e.0 as f32, e.1 as f32, res, 1.0 / res)?;
         loop {
             let (kx, ky) = (dda.cx, dda.cy);
@@ -103,12 +116,17 @@ impl OccupancyGrid {
                 && l >= conf_lo
             {
                 let d = ((f64::from(kx) + 0.5) * res - o.0).hypot((f64::from(ky) + 0.5) * res - o.1);
-                if d >= skip_m {
+                if d >= skip_m && (l >= hi_lo || range - d > near_m) {
                     return Some(d);
                 }
             }
             dda.advance()?;
         }
+    }
+
+    /// The distance of the first cell on the ray `o -> e` (beyond `skip_m`) at `conf_lo` or above.
+    fn first_confident(&self, o: (f64, f64), e: (f64, f64), conf_lo: f32, skip_m: f64) -> Option<f64> {
+        self.first_blocker(o, e, conf_lo, conf_lo, 0.0, skip_m)
     }
 
     /// Inserts one radar scan: `hits` (static detections, sensor frame) seen from `sensor_pose` (map
@@ -147,6 +165,7 @@ impl OccupancyGrid {
         let sigma = f64::from(model.azimuth_sigma_rad());
         let conf_lo = logodds(model.confident_prob);
         let ghost_lo = logodds(model.ghost_block_prob.unwrap_or(model.confident_prob));
+        let ghost_near_lo = logodds(model.ghost_near_block_prob).max(ghost_lo);
         let hit_lo = logodds(model.prob_hit);
         let miss_lo = logodds(model.prob_miss);
         let range_sigma = f64::from(model.range_sigma_m);
@@ -228,7 +247,14 @@ impl OccupancyGrid {
                 // The nearest blocker: a confidently occupied cell on the ray, or a strong detection of
                 // this scan in the same beam.
                 let block = self
-                    .first_confident(origin, end, ghost_lo, f64::from(model.min_range_m))
+                    .first_blocker(
+                        origin,
+                        end,
+                        ghost_lo,
+                        ghost_near_lo,
+                        f64::from(model.ghost_near_m),
+                        f64::from(model.min_range_m),
+                    )
                     .into_iter()
                     .chain(
                         shadows
@@ -728,6 +754,69 @@ mod tests {
         assert_eq!(a.insert_radar_scan(P0, &[hit(4.0, 0.0)], &default).ghosts, 0);
         assert_eq!(b.insert_radar_scan(P0, &[hit(4.0, 0.0)], &lower).ghosts, 1);
         assert_eq!(b.state_at(4.0, 0.0), CellState::Unknown);
+    }
+
+    /// A wall known confidently but not to the clamp blocks a detection just behind it (the far face of a
+    /// desk, a wall behind a partition) only beyond `ghost_near_m`; a wall at the clamp blocks it anyway.
+    #[test]
+    fn a_detection_just_behind_a_wall_is_a_ghost_only_behind_a_sure_wall() {
+        let near = RadarModelConfig {
+            ghost_near_m: 0.75,
+            ghost_near_block_prob: 0.97,
+            ..RadarModelConfig::default()
+        };
+        let wall = |scans: usize| {
+            let mut g = grid();
+            for _ in 0..scans {
+                g.insert_radar_scan(P0, &[hit(2.0, 0.0)], &near);
+            }
+            g
+        };
+        // Scans until the wall's cell is confident, and still below the near threshold.
+        let scans = (1..20)
+            .find(|&n| probability(wall(n).logodds_at(2.0, 0.0).unwrap()) >= near.confident_prob)
+            .unwrap();
+        let p = probability(wall(scans).logodds_at(2.0, 0.0).unwrap());
+        assert!(p < near.ghost_near_block_prob, "{p} after {scans} scans");
+        // 0.5 m behind: mapped; 1.5 m behind: a ghost.
+        let mut g = wall(scans);
+        assert_eq!(g.insert_radar_scan(P0, &[hit(2.5, 0.0)], &near).ghosts, 0);
+        assert!(g.is_occupied(2.5, 0.0));
+        let mut g = wall(scans);
+        assert_eq!(g.insert_radar_scan(P0, &[hit(3.5, 0.0)], &near).ghosts, 1);
+        assert_eq!(g.state_at(3.5, 0.0), CellState::Unknown);
+        // Off (0 m), every confident cell blocks.
+        let off = RadarModelConfig {
+            ghost_near_m: 0.0,
+            ..near.clone()
+        };
+        let mut g = wall(scans);
+        assert_eq!(g.insert_radar_scan(P0, &[hit(2.5, 0.0)], &off).ghosts, 1);
+        // A wall hit to the clamp blocks even just behind it.
+        let mut g = wall(30);
+        assert!(probability(g.logodds_at(2.0, 0.0).unwrap()) >= near.ghost_near_block_prob);
+        assert_eq!(g.insert_radar_scan(P0, &[hit(2.5, 0.0)], &near).ghosts, 1);
+        for (bad, key) in [
+            (
+                RadarModelConfig {
+                    ghost_near_m: -1.0,
+                    ..near.clone()
+                },
+                "ghost_near_m",
+            ),
+            (
+                RadarModelConfig {
+                    ghost_near_block_prob: 1.0,
+                    ..near.clone()
+                },
+                "ghost_near_block_prob",
+            ),
+        ] {
+            assert!(
+                bad.validate().is_err_and(|e| e.to_string().contains(key)),
+                "{key}"
+            );
+        }
     }
 
     /// Beyond `hit_range_ref_m` a hit weighs `ref / range`: its peak log-odds gain is scaled, a near one's not.

@@ -328,6 +328,7 @@ impl Config {
             c.mapping.max_z_m = f32::MAX;
             c.mapping.scan_match.enabled = false;
             c.mapping.walls.enabled = false;
+            c.mapping.footprint_radius_m = 0.0;
         }
         c
     }
@@ -686,6 +687,12 @@ fn validate(c: &Config) -> Result<(), (String, String)> {
         ));
     }
     positive("mapping.octomap_max_range_m", c.mapping.octomap_max_range_m)?;
+    if !(0.0..=1.0).contains(&c.mapping.footprint_radius_m) {
+        return Err((
+            "mapping.footprint_radius_m".into(),
+            format!("{} is not in [0, 1] m", c.mapping.footprint_radius_m),
+        ));
+    }
     c.mapping
         .scan_match
         .validate()
