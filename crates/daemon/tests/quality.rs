@@ -93,3 +93,38 @@ fn side_by_side_picture_is_written_for_each_world() {
     // two panels (truth | default) with a gap: wider than tall for a square box
     assert!(info.width > info.height, "{}x{}", info.width, info.height);
 }
+
+/// Floor clutter seen twice along a path driven out and back is not mapped: no occupied cell of the saved
+/// map lies on the robot's own path (`mapping.footprint_radius_m`). Without the footprint rule the clutter
+/// becomes a wall down the corridor (corridor_doors, seed 4).
+#[test]
+fn nothing_is_mapped_where_the_robot_drove() {
+    let world = sim::world::World::builtin("corridor_doors").unwrap();
+    let run = eval::generate(&world, 4).unwrap();
+    let on_path = |footprint_radius_m: f64| {
+        let mut config = radarmap::demo::demo_config(&world, Preset::Default, 0.05);
+        config.mapping.footprint_radius_m = footprint_radius_m;
+        let m = eval::map_run_with(&run, config, radarmap::demo::DEMO_RADAR_CFG).unwrap();
+        let map = &m.map;
+        let mut n = 0;
+        for (i, &v) in map.data.iter().enumerate() {
+            if v < 65 {
+                continue;
+            }
+            let (cx, cy) = (i % map.width as usize, i / map.width as usize);
+            let x = map.origin_x_m + (cx as f64 + 0.5) * map.resolution_m;
+            let y = map.origin_y_m + (cy as f64 + 0.5) * map.resolution_m;
+            if run.truth.iter().any(|p| (p.x_m - x).hypot(p.y_m - y) < 0.06) {
+                n += 1;
+            }
+        }
+        n
+    };
+    let (with, without) = (on_path(0.1), on_path(0.0));
+    eprintln!("occupied cells on the path: {with} with the footprint, {without} without");
+    assert_eq!(with, 0);
+    assert!(
+        without > 5,
+        "the case the rule is for: {without} (11 when written)"
+    );
+}
