@@ -32,6 +32,12 @@ const TILE_MASK: i32 = (1 << TILE_BITS) - 1;
 /// The cells the robot's body has covered, at one cell size: a sparse bitset (128 bytes a tile of
 /// 32 x 32 cells, created on first touch), so a long run costs little (a 0.2 m wide swath over 500 m is
 /// a few hundred kilobytes at 2 cm).
+///
+/// Where the robot drove, nothing stands. A low radar sees the floor ahead as weak static clutter (no
+/// elevation with 2 TX to reject it by); a robot that drives the same line twice maps it twice along
+/// that line, and a wall fit draws a wall down the corridor. So a mapper drops detections that fall in
+/// swept cells ([`SweptArea::contains`]) and marks the footprint free
+/// ([`OccupancyGrid::clear_footprint`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct SweptArea {
     res: f64,
@@ -128,7 +134,7 @@ fn disc_cells(res: f64, inv_res: f64, x_m: f64, y_m: f64, radius_m: f64) -> Vec<
 
 impl OccupancyGrid {
     /// Marks the cells whose centres lie within `radius_m` of `(x_m, y_m)` free, at the lower clamp: the
-    /// robot's body is there (see the [module docs](crate::footprint)). Returns the cells set in
+    /// robot's body is there (see [`SweptArea`]). Returns the cells set in
     /// `free_updates`; an invalid position or radius changes nothing.
     pub fn clear_footprint(&mut self, x_m: f64, y_m: f64, radius_m: f64) -> InsertStats {
         let mut stats = InsertStats::default();
