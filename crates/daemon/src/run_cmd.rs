@@ -90,6 +90,9 @@ pub fn run(args: &RunArgs) -> Result<(), RunCmdError> {
         radar_cfg = %loaded.radar_cfg_path.display(),
         "radarmap starting"
     );
+    for w in loaded.warnings() {
+        tracing::warn!("{w}");
+    }
     let sim_sink = match &args.sim_drive_socket {
         Some(path) => Some(
             live::sim_link::socket_sink(path).map_err(|source| RunCmdError::SimDrive {
@@ -140,6 +143,9 @@ pub fn check_config(file: &std::path::Path, preset: Option<Preset>) -> Result<()
     let loaded = config::load(file, preset)?;
     let p = &loaded.radar_params;
     let mut text = format!("# {}: OK (preset {})\n", file.display(), loaded.config.preset);
+    for w in loaded.warnings() {
+        text += &format!("# warning: {w}\n");
+    }
     text += &format!(
         "# radar .cfg {}: {} TX x {} RX, range resolution {:.3} m, max range {:.2} m, velocity resolution {:.3} m/s, \
          max velocity {:.2} m/s, frame period {:.1} ms, azimuth resolution {:.1} deg",

@@ -102,3 +102,32 @@ fn systemd_unit_passes_systemd_analyze_verify() {
         "systemd-analyze verify: {stderr}"
     );
 }
+
+/// A Doppler bin wider than half the robot's full speed is valid but drifts the map: `check-config` says so
+/// (and `run` logs it). The shipped pair (0.059 m/s bins, 0.157 m/s robot) is quiet.
+#[test]
+fn check_config_warns_of_a_doppler_bin_too_coarse_for_the_robot() {
+    let check = |dir: &Path| {
+        let out = Command::new(env!("CARGO_BIN_EXE_radarmap"))
+            .arg("check-config")
+            .arg(dir.join("radarmap.toml"))
+            .output()
+            .expect("run radarmap check-config");
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    let shipped = check(&config_dir());
+    assert!(!shipped.contains("# warning"), "{shipped}");
+    let tmp = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(config_dir().join("radarmap.toml")).unwrap();
+    let slow = text.replace("full_speed_mps = 0.157", "full_speed_mps = 0.08");
+    assert_ne!(slow, text);
+    std::fs::write(tmp.path().join("radarmap.toml"), slow).unwrap();
+    std::fs::copy(config_dir().join("radar.cfg"), tmp.path().join("radar.cfg")).unwrap();
+    let warned = check(tmp.path());
+    assert!(
+        warned.contains("# warning:") && warned.contains("Doppler bin is 0.059 m/s"),
+        "{warned}"
+    );
+    assert!(warned.contains("control.full_speed_mps"), "{warned}");
+}
