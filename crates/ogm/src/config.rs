@@ -217,8 +217,9 @@ pub struct RadarModelConfig {
     /// face of a desk or a box, a wall close behind a partition (wood, drywall and plastic let most of the
     /// power through), while a mirror image lies at least the distance between two reflectors behind the
     /// mirror (a corridor's or a room's width). Default 0 (off). Measured (`crates/ogm/NOTES.md`, session
-    /// 6): 0.75 m gives +0.01 to +0.04 F1 at 5 cm cells on six of seven simulated worlds, but at 2 cm it
-    /// costs a corridor driven out and back 0.05-0.08 (the returns it lets in pull the scan match).
+    /// 6): 0.75 m gives +0.014 to +0.024 F1 at 5 cm cells on four of seven simulated worlds (within 0.003
+    /// on the others), but at 2 cm it costs a corridor driven out and back 0.05-0.08 (the returns it lets
+    /// in pull the scan match).
     pub ghost_near_m: f32,
     /// See `ghost_near_m`. Default 0.97: just below the default upper clamp (0.971), i.e. a cell the map has
     /// hit to the clamp. With a lower `clamp_max` no cell reaches it and nothing just behind a wall blocks.
