@@ -636,31 +636,22 @@ impl Core {
                 if !usable {
                     continue;
                 }
-                if footprint.is_some() {
-                    // Sensor frame (x forward = TI y, y left = -TI x) to map.
-                    let (fx, fy) = (f64::from(d.y_m), f64::from(-d.x_m));
-                    let (px, py) = (
-                        sensor_pose.x_m + cs * fx - ss * fy,
-                        sensor_pose.y_m + ss * fx + cs * fy,
-                    );
-                    if self.swept.contains(px, py) {
-                        self.stats.detections_in_footprint += 1;
-                        continue;
-                    }
+                // Sensor frame (x forward = TI y, y left = -TI x) to map.
+                let (fx, fy) = (f64::from(d.y_m), f64::from(-d.x_m));
+                let (px, py) = (
+                    sensor_pose.x_m + cs * fx - ss * fy,
+                    sensor_pose.y_m + ss * fx + cs * fy,
+                );
+                if footprint.is_some() && self.swept.contains(px, py) {
+                    self.stats.detections_in_footprint += 1;
+                    continue;
                 }
                 if let Some(flag) = report.mapped.get_mut(i) {
                     *flag = true;
                 }
                 match m.sensor_model {
                     SensorModel::Radar => self.hits.push(radar_hit(d, range_xy)),
-                    SensorModel::Octomap => {
-                        // Sensor frame (x forward = TI y, y left = -TI x) to map.
-                        let (fx, fy) = (f64::from(d.y_m), f64::from(-d.x_m));
-                        self.points_xy.push([
-                            (sensor_pose.x_m + cs * fx - ss * fy) as f32,
-                            (sensor_pose.y_m + ss * fx + cs * fy) as f32,
-                        ]);
-                    }
+                    SensorModel::Octomap => self.points_xy.push([px as f32, py as f32]),
                 }
             }
             let stats = match m.sensor_model {

@@ -111,25 +111,34 @@ impl SweptArea {
     }
 }
 
-/// The cells (keys) whose centres lie within `radius_m` of `(x_m, y_m)`.
-fn disc_cells(res: f64, inv_res: f64, x_m: f64, y_m: f64, radius_m: f64) -> Vec<(i32, i32)> {
-    if !(coord_ok(x_m as f32) && coord_ok(y_m as f32) && radius_m.is_finite() && radius_m > 0.0) {
-        return Vec::new();
-    }
-    let radius_m = radius_m.min(10.0);
-    let (kx, ky) = (key(inv_res, x_m), key(inv_res, y_m));
-    let reach = (radius_m * inv_res).ceil() as i32 + 1;
-    let mut out = Vec::new();
-    for dy in -reach..=reach {
-        for dx in -reach..=reach {
+/// The cells (keys) whose centres lie within `radius_m` of `(x_m, y_m)`, rows from the bottom; nothing for
+/// a position that is not finite or too far out, or a radius that is not positive (at most 10 m).
+pub(crate) fn disc_cells(
+    res: f64,
+    inv_res: f64,
+    x_m: f64,
+    y_m: f64,
+    radius_m: f64,
+) -> impl Iterator<Item = (i32, i32)> {
+    let ok = coord_ok(x_m as f32) && coord_ok(y_m as f32) && radius_m.is_finite() && radius_m > 0.0;
+    let radius_m = if ok { radius_m.min(10.0) } else { 0.0 };
+    let (kx, ky) = if ok {
+        (key(inv_res, x_m), key(inv_res, y_m))
+    } else {
+        (0, 0)
+    };
+    let reach = if ok {
+        (radius_m * inv_res).ceil() as i32
+    } else {
+        -1
+    };
+    (-reach..=reach).flat_map(move |dy| {
+        (-reach..=reach).filter_map(move |dx| {
             let (cx, cy) = (kx + dx, ky + dy);
             let d = ((f64::from(cx) + 0.5) * res - x_m).hypot((f64::from(cy) + 0.5) * res - y_m);
-            if d <= radius_m {
-                out.push((cx, cy));
-            }
-        }
-    }
-    out
+            (d <= radius_m).then_some((cx, cy))
+        })
+    })
 }
 
 impl OccupancyGrid {
@@ -143,6 +152,7 @@ impl OccupancyGrid {
         let tag = self.next_stamp();
         for (cx, cy) in disc_cells(res, 1.0 / res, x_m, y_m, radius_m) {
             let c = self.cell_mut(cx, cy);
+            // A stamp makes the cell known (0 is never a scan's).
             c.stamp = tag;
             if c.lo != clamp_min {
                 c.lo = clamp_min;

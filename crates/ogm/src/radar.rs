@@ -39,6 +39,7 @@
 use crate::centroids::HitCentroids;
 use crate::config::{RadarModelConfig, logodds, probability};
 use crate::dda::{Dda, key};
+use crate::footprint::disc_cells;
 use crate::grid::{InsertStats, OccupancyGrid, coord_ok};
 
 /// A 2D pose in the map frame.
@@ -408,7 +409,6 @@ impl OccupancyGrid {
         let radius = f64::from(model.mover_clear_radius_m);
         let max_hit_range = f64::from(model.max_range_m)
             .min(f64::from(model.hit_max_lateral_m) / f64::from(model.beam_sigma_rad()).tan());
-        let reach = (radius / res).ceil() as i32;
         // Map-frame positions of the usable movers; one clears only with another within a person's size
         // (a walking person gives several detections a frame; a stray multipath echo with a wrong Doppler
         // is alone).
@@ -452,23 +452,18 @@ impl OccupancyGrid {
                 continue;
             }
             stats.points_used += 1;
-            let (kx, ky) = (key(1.0 / res, px), key(1.0 / res, py));
-            for dy in -reach..=reach {
-                for dx in -reach..=reach {
-                    let (cx, cy) = (kx + dx, ky + dy);
-                    let d = ((f64::from(cx) + 0.5) * res - px).hypot((f64::from(cy) + 0.5) * res - py);
-                    // Known cells only (and no tile is created for an unknown one).
-                    if d > radius || self.logodds_at_key(cx, cy).is_none() {
-                        continue;
-                    }
-                    let c = self.cell_mut(cx, cy);
-                    if c.stamp == tag {
-                        continue;
-                    }
-                    c.stamp = tag;
-                    c.lo = (c.lo + inc).clamp(p.clamp_min, p.clamp_max);
-                    stats.free_updates += 1;
+            for (cx, cy) in disc_cells(res, 1.0 / res, px, py, radius) {
+                // Known cells only (and no tile is created for an unknown one).
+                if self.logodds_at_key(cx, cy).is_none() {
+                    continue;
                 }
+                let c = self.cell_mut(cx, cy);
+                if c.stamp == tag {
+                    continue;
+                }
+                c.stamp = tag;
+                c.lo = (c.lo + inc).clamp(p.clamp_min, p.clamp_max);
+                stats.free_updates += 1;
             }
         }
         stats
