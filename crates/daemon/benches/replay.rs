@@ -5,7 +5,7 @@
 //! Peak memory is measured on
 //! the binary: `/usr/bin/time -v radarmap replay $TMPDIR/radarmap-hour-log --out /tmp/hour.pgm`.
 
-#[path = "../tests/record_common/mod.rs"]
+#[path = "../../../tests/record_common/mod.rs"]
 mod record_common;
 
 use std::path::PathBuf;

@@ -741,7 +741,7 @@ fn stop_run_with(signal: nix::sys::signal::Signal, name: &str) {
         serve_stop.clone(),
     )
     .expect("drive socket");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_radarmap"))
+    let mut child = Command::new(radarmap_tests::radarmap_bin())
         .arg("run")
         .arg("--config")
         .arg(&config)

@@ -150,7 +150,7 @@ fn late_listen_process_gets_the_current_map_at_once() {
     // The publisher now idles, as the daemon does between map updates; only update_connections runs.
     let out_dir = tempfile::tempdir().expect("tempdir");
     let out = out_dir.path().join("live.pgm");
-    let child = Command::new(env!("CARGO_BIN_EXE_radarmap"))
+    let child = Command::new(radarmap_tests::radarmap_bin())
         .arg("listen")
         .arg("--once")
         .arg("--out")
@@ -327,7 +327,7 @@ fn listen_started_late_gets_the_daemons_current_map() {
     let published_before = dumped_seqs(&dump).last().copied().expect("a map");
 
     let out = work.path().join("live.pgm");
-    let listen = Command::new(env!("CARGO_BIN_EXE_radarmap"))
+    let listen = Command::new(radarmap_tests::radarmap_bin())
         .arg("listen")
         .arg("--once")
         .arg("--out")
@@ -409,7 +409,7 @@ fn python_example_client_gets_the_published_map() {
         println!("{msg}");
         return;
     }
-    let example = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/listen_map.py");
+    let example = radarmap_tests::workspace_root().join("examples/listen_map.py");
     let (_dir, cfg) = unique_cfg("py");
     let mut publisher = share::Publisher::new(&cfg).expect("publisher");
     let (w, h) = (57, 33);

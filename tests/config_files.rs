@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn config_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config")
+    radarmap_tests::config_dir()
 }
 
 #[test]
@@ -43,7 +43,7 @@ fn every_key_line_of_the_shipped_config_has_a_comment_above_it() {
 
 #[test]
 fn both_presets_of_the_shipped_config_check() {
-    let out = Command::new(env!("CARGO_BIN_EXE_radarmap"))
+    let out = Command::new(radarmap_tests::radarmap_bin())
         .args(["check-config", "--preset", "thesis"])
         .arg(config_dir().join("radarmap.toml"))
         .output()
@@ -64,7 +64,7 @@ fn check_config_names_file_key_and_line_of_a_bad_value() {
     std::fs::copy(config_dir().join("radar.cfg"), dir.path().join("radar.cfg")).expect("copy cfg");
     let bad = dir.path().join("bad.toml");
     std::fs::write(&bad, "preset = \"default\"\n\n[imu]\nrate_hz = -5.0\n").expect("write");
-    let out = Command::new(env!("CARGO_BIN_EXE_radarmap"))
+    let out = Command::new(radarmap_tests::radarmap_bin())
         .arg("check-config")
         .arg(&bad)
         .output()
@@ -87,7 +87,10 @@ fn systemd_unit_passes_systemd_analyze_verify() {
     assert!(probe.status.success());
     let unit = std::fs::read_to_string(config_dir().join("radarmap.service")).expect("read unit");
     // verify checks that ExecStart's binary exists: point it at the one cargo built.
-    let unit = unit.replace("/usr/local/bin/radarmap", env!("CARGO_BIN_EXE_radarmap"));
+    let unit = unit.replace(
+        "/usr/local/bin/radarmap",
+        &radarmap_tests::radarmap_bin().to_string_lossy(),
+    );
     let dir = tempfile::tempdir().expect("tempdir");
     let path = dir.path().join("radarmap.service");
     std::fs::write(&path, unit).expect("write unit");
@@ -108,7 +111,7 @@ fn systemd_unit_passes_systemd_analyze_verify() {
 #[test]
 fn check_config_warns_of_a_doppler_bin_too_coarse_for_the_robot() {
     let check = |dir: &Path| {
-        let out = Command::new(env!("CARGO_BIN_EXE_radarmap"))
+        let out = Command::new(radarmap_tests::radarmap_bin())
             .arg("check-config")
             .arg(dir.join("radarmap.toml"))
             .output()

@@ -265,7 +265,7 @@ fn the_replay_command_writes_pgm_yaml_png() {
     write_log(dir.path(), &events, |_| {});
     let out = tempfile::tempdir().unwrap();
     let pgm = out.path().join("map.pgm");
-    let run = std::process::Command::new(env!("CARGO_BIN_EXE_radarmap"))
+    let run = std::process::Command::new(radarmap_tests::radarmap_bin())
         .arg("replay")
         .arg(dir.path())
         .arg("--out")
@@ -286,7 +286,7 @@ fn the_replay_command_writes_pgm_yaml_png() {
     }
     // Another preset re-maps the same data differently.
     let thesis = out.path().join("thesis.pgm");
-    let run = std::process::Command::new(env!("CARGO_BIN_EXE_radarmap"))
+    let run = std::process::Command::new(radarmap_tests::radarmap_bin())
         .arg("replay")
         .arg(dir.path())
         .args(["--preset", "thesis", "--out"])
@@ -297,7 +297,7 @@ fn the_replay_command_writes_pgm_yaml_png() {
     assert_ne!(std::fs::read(&thesis).unwrap(), std::fs::read(&pgm).unwrap());
     // --from-snapshots writes the last recorded grid.
     let snap = out.path().join("snap.pgm");
-    let run = std::process::Command::new(env!("CARGO_BIN_EXE_radarmap"))
+    let run = std::process::Command::new(radarmap_tests::radarmap_bin())
         .arg("replay")
         .arg(dir.path())
         .arg("--from-snapshots")
@@ -310,7 +310,7 @@ fn the_replay_command_writes_pgm_yaml_png() {
     // A path that is not a log is a clear error.
     let bad = out.path().join("bad.mcap");
     std::fs::write(&bad, b"not an mcap file at all").unwrap();
-    let run = std::process::Command::new(env!("CARGO_BIN_EXE_radarmap"))
+    let run = std::process::Command::new(radarmap_tests::radarmap_bin())
         .arg("replay")
         .arg(&bad)
         .arg("--out")

@@ -79,10 +79,10 @@ fn run_world_with(name: &str, extras: &RunExtras) -> RunResult {
     let mut cmd = match extras.wrapper.split_first() {
         Some((w, rest)) => {
             let mut c = Command::new(w);
-            c.args(rest).arg(env!("CARGO_BIN_EXE_radarmap"));
+            c.args(rest).arg(radarmap_tests::radarmap_bin());
             c
         }
-        None => Command::new(env!("CARGO_BIN_EXE_radarmap")),
+        None => Command::new(radarmap_tests::radarmap_bin()),
     };
     let out = cmd
         .arg("run")
@@ -164,7 +164,7 @@ fn radarmap_run_maps_the_l_corridor() {
 }
 
 fn score_cmd(yaml: &Path, world: &str) -> serde_json::Value {
-    let out = Command::new(env!("CARGO_BIN_EXE_radarmap"))
+    let out = Command::new(radarmap_tests::radarmap_bin())
         .arg("score")
         .arg(yaml)
         .args(["--world", world, "--json"])
@@ -202,7 +202,7 @@ fn radarmap_score_rates_the_true_map_perfect_and_an_empty_one_zero() {
     );
 
     // The table form, and a useful error for a missing map.
-    let out = Command::new(env!("CARGO_BIN_EXE_radarmap"))
+    let out = Command::new(radarmap_tests::radarmap_bin())
         .arg("score")
         .arg(dir.path().join("truth.yaml"))
         .args(["--world", "thesis_box"])
@@ -210,7 +210,7 @@ fn radarmap_score_rates_the_true_map_perfect_and_an_empty_one_zero() {
         .expect("radarmap score");
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success() && text.contains("| F1 |"), "{text}");
-    let out = Command::new(env!("CARGO_BIN_EXE_radarmap"))
+    let out = Command::new(radarmap_tests::radarmap_bin())
         .arg("score")
         .arg(dir.path().join("missing.yaml"))
         .args(["--world", "thesis_box"])

@@ -75,7 +75,7 @@ fn daemon_maps_the_simulated_hallway_and_its_log_replays_to_the_same_map() {
 fn sigterm_stops_the_daemon_with_exit_0_and_a_finished_log() {
     let _one_at_a_time = REAL_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let out = tempfile::tempdir().expect("tempdir");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_radarmap"))
+    let mut child = Command::new(radarmap_tests::radarmap_bin())
         .args(["demo", "--world", "thesis_hallway", "--out"])
         .arg(out.path())
         .stdout(Stdio::null())

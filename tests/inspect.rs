@@ -1,20 +1,14 @@
 //! `radarmap inspect` on real captures from `../shared` (skipped, saying so, when absent).
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::Command;
 
 fn fixtures() -> Option<PathBuf> {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/fixtures/awr1843");
-    if p.is_dir() {
-        Some(p)
-    } else {
-        println!("SKIPPED: ../shared not found");
-        None
-    }
+    radarmap_tests::shared_dir("fixtures/awr1843")
 }
 
 fn inspect(args: &[&std::ffi::OsStr]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_radarmap"))
+    let out = Command::new(radarmap_tests::radarmap_bin())
         .arg("inspect")
         .args(args)
         .output()

@@ -314,7 +314,7 @@ pub const CONFIG_TOML: &str = "preset = \"default\"\n";
 /// Runs `crates/daemon/tests/py/check_mcap.py` with `args`. `None` = skipped (python or its packages
 /// missing, and RADARMAP_REQUIRE_INTEROP is not set); panics on a failed check.
 pub fn python_check(args: &[String]) -> Option<serde_json::Value> {
-    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/py/check_mcap.py");
+    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("py/check_mcap.py");
     let require = std::env::var("RADARMAP_REQUIRE_INTEROP").is_ok_and(|v| v == "1");
     let python = std::env::var("PYTHON").unwrap_or_else(|_| "python3".into());
     let probe = Command::new(&python)
