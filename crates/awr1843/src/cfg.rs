@@ -811,6 +811,16 @@ pub struct RadarParams {
     pub azimuth_resolution_rad: f64,
     /// `guiMonitor detectedObjects` (1 = points + side info, 2 = points only), if given.
     pub detected_objects_mode: Option<u32>,
+    /// `compRangeBiasAndRxChanPhase` rangeBias, m (0 when absent): the AoA DPU reports
+    /// `range = rangeIdx × rangeStep − rangeBias`, clamped at 0.
+    pub range_bias_m: f64,
+    /// `extendedMaxVelocity` enabled: the AoA DPU tests `num_tx` Doppler hypotheses, so the reported
+    /// |velocity| reaches `num_tx` times [`RadarParams::max_velocity_mps`].
+    pub extended_max_velocity: bool,
+    /// `multiObjBeamForming` enabled: one range-Doppler cell can give two points (two angle peaks).
+    pub multi_obj_beam_forming: bool,
+    /// `aoaFovCfg` limits, degrees: (min azimuth, max azimuth, min elevation, max elevation); ±90 when absent.
+    pub aoa_fov_deg: (f64, f64, f64, f64),
 }
 
 fn pow2roundup(n: u32) -> u32 {
@@ -930,6 +940,48 @@ impl RadarParams {
             Command::GuiMonitor(g) => Some(g.detected_objects),
             _ => None,
         });
+        let range_bias_m = cfg
+            .last(|c| match c {
+                Command::CompRangeBiasAndRxChanPhase { range_bias_m, .. } => Some(*range_bias_m),
+                _ => None,
+            })
+            .unwrap_or(0.0);
+        if !range_bias_m.is_finite() {
+            return Err(invalid(
+                "compRangeBiasAndRxChanPhase",
+                "rangeBias",
+                "is not a finite number",
+            ));
+        }
+        let extended_max_velocity = cfg
+            .last(|c| match c {
+                Command::ExtendedMaxVelocity { enabled, .. } => Some(*enabled != 0),
+                _ => None,
+            })
+            .unwrap_or(false);
+        let multi_obj_beam_forming = cfg
+            .last(|c| match c {
+                Command::MultiObjBeamForming { enabled, .. } => Some(*enabled != 0),
+                _ => None,
+            })
+            .unwrap_or(false);
+        let aoa_fov_deg = cfg
+            .last(|c| match c {
+                Command::AoaFovCfg {
+                    min_azimuth_deg,
+                    max_azimuth_deg,
+                    min_elevation_deg,
+                    max_elevation_deg,
+                    ..
+                } => Some((
+                    *min_azimuth_deg,
+                    *max_azimuth_deg,
+                    *min_elevation_deg,
+                    *max_elevation_deg,
+                )),
+                _ => None,
+            })
+            .unwrap_or((-90.0, 90.0, -90.0, 90.0));
         Ok(RadarParams {
             num_tx,
             num_tx_azimuth,
@@ -956,6 +1008,10 @@ impl RadarParams {
             active_frame_time_s: f64::from(num_chirps_per_frame) * chirp_time_s,
             azimuth_resolution_rad,
             detected_objects_mode,
+            range_bias_m,
+            extended_max_velocity,
+            multi_obj_beam_forming,
+            aoa_fov_deg,
         })
     }
 }

@@ -4,14 +4,26 @@
 //! it lands in becomes a ghost. But the out-of-box demo computes its point cloud on exact grids, and a
 //! corrupted float falls off them (checked on every real capture in `../shared/fixtures/awr1843`):
 //!
-//! * range `sqrt(x² + y² + z²)` is `rangeIdx × rangeStep`, with `rangeStep = c·fs / (2·slope·numRangeBins)`
-//!   computed as the firmware does: `c = 3e8` and the slope as the front end runs it, the `.cfg`'s value
-//!   truncated to the frequency-slope LSB (`3.6 GHz × 900 / 2^26` per µs, [`SLOPE_LSB_HZ_PER_S`]); with the
-//!   `.cfg`'s nominal slope the grid is off by up to 0.1 % and the check fails on real boards;
-//! * `x / range` and `z / range` are `k × 2/64`: the angle FFT of the AoA DPU has 64 bins
-//!   (`wx = 2k/64`, `x = range·wx`);
+//! * range `sqrt(x² + y² + z²)` is `rangeIdx × rangeStep − rangeBias` (`AoAProcHWA_XYZestimation` in the
+//!   SDK 3.x AoA DPU; the bias is `compRangeBiasAndRxChanPhase`'s first argument, 0 on an uncalibrated
+//!   board, and a range below 0 is clamped to 0, which gives no point since `y` must be > 0), with
+//!   `rangeStep = c·fs / (2·slope·numRangeBins)` computed as the firmware does: `c = 3e8` and the slope as the
+//!   front end runs it, the `.cfg`'s value truncated to the frequency-slope LSB (`3.6 GHz × 900 / 2^26` per
+//!   µs, [`SLOPE_LSB_HZ_PER_S`]); with the `.cfg`'s nominal slope the grid is off by up to 0.1 % and the
+//!   check fails on real boards;
+//! * `x / range` is `k × 2/64`: the angle FFT of the AoA DPU has 64 bins (`Wx = 2k/64`, `x = range·Wx`);
+//! * `z` is exactly 0 unless the `.cfg` uses the elevation antenna (TX2, `channelCfg 15 7` on the AWR1843BOOST:
+//!   `numVirtualAntElev > 0`). With it the firmware computes `Wz = atan2(azimuth peak × conj(elevation
+//!   peak)) / π + 2·Wx`, wrapped into [−1, 1], and `z = range·Wz`: `Wz` is continuous, so z is **not** snapped
+//!   to any grid; it must lie in the `aoaFovCfg` elevation limits (`sin(minElevation) ≤ Wz ≤
+//!   sin(maxElevation)`), and `Wx` within `sqrt(1 − Wz²)·sin(azimuth limits)`; `y = sqrt(range² − x² − z²)`
+//!   then agrees with both because the range check uses all three coordinates;
 //! * the Doppler is `dopplerIdx × dopplerStep` (the velocity resolution of the `.cfg`), with
-//!   `|dopplerIdx| <= numDopplerBins / 2` (the unambiguous range);
+//!   `|dopplerIdx| <= numDopplerBins / 2` (the unambiguous range), or `numTx` times that with
+//!   `extendedMaxVelocity` (the DPU picks one of `numTx` Doppler hypotheses:
+//!   `dopplerIdx + (wrapStart + hypothesis) × numDopplerBins`);
+//! * `multiObjBeamForming` lets one range-Doppler cell give two points (two angle peaks), so two points may
+//!   share range and Doppler: nothing checks that points are distinct;
 //! * SNR and noise (TLV 7, 0.1 dB) lie within what the detection chain produces ([`MIN_SNR_CENTI_DB`] ..
 //!   [`MAX_SNR_CENTI_DB`], [`MIN_NOISE_CENTI_DB`] .. [`MAX_NOISE_CENTI_DB`]): a corrupted high byte moves them
 //!   by a multiple of 25.6 dB, mostly out of these bands.
@@ -22,7 +34,9 @@
 //! A corruption that moves a point by more than about 0.1 mm (a fiftieth of the smallest cell) breaks one of
 //! these, and the whole frame is then dropped (a lost frame, counted) rather than mapped. What passes is
 //! removed by [`FrameView::canonical_detections`]: every accepted point is rebuilt from its integer range,
-//! angle and Doppler indices, so a sub-tolerance change gives bit-identical points.
+//! angle and Doppler indices, so a sub-tolerance change gives bit-identical points. With elevation the
+//! measured `Wz = z / range` is kept as sent (it is continuous), and `z` and `y` are rebuilt from the snapped
+//! range with it.
 //!
 //! The header is checked against the previous accepted frame by [`HeaderContinuity`] (state that the
 //! caller keeps, as the daemon's deterministic core does): the frame number must advance by 1 to
@@ -51,8 +65,11 @@ pub const ANGLE_FFT_BINS: u32 = 64;
 /// rounding of `idx × step` and of `y = sqrt(r² − x² − z²)`); a corrupted mantissa byte above the lowest
 /// moves it by far more.
 pub const RANGE_TOLERANCE_BINS: f64 = 5e-4;
-/// Tolerance on `x / range × 32` (and z) off an integer.
+/// Tolerance on `x / range × 32` off an integer.
 pub const ANGLE_TOLERANCE_BINS: f64 = 5e-4;
+/// Tolerance on the field-of-view limits of `x / range` and `z / range` (float32 rounding of the firmware's
+/// `Wx`, `Wz` and of the coordinates).
+pub const ANGLE_TOLERANCE: f64 = 1e-4;
 /// Tolerance on `doppler / dopplerStep` off an integer.
 pub const DOPPLER_TOLERANCE_BINS: f64 = 5e-4;
 /// Lowest SNR of a detection, 0.1 dB: a CFAR detection is above its noise (real captures: 9.0 dB and up,
@@ -87,6 +104,38 @@ pub struct Quantisation {
     pub frame_period_s: f64,
     /// Whether frames with points carry TLV 7 (`guiMonitor` detected objects 1) or not (2); `None`: either.
     pub side_info: Option<bool>,
+    /// `compRangeBiasAndRxChanPhase` rangeBias, m: `range = idx × step − bias`.
+    pub range_bias_m: f64,
+    /// The elevation antenna is used: z is continuous (within the elevation field of view), else exactly 0.
+    pub elevation: bool,
+    /// `extendedMaxVelocity` is on (already counted in `max_velocity_mps`).
+    pub extended_max_velocity: bool,
+    /// `multiObjBeamForming` is on (two points per range-Doppler cell possible; nothing to check).
+    pub multi_obj_beam_forming: bool,
+    /// `aoaFovCfg` azimuth limits as sines (the firmware's `minAzimuthSineVal`, `maxAzimuthSineVal`).
+    pub azimuth_sine: (f64, f64),
+    /// `aoaFovCfg` elevation limits as sines.
+    pub elevation_sine: (f64, f64),
+}
+
+impl Default for Quantisation {
+    /// A 2-TX configuration without bias, extended velocity or FOV limits; grids of 4 cm and 0.125 m/s.
+    fn default() -> Quantisation {
+        Quantisation {
+            range_step_m: 0.04,
+            doppler_step_mps: 0.125,
+            max_range_m: 20.0,
+            max_velocity_mps: 2.0,
+            frame_period_s: 0.1,
+            side_info: None,
+            range_bias_m: 0.0,
+            elevation: false,
+            extended_max_velocity: false,
+            multi_obj_beam_forming: false,
+            azimuth_sine: (-1.0, 1.0),
+            elevation_sine: (-1.0, 1.0),
+        }
+    }
 }
 
 impl Quantisation {
@@ -95,17 +144,193 @@ impl Quantisation {
         let slope_lsb = (p.slope_hz_per_s / SLOPE_LSB_HZ_PER_S).floor().max(1.0);
         let range_step_m = FIRMWARE_SPEED_OF_LIGHT_MPS * p.sample_rate_hz
             / (2.0 * slope_lsb * SLOPE_LSB_HZ_PER_S * f64::from(p.num_range_bins.max(1)));
+        let hypotheses = if p.extended_max_velocity {
+            p.num_tx.max(1)
+        } else {
+            1
+        };
+        let sine = |deg: f64| deg.clamp(-90.0, 90.0).to_radians().sin();
+        let (a0, a1, e0, e1) = p.aoa_fov_deg;
         Quantisation {
             range_step_m,
             doppler_step_mps: p.velocity_resolution_mps,
             max_range_m: range_step_m * f64::from(p.num_range_bins.max(1) + 1),
-            max_velocity_mps: p.velocity_resolution_mps * f64::from(p.num_doppler_bins.max(1)) / 2.0,
+            max_velocity_mps: p.velocity_resolution_mps
+                * f64::from(p.num_doppler_bins.max(1))
+                * f64::from(hypotheses)
+                / 2.0,
             frame_period_s: p.frame_period_s,
             side_info: match p.detected_objects_mode {
                 Some(1) => Some(true),
                 Some(2) => Some(false),
                 _ => None,
             },
+            range_bias_m: p.range_bias_m,
+            elevation: p.has_elevation,
+            extended_max_velocity: p.extended_max_velocity,
+            multi_obj_beam_forming: p.multi_obj_beam_forming,
+            azimuth_sine: (sine(a0), sine(a1)),
+            elevation_sine: (sine(e0), sine(e1)),
+        }
+    }
+
+    /// The checks [`FrameView::check_integrity`] applies with this configuration, one line each (for
+    /// `check-config` and `inspect`).
+    pub fn checks(&self) -> Vec<String> {
+        let mut v = Vec::new();
+        v.push(if self.range_bias_m != 0.0 {
+            format!(
+                "range: (|p| + {:.4} m range bias) / {:.6} m is a whole range bin, 1 to {} m",
+                self.range_bias_m, self.range_step_m, self.max_range_m
+            )
+        } else {
+            format!(
+                "range: |p| / {:.6} m is a whole range bin, 1 to {:.2} m",
+                self.range_step_m, self.max_range_m
+            )
+        });
+        v.push("azimuth: x / range on the 64-bin angle grid (2k/64)".to_string());
+        if self.elevation {
+            v.push(format!(
+                "elevation (3 TX): z / range continuous within sin(aoaFovCfg elevation) [{:.3}, {:.3}], \
+                 y = sqrt(range² − x² − z²) agrees through the range check",
+                self.elevation_sine.0, self.elevation_sine.1
+            ));
+        } else {
+            v.push("elevation: z exactly 0 (no elevation antenna in the .cfg)".to_string());
+        }
+        if self.azimuth_sine != (-1.0, 1.0) {
+            v.push(format!(
+                "field of view: x / range within sqrt(1 − Wz²) × [{:.3}, {:.3}] (aoaFovCfg azimuth)",
+                self.azimuth_sine.0, self.azimuth_sine.1
+            ));
+        }
+        v.push(format!(
+            "Doppler: v / {:.4} m/s a whole Doppler bin, |v| <= {:.3} m/s{}",
+            self.doppler_step_mps,
+            self.max_velocity_mps,
+            if self.extended_max_velocity {
+                " (extendedMaxVelocity: numTx hypotheses)"
+            } else {
+                ""
+            }
+        ));
+        if self.multi_obj_beam_forming {
+            v.push("multiObjBeamForming: up to two points per range-Doppler cell (allowed)".to_string());
+        }
+        v.push(format!(
+            "side info: SNR {}..{} and noise {}..{} (0.1 dB){}",
+            MIN_SNR_CENTI_DB,
+            MAX_SNR_CENTI_DB,
+            MIN_NOISE_CENTI_DB,
+            MAX_NOISE_CENTI_DB,
+            match self.side_info {
+                Some(true) => ", TLV 7 with every frame with points (guiMonitor 1)",
+                Some(false) => ", no TLV 7 (guiMonitor 2)",
+                None => "",
+            }
+        ));
+        v.push(
+            "layout: demo TLV types only, each once; TLV 1 when numDetectedObj > 0; sub-frame 0".to_string(),
+        );
+        if self.frame_period_s > 0.0 {
+            v.push(format!(
+                "header: frame number +1..+{MAX_FRAME_GAP} and timeCpuCycles the same number of {:.3} ms periods",
+                self.frame_period_s * 1e3
+            ));
+        } else {
+            v.push(format!("header: frame number +1..+{MAX_FRAME_GAP}"));
+        }
+        v
+    }
+}
+
+/// Which integrity check a frame failed: the reason by which rejected frames are counted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum IntegrityCheck {
+    /// [`IntegrityError::NotFinite`].
+    NotFinite,
+    /// [`IntegrityError::Range`].
+    Range,
+    /// [`IntegrityError::Angle`].
+    Angle,
+    /// [`IntegrityError::Elevation`].
+    Elevation,
+    /// [`IntegrityError::FieldOfView`].
+    FieldOfView,
+    /// [`IntegrityError::Doppler`].
+    Doppler,
+    /// [`IntegrityError::SideInfo`].
+    SideInfo,
+    /// [`IntegrityError::TlvType`].
+    TlvType,
+    /// [`IntegrityError::Layout`].
+    Layout,
+    /// [`IntegrityError::Subframe`].
+    Subframe,
+    /// [`IntegrityError::Header`].
+    Header,
+}
+
+impl IntegrityCheck {
+    /// Every check, in a fixed order.
+    pub const ALL: [IntegrityCheck; 11] = [
+        IntegrityCheck::NotFinite,
+        IntegrityCheck::Range,
+        IntegrityCheck::Angle,
+        IntegrityCheck::Elevation,
+        IntegrityCheck::FieldOfView,
+        IntegrityCheck::Doppler,
+        IntegrityCheck::SideInfo,
+        IntegrityCheck::TlvType,
+        IntegrityCheck::Layout,
+        IntegrityCheck::Subframe,
+        IntegrityCheck::Header,
+    ];
+
+    /// A short name (`range`, `angle`, ...), for counters and JSON.
+    pub fn name(self) -> &'static str {
+        match self {
+            IntegrityCheck::NotFinite => "not_finite",
+            IntegrityCheck::Range => "range",
+            IntegrityCheck::Angle => "angle",
+            IntegrityCheck::Elevation => "elevation",
+            IntegrityCheck::FieldOfView => "field_of_view",
+            IntegrityCheck::Doppler => "doppler",
+            IntegrityCheck::SideInfo => "side_info",
+            IntegrityCheck::TlvType => "tlv_type",
+            IntegrityCheck::Layout => "layout",
+            IntegrityCheck::Subframe => "subframe",
+            IntegrityCheck::Header => "header",
+        }
+    }
+
+    /// What most likely makes many frames fail this check (a single one is a corrupted byte).
+    pub fn likely_cause(self) -> &'static str {
+        match self {
+            IntegrityCheck::Range => {
+                "the radar .cfg is not the one the board runs (profileCfg: slope, sample rate, samples), \
+                 or the board applies a range bias the .cfg does not give (compRangeBiasAndRxChanPhase)"
+            }
+            IntegrityCheck::Angle | IntegrityCheck::FieldOfView => {
+                "the radar .cfg is not the one the board runs (channelCfg, aoaFovCfg), or the board is not \
+                 an xWR18xx/16xx/68xx out-of-box demo"
+            }
+            IntegrityCheck::Elevation => {
+                "the board reports z (elevation antenna, 3 TX) while the .cfg has 2 TX, or z lies outside \
+                 the .cfg's aoaFovCfg elevation: the .cfg is not the one the board runs"
+            }
+            IntegrityCheck::Doppler => {
+                "the radar .cfg is not the one the board runs (frameCfg, chirps, extendedMaxVelocity)"
+            }
+            IntegrityCheck::Layout => "guiMonitor in the .cfg differs from the board's",
+            IntegrityCheck::Header => {
+                "frameCfg's frame period differs from the board's, or the radar restarted"
+            }
+            IntegrityCheck::Subframe => "the board runs an advanced-frame configuration",
+            IntegrityCheck::NotFinite | IntegrityCheck::SideInfo | IntegrityCheck::TlvType => {
+                "corrupted bytes on the data UART (wiring, baud rate, a second reader on the port)"
+            }
         }
     }
 }
@@ -119,9 +344,20 @@ pub enum IntegrityError {
     /// Range beyond the configuration's, or off its range grid.
     #[error("point {index}: range {range_m} m is not a range bin ({bins:.4} bins)")]
     Range { index: usize, range_m: f64, bins: f64 },
-    /// `x / range` or `z / range` off the angle FFT grid.
+    /// `x / range` off the angle FFT grid.
     #[error("point {index}: direction cosine {value:.6} is not on the 64-bin angle grid")]
     Angle { index: usize, value: f64 },
+    /// `z` not 0 without the elevation antenna, or `z / range` outside the elevation field of view.
+    #[error("point {index}: z {z_m} m (z / range {value:.6}) where the .cfg allows {allowed}")]
+    Elevation {
+        index: usize,
+        z_m: f64,
+        value: f64,
+        allowed: &'static str,
+    },
+    /// `x / range` outside the `aoaFovCfg` azimuth limits.
+    #[error("point {index}: x / range {value:.6} outside the aoaFovCfg azimuth limits")]
+    FieldOfView { index: usize, value: f64 },
     /// Doppler beyond the configuration's, or off its Doppler grid.
     #[error("point {index}: Doppler {doppler_mps} m/s is not a Doppler bin ({bins:.4} bins)")]
     Doppler {
@@ -162,12 +398,32 @@ pub enum IntegrityError {
     },
 }
 
+impl IntegrityError {
+    /// The check that failed.
+    pub fn check(&self) -> IntegrityCheck {
+        match self {
+            IntegrityError::NotFinite { .. } => IntegrityCheck::NotFinite,
+            IntegrityError::Range { .. } => IntegrityCheck::Range,
+            IntegrityError::Angle { .. } => IntegrityCheck::Angle,
+            IntegrityError::Elevation { .. } => IntegrityCheck::Elevation,
+            IntegrityError::FieldOfView { .. } => IntegrityCheck::FieldOfView,
+            IntegrityError::Doppler { .. } => IntegrityCheck::Doppler,
+            IntegrityError::SideInfo { .. } => IntegrityCheck::SideInfo,
+            IntegrityError::TlvType { .. } => IntegrityCheck::TlvType,
+            IntegrityError::Layout { .. } => IntegrityCheck::Layout,
+            IntegrityError::Subframe { .. } => IntegrityCheck::Subframe,
+            IntegrityError::Header { .. } => IntegrityCheck::Header,
+        }
+    }
+}
+
 fn off_grid(value: f64) -> f64 {
     (value - value.round()).abs()
 }
 
-/// The integer indices of a point that passed the check: range bin, angle bins of x and z, Doppler bin.
-fn indices(d: &Detection, q: &Quantisation) -> (i64, i64, i64, i64) {
+/// The indices of a point that passed the check: range bin, angle bin of x, `Wz = z / range` (continuous;
+/// 0 without elevation), Doppler bin.
+fn indices(d: &Detection, q: &Quantisation) -> (i64, i64, f64, i64) {
     let (x, y, z, v) = (
         f64::from(d.x_m),
         f64::from(d.y_m),
@@ -176,26 +432,30 @@ fn indices(d: &Detection, q: &Quantisation) -> (i64, i64, i64, i64) {
     );
     let r = (x * x + y * y + z * z).sqrt();
     let half = f64::from(ANGLE_FFT_BINS / 2);
-    let (kx, kz) = if r > 0.0 {
-        ((x / r * half).round() as i64, (z / r * half).round() as i64)
+    let (kx, wz) = if r > 0.0 {
+        (
+            (x / r * half).round() as i64,
+            if q.elevation { z / r } else { 0.0 },
+        )
     } else {
-        (0, 0)
+        (0, 0.0)
     };
     (
-        (r / q.range_step_m).round() as i64,
+        ((r + q.range_bias_m) / q.range_step_m).round() as i64,
         kx,
-        kz,
+        wz,
         (v / q.doppler_step_mps).round() as i64,
     )
 }
 
-/// The point of the given indices, computed as the demo (and the simulator) does: `range = idx × step`,
-/// `x = range × 2k/64`, `y = sqrt(range² − x² − z²)`, `doppler = idx × dopplerStep`, in f64, then f32.
-fn grid_point(q: &Quantisation, (ri, kx, kz, vi): (i64, i64, i64, i64)) -> Point {
+/// The point of the given indices, computed as the demo does: `range = idx × step − bias` (clamped at 0),
+/// `x = range × 2k/64`, `z = range × Wz`, `y = sqrt(range² − x² − z²)`, `doppler = idx × dopplerStep`, in
+/// f64, then f32.
+fn grid_point(q: &Quantisation, (ri, kx, wz, vi): (i64, i64, f64, i64)) -> Point {
     let bins = f64::from(ANGLE_FFT_BINS);
-    let range = ri as f64 * q.range_step_m;
+    let range = (ri as f64 * q.range_step_m - q.range_bias_m).max(0.0);
     let x = range * (2.0 * kx as f64 / bins);
-    let z = range * (2.0 * kz as f64 / bins);
+    let z = range * wz;
     let y = (range * range - x * x - z * z).max(0.0).sqrt();
     Point {
         x_m: x as f32,
@@ -249,9 +509,11 @@ impl FrameView<'_> {
                 return Err(IntegrityError::NotFinite { index });
             }
             let r = (x * x + y * y + z * z).sqrt();
-            let bins = r / q.range_step_m;
+            let bins = (r + q.range_bias_m) / q.range_step_m;
             // Bin 0 is the DC bin (`calibDcRangeSig` removes it): a point there is a corrupted coordinate.
-            if r > q.max_range_m || bins < 0.5 || off_grid(bins) > RANGE_TOLERANCE_BINS || y < 0.0 {
+            // A range clamped to 0 by the bias gives no point (the firmware needs y > 0).
+            if r > q.max_range_m || r <= 0.0 || bins < 0.5 || off_grid(bins) > RANGE_TOLERANCE_BINS || y < 0.0
+            {
                 return Err(IntegrityError::Range {
                     index,
                     range_m: r,
@@ -260,12 +522,40 @@ impl FrameView<'_> {
             }
             // Index 0 is an exact 0.0 (`idx × step`): a value near 0 but not 0 is a corrupted exponent.
             let half = f64::from(ANGLE_FFT_BINS / 2);
-            for (value, raw) in [(x / r, x), (z / r, z)] {
-                if off_grid(value * half) > ANGLE_TOLERANCE_BINS
-                    || (raw != 0.0 && (value * half).round() == 0.0)
-                {
-                    return Err(IntegrityError::Angle { index, value });
+            let wx = x / r;
+            // Bin ±32 (Wx = ∓1) leaves `range² − x² − z² <= 0`, which the firmware drops (it needs y > 0).
+            if off_grid(wx * half) > ANGLE_TOLERANCE_BINS
+                || (x != 0.0 && (wx * half).round() == 0.0)
+                || (wx * half).round().abs() >= half
+            {
+                return Err(IntegrityError::Angle { index, value: wx });
+            }
+            let wz = z / r;
+            let limit_scale = if q.elevation {
+                let (lo, hi) = q.elevation_sine;
+                if wz < lo - ANGLE_TOLERANCE || wz > hi + ANGLE_TOLERANCE {
+                    return Err(IntegrityError::Elevation {
+                        index,
+                        z_m: z,
+                        value: wz,
+                        allowed: "z / range within the aoaFovCfg elevation limits",
+                    });
                 }
+                (1.0 - wz * wz).max(0.0).sqrt()
+            } else {
+                if z != 0.0 {
+                    return Err(IntegrityError::Elevation {
+                        index,
+                        z_m: z,
+                        value: wz,
+                        allowed: "z = 0 only (no elevation antenna)",
+                    });
+                }
+                1.0
+            };
+            let (lo, hi) = q.azimuth_sine;
+            if wx < limit_scale * lo - ANGLE_TOLERANCE || wx > limit_scale * hi + ANGLE_TOLERANCE {
+                return Err(IntegrityError::FieldOfView { index, value: wx });
             }
             let vbins = v / q.doppler_step_mps;
             let max_bins = q.max_velocity_mps / q.doppler_step_mps;

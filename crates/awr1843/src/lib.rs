@@ -52,6 +52,6 @@ pub use emulator::CliEmulator;
 pub use frame::{
     Complex16, Detection, Frame, FrameView, Padding, Point, SideInfo, Stats, Temperature, TlvRepr,
 };
-pub use integrity::{IntegrityError, Quantisation};
+pub use integrity::{IntegrityCheck, IntegrityError, Quantisation};
 pub use port::{open_cli_port, open_data_port};
 pub use wire::{HeaderRepr, TlvType, WireError};

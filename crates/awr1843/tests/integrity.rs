@@ -87,6 +87,7 @@ fn on_grid_frame() -> (Vec<u8>, Quantisation) {
         max_velocity_mps: 2.0,
         frame_period_s: 0.1,
         side_info: Some(true),
+        ..Quantisation::default()
     };
     let mut points = Vec::new();
     let mut side = Vec::new();
@@ -297,4 +298,224 @@ fn frame_number_and_cycle_counter_must_agree_a_real_gap_passes_and_a_restart_res
     assert_eq!(c.check(&restart(1)), Ok(Continuity::Resynced { gap_frames: 1 }));
     c.accept(&restart(1));
     assert_eq!(c.check(&restart(2)), Ok(Continuity::Follows { gap_frames: 1 }));
+}
+
+/// A frame built as `AoAProcHWA_XYZestimation` computes its points, in float32: `range = idx × step − bias`,
+/// `Wx = 2k/64`, with elevation a continuous `Wz`, `y = sqrt(range² − x² − z²)`, and Doppler indices up to
+/// `hypotheses × N/2`.
+fn firmware_frame(q: &Quantisation, hypotheses: i32, duplicate_cells: bool) -> Vec<u8> {
+    let step = q.range_step_m as f32;
+    let bias = q.range_bias_m as f32;
+    let mut points = Vec::new();
+    let mut side = Vec::new();
+    let n_doppler = (q.max_velocity_mps / q.doppler_step_mps) as i32 / hypotheses * 2;
+    for i in 0..24i32 {
+        let range_idx = 12 + i * 9;
+        let range = (range_idx as f32 * step - bias).max(0.0);
+        let k = i - 12;
+        let wx = 2.0 * k as f32 / 64.0;
+        let x = range * wx;
+        let wz = if q.elevation {
+            // A continuous elevation: floor below, walls level, a table top above.
+            [-0.21f32, 0.0137, 0.3309, -0.0571][i as usize % 4]
+        } else {
+            0.0
+        };
+        let z = range * wz;
+        let temp = range * range - x * x - z * z;
+        if temp <= 0.0 {
+            continue;
+        }
+        let doppler_idx = (i * 5) % (n_doppler * hypotheses) - n_doppler * hypotheses / 2;
+        let p = Point {
+            x_m: x,
+            y_m: temp.sqrt(),
+            z_m: z,
+            doppler_mps: (q.doppler_step_mps as f32) * doppler_idx as f32,
+        };
+        points.push(p);
+        side.push(SideInfo {
+            snr_centi_db: 150 + i as i16,
+            noise_centi_db: 600,
+        });
+        if duplicate_cells {
+            // multiObjBeamForming: a second angle peak in the same range-Doppler cell.
+            let wx2 = 2.0 * (k + 7) as f32 / 64.0;
+            let x2 = range * wx2;
+            let t2 = range * range - x2 * x2 - z * z;
+            if t2 > 0.0 {
+                points.push(Point {
+                    x_m: x2,
+                    y_m: t2.sqrt(),
+                    ..p
+                });
+                side.push(SideInfo {
+                    snr_centi_db: 120,
+                    noise_centi_db: 600,
+                });
+            }
+        }
+    }
+    Frame::from_detections(3, &points, &side).to_bytes()
+}
+
+fn variant(cfg_edit: impl Fn(String) -> String) -> Quantisation {
+    let base = include_str!("../../../config/radar.cfg");
+    let text = cfg_edit(base.to_string());
+    let params = awr1843::cfg::parse(&text)
+        .expect("parse")
+        .params()
+        .expect("params");
+    Quantisation::from_params(&params)
+}
+
+fn three_tx(s: String) -> String {
+    s.replace("channelCfg 15 5 0", "channelCfg 15 7 0")
+        .replace("frameCfg 0 1 ", "frameCfg 0 2 ")
+        .replace(
+            "chirpCfg 1 1 0 0 0 0 0 4",
+            "chirpCfg 1 1 0 0 0 0 0 4\nchirpCfg 2 2 0 0 0 0 0 2",
+        )
+}
+
+fn set_line(s: String, command: &str, line: &str) -> String {
+    s.lines()
+        .map(|l| {
+            if l.split_whitespace().next() == Some(command) {
+                line.to_string()
+            } else {
+                l.to_string()
+            }
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+#[test]
+fn firmware_frames_of_every_variant_are_accepted_and_corruptions_still_caught() {
+    let range_bias = |s: String| {
+        set_line(
+            s,
+            "compRangeBiasAndRxChanPhase",
+            "compRangeBiasAndRxChanPhase 0.05 1 0 1 0 1 0 1 0 1 0 1 0 1 0 1 0 1 0 1 0 1 0 1 0",
+        )
+    };
+    let extended = |s: String| set_line(s, "extendedMaxVelocity", "extendedMaxVelocity -1 1");
+    let variants: Vec<(&str, Quantisation, i32)> = vec![
+        ("radar.cfg", variant(|s| s), 1),
+        ("3 TX", variant(three_tx), 1),
+        ("range bias", variant(range_bias), 1),
+        ("extendedMaxVelocity", variant(extended), 2),
+        (
+            "3 TX + bias + extended",
+            variant(|s| extended(range_bias(three_tx(s)))),
+            3,
+        ),
+    ];
+    for (name, q, hypotheses) in &variants {
+        assert_eq!(q.extended_max_velocity, *hypotheses > 1, "{name}");
+        for duplicate in [false, true] {
+            let bytes = firmware_frame(q, *hypotheses, duplicate);
+            let f = awr1843::FrameView::parse(&bytes, 1 << 16).expect("framing");
+            assert!(f.num_points() > 10, "{name}");
+            if let Err(e) = f.check_integrity(q) {
+                panic!("{name} (two points per cell {duplicate}): {e}");
+            }
+            // Snapping keeps every real point (z is not snapped: Wz is continuous).
+            for (a, b) in f.detections().zip(f.canonical_detections(q)) {
+                for (u, v) in [(a.x_m, b.x_m), (a.y_m, b.y_m), (a.z_m, b.z_m)] {
+                    assert!((u - v).abs() < 1e-4, "{name}: {a:?} -> {b:?}");
+                }
+                assert!((a.doppler_mps - b.doppler_mps).abs() < 1e-4, "{name}");
+            }
+        }
+        // Corruptions: a flipped byte in each float of each point is caught unless it moves the value by
+        // less than 0.1 mm.
+        let bytes = firmware_frame(q, *hypotheses, false);
+        let n = awr1843::FrameView::parse(&bytes, 1 << 16)
+            .expect("framing")
+            .num_points();
+        let (mut caught, mut harmless) = (0, 0);
+        for point in 0..n {
+            for field in 0..4 {
+                for byte in 1..4 {
+                    let at = 48 + point * 16 + field * 4 + byte;
+                    let mut b = bytes.clone();
+                    b[at] ^= 0x5A;
+                    let word = at - byte;
+                    let f32_at =
+                        |v: &[u8]| f32::from_le_bytes([v[word], v[word + 1], v[word + 2], v[word + 3]]);
+                    let change = (f64::from(f32_at(&b)) - f64::from(f32_at(&bytes))).abs();
+                    let f = awr1843::FrameView::parse(&b, 1 << 16).expect("framing");
+                    match f.check_integrity(q) {
+                        Err(_) => caught += 1,
+                        Ok(()) => {
+                            // z with elevation is continuous: only the range check sees it, through
+                            // `Wz · Δz`, so a few millimetres at a small elevation pass (inherent: the
+                            // firmware does not quantise Wz).
+                            let bound = if field == 2 && q.elevation { 5e-3 } else { 1e-4 };
+                            assert!(
+                                change < bound || field == 3,
+                                "{name}: point {point} field {field} byte {byte}: {change} passed"
+                            );
+                            harmless += 1;
+                        }
+                    }
+                }
+            }
+        }
+        assert!(
+            caught > 4 * harmless,
+            "{name}: caught {caught}, passed {harmless}"
+        );
+    }
+}
+
+#[test]
+fn the_grids_of_a_2_tx_cfg_reject_a_3_tx_board_and_those_without_bias_a_biased_board() {
+    let plain = variant(|s| s);
+    let q3 = variant(three_tx);
+    let bytes = firmware_frame(&q3, 1, false);
+    let f = awr1843::FrameView::parse(&bytes, 1 << 16).expect("framing");
+    let e = f.check_integrity(&plain).expect_err("z where the .cfg has none");
+    assert_eq!(e.check(), awr1843::IntegrityCheck::Elevation, "{e}");
+    let biased = variant(|s| {
+        set_line(
+            s,
+            "compRangeBiasAndRxChanPhase",
+            "compRangeBiasAndRxChanPhase 0.05 1 0 1 0 1 0 1 0 1 0 1 0 1 0 1 0 1 0 1 0 1 0 1 0",
+        )
+    });
+    let bytes = firmware_frame(&biased, 1, false);
+    let f = awr1843::FrameView::parse(&bytes, 1 << 16).expect("framing");
+    assert!(f.check_integrity(&biased).is_ok());
+    let e = f.check_integrity(&plain).expect_err("off the unbiased grid");
+    assert_eq!(e.check(), awr1843::IntegrityCheck::Range, "{e}");
+    // extendedMaxVelocity: |v| up to numTx × the unambiguous maximum, and no further.
+    let ext = variant(|s| set_line(s, "extendedMaxVelocity", "extendedMaxVelocity -1 1"));
+    assert!((ext.max_velocity_mps - 2.0 * plain.max_velocity_mps).abs() < 1e-9);
+    // A narrower aoaFovCfg elevation rejects a point above it.
+    let narrow = variant(|s| set_line(three_tx(s), "aoaFovCfg", "aoaFovCfg -1 -90 90 -10 10"));
+    let bytes = firmware_frame(&narrow, 1, false);
+    let f = awr1843::FrameView::parse(&bytes, 1 << 16).expect("framing");
+    let e = f
+        .check_integrity(&narrow)
+        .expect_err("z / range 0.33 is above sin(10 deg)");
+    assert_eq!(e.check(), awr1843::IntegrityCheck::Elevation, "{e}");
+}
+
+#[test]
+fn the_shared_cfgs_give_the_firmware_variants() {
+    let Some(dir) = shared() else { return };
+    let q = quantisation(&dir.join("ti_sdk34_profile_3d.cfg"));
+    assert!(q.elevation && q.multi_obj_beam_forming && !q.extended_max_velocity);
+    assert_eq!(q.range_bias_m, 0.0);
+    let thesis = quantisation(&dir.join("../thesis/1843_3d.cfg"));
+    assert!(!thesis.elevation && thesis.multi_obj_beam_forming);
+    for cfg in ["dynmer1.cfg", "xwr18xx_profile_2023_03_07T12_31_48_004.cfg"] {
+        let q = quantisation(&dir.join(cfg));
+        assert!(!q.elevation && !q.extended_max_velocity, "{cfg}");
+        assert!(q.checks().iter().any(|c| c.contains("z exactly 0")), "{cfg}");
+    }
+    assert!(q.checks().iter().any(|c| c.starts_with("elevation (3 TX)")));
 }
