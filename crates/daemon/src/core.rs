@@ -77,6 +77,12 @@ pub struct MappingConfig {
     pub min_z_m: f32,
     /// See `min_z_m`.
     pub max_z_m: f32,
+    /// With a radar `.cfg` that uses the elevation antenna (3 TX: the points carry a measured z),
+    /// detections at or below this z (sensor frame, metres) are floor clutter and not mapped. Default
+    /// -0.08: the floor lies at minus the radar's mounting height (0.15 m on the thesis robot, z = -0.15),
+    /// and the elevation estimate is good to about 1 cm at 1 m; set it to about half the mounting height,
+    /// negated. Without elevation (2 TX, z always 0) it does nothing. The thesis preset: off (-inf).
+    pub floor_z_m: f32,
     /// Radius of the robot's footprint around the axle midpoint, metres (0 = off; the thesis preset: off).
     /// The cells within it of every pose the robot passed are marked free, and detections that fall in
     /// them are not mapped: the robot drove there, so nothing stands there. This is what keeps the floor
@@ -104,6 +110,7 @@ impl Default for MappingConfig {
             min_snr_db: 0.0,
             min_z_m: -0.5,
             max_z_m: 1.5,
+            floor_z_m: -0.08,
             footprint_radius_m: 0.1,
             scan_match: ogm::ScanMatchConfig::default(),
             walls: ogm::WallConfig::default(),
@@ -265,6 +272,140 @@ pub enum StepReport {
     },
 }
 
+/// Why the core rejected a radar packet.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum RejectReason {
+    /// The packet did not decode (framing, lengths, header).
+    Decode,
+    /// The frame failed this integrity check (`awr1843::integrity`).
+    Integrity(awr1843::IntegrityCheck),
+}
+
+impl RejectReason {
+    /// Every reason, in counter order.
+    pub fn all() -> impl Iterator<Item = RejectReason> {
+        std::iter::once(RejectReason::Decode).chain(
+            awr1843::IntegrityCheck::ALL
+                .into_iter()
+                .map(RejectReason::Integrity),
+        )
+    }
+
+    fn index(self) -> usize {
+        match self {
+            RejectReason::Decode => 0,
+            RejectReason::Integrity(c) => {
+                1 + awr1843::IntegrityCheck::ALL
+                    .iter()
+                    .position(|x| *x == c)
+                    .unwrap_or(0)
+            }
+        }
+    }
+
+    /// Short name: `decode`, `range`, `angle`, `elevation`, ... (STATUS, `/diagnostics`, summaries).
+    pub fn name(self) -> &'static str {
+        match self {
+            RejectReason::Decode => "decode",
+            RejectReason::Integrity(c) => c.name(),
+        }
+    }
+
+    /// What most likely makes many packets fail so.
+    pub fn likely_cause(self) -> &'static str {
+        match self {
+            RejectReason::Decode => {
+                "corrupted bytes on the data UART, or a board that is not running the SDK 3.x out-of-box demo"
+            }
+            RejectReason::Integrity(c) => c.likely_cause(),
+        }
+    }
+}
+
+/// Rejected radar packets by [`RejectReason`].
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct RejectCounts {
+    counts: [u64; 1 + awr1843::IntegrityCheck::ALL.len()],
+}
+
+impl RejectCounts {
+    /// Counts one.
+    pub fn add(&mut self, r: RejectReason) {
+        if let Some(c) = self.counts.get_mut(r.index()) {
+            *c += 1;
+        }
+    }
+
+    /// The count of one reason.
+    pub fn get(&self, r: RejectReason) -> u64 {
+        self.counts.get(r.index()).copied().unwrap_or(0)
+    }
+
+    /// All of them.
+    pub fn total(&self) -> u64 {
+        self.counts.iter().sum()
+    }
+
+    /// The non-zero counts, by name, in counter order.
+    pub fn nonzero(&self) -> Vec<(&'static str, u64)> {
+        RejectReason::all()
+            .map(|r| (r.name(), self.get(r)))
+            .filter(|(_, n)| *n > 0)
+            .collect()
+    }
+
+    /// `range 12, angle 3` (empty when none).
+    pub fn summary(&self) -> String {
+        self.nonzero()
+            .iter()
+            .map(|(n, c)| format!("{n} {c}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+}
+
+/// Length of the window over which the rejected fraction is watched, ns of packet stamps.
+pub const REJECT_WINDOW_NS: u64 = 5_000_000_000;
+/// A window in which more than this fraction of the radar packets were rejected logs a WARN.
+pub const REJECT_WARN_FRACTION: f64 = 0.1;
+
+/// The radar packets of the current window (by packet stamp) and its first rejection.
+#[derive(Debug, Clone, Default)]
+struct RejectWindow {
+    start_ns: Option<u64>,
+    packets: u64,
+    rejected: u64,
+    first: Option<(RejectReason, String)>,
+}
+
+/// A window of radar packets of which over [`REJECT_WARN_FRACTION`] were rejected.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RejectWarning {
+    /// Packets in the window.
+    pub packets: u64,
+    /// Of those, rejected.
+    pub rejected: u64,
+    /// The first rejection's reason.
+    pub reason: RejectReason,
+    /// The first rejection's message (with the offending value).
+    pub detail: String,
+}
+
+impl std::fmt::Display for RejectWarning {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} of {} radar frames in the last {} s were rejected; first: {} ({}); likely cause: {}",
+            self.rejected,
+            self.packets,
+            REJECT_WINDOW_NS / 1_000_000_000,
+            self.reason.name(),
+            self.detail,
+            self.reason.likely_cause()
+        )
+    }
+}
+
 /// Counters of the core.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct CoreStats {
@@ -272,8 +413,13 @@ pub struct CoreStats {
     pub radar_frames: u64,
     /// Radar packets that did not decode, or failed the integrity check.
     pub radar_rejected: u64,
-    /// Of those, packets that decoded but failed the integrity check (corrupted bytes).
+    /// Of those, packets that decoded but failed the integrity check (corrupted bytes, or a `.cfg` that is
+    /// not the board's): by check in `rejected_by`.
     pub radar_corrupt: u64,
+    /// Rejected packets by reason (decoding, and each integrity check).
+    pub rejected_by: RejectCounts,
+    /// Detections not mapped because their measured z put them on the floor (`floor_z_m`, 3 TX only).
+    pub detections_floor: u64,
     /// Frames without an ego-velocity estimate.
     pub ego_refused: u64,
     /// Detections mapped.
@@ -320,7 +466,14 @@ pub struct Core {
     last_match_ns: Option<u64>,
     /// Where in their cells the mapped detections fell (sub-cell wall fits).
     centroids: ogm::HitCentroids,
+    /// The rejection watch (a WARN when over 10 % of a 5 s window is rejected).
+    reject_window: RejectWindow,
+    /// Warnings issued, newest last (at most [`MAX_REJECT_WARNINGS`] kept).
+    reject_warnings: Vec<RejectWarning>,
 }
+
+/// Warnings kept by [`Core::reject_warnings`].
+const MAX_REJECT_WARNINGS: usize = 64;
 
 /// A detection as the radar model's hit, at its horizontal range `range_xy`. TI azimuth is positive to the
 /// right; the grid's is counter-clockwise (to the left).
@@ -365,6 +518,8 @@ impl Core {
             observers: Vec::new(),
             last_match_ns: None,
             centroids,
+            reject_window: RejectWindow::default(),
+            reject_warnings: Vec::new(),
         })
     }
 
@@ -406,6 +561,57 @@ impl Core {
     /// Counters.
     pub fn stats(&self) -> CoreStats {
         self.stats
+    }
+
+    /// The rejection warnings issued so far (each was also logged at WARN), oldest first, at most 64.
+    pub fn reject_warnings(&self) -> &[RejectWarning] {
+        &self.reject_warnings
+    }
+
+    /// Counts a radar packet in the rejection window; at the end of a window with over 10 % rejected, logs a
+    /// WARN naming the first reason, its value and the likely cause. Driven by packet stamps, so replay
+    /// warns where the live run did.
+    fn watch_rejections(&mut self, stamp_ns: u64, rejected: Option<(RejectReason, &dyn Fn() -> String)>) {
+        let w = &mut self.reject_window;
+        let start = *w.start_ns.get_or_insert(stamp_ns);
+        if stamp_ns.saturating_sub(start) >= REJECT_WINDOW_NS {
+            self.close_reject_window();
+            self.reject_window.start_ns = Some(stamp_ns);
+        }
+        let w = &mut self.reject_window;
+        w.packets += 1;
+        if let Some((reason, detail)) = rejected {
+            w.rejected += 1;
+            if w.first.is_none() {
+                w.first = Some((reason, detail()));
+            }
+        }
+    }
+
+    /// Ends the current rejection window (warning if it must). [`Core::finish`] calls it for the last one.
+    fn close_reject_window(&mut self) {
+        let w = std::mem::take(&mut self.reject_window);
+        if w.packets > 0
+            && (w.rejected as f64) > REJECT_WARN_FRACTION * w.packets as f64
+            && let Some((reason, detail)) = w.first
+        {
+            let warning = RejectWarning {
+                packets: w.packets,
+                rejected: w.rejected,
+                reason,
+                detail,
+            };
+            tracing::warn!(target: "radarmap::core", "{warning}");
+            if self.reject_warnings.len() >= MAX_REJECT_WARNINGS {
+                self.reject_warnings.remove(0);
+            }
+            self.reject_warnings.push(warning);
+        }
+    }
+
+    /// End of input (replay, the end of a run): the last, possibly short, rejection window is judged too.
+    pub fn finish(&mut self) {
+        self.close_reject_window();
     }
 
     /// Increases whenever the map changes.
@@ -532,10 +738,10 @@ impl Core {
             Ok(f) => f,
             Err(e) => {
                 self.stats.radar_rejected += 1;
-                return StepReport::RadarRejected {
-                    stamp_ns,
-                    reason: e.to_string(),
-                };
+                self.stats.rejected_by.add(RejectReason::Decode);
+                let reason = e.to_string();
+                self.watch_rejections(stamp_ns, Some((RejectReason::Decode, &|| reason.clone())));
+                return StepReport::RadarRejected { stamp_ns, reason };
             }
         };
         let detections = match self.admit(&frame) {
@@ -543,12 +749,14 @@ impl Core {
             Err(e) => {
                 self.stats.radar_rejected += 1;
                 self.stats.radar_corrupt += 1;
-                return StepReport::RadarRejected {
-                    stamp_ns,
-                    reason: format!("integrity: {e}"),
-                };
+                let why = RejectReason::Integrity(e.check());
+                self.stats.rejected_by.add(why);
+                let reason = format!("integrity: {e}");
+                self.watch_rejections(stamp_ns, Some((why, &|| reason.clone())));
+                return StepReport::RadarRejected { stamp_ns, reason };
             }
         };
+        self.watch_rejections(stamp_ns, None);
         self.stats.radar_frames += 1;
         let t = stamp_ns.saturating_sub(self.cfg.radar_latency_ns);
         self.points.clear();
@@ -602,6 +810,7 @@ impl Core {
 
         // Map the frame from the pose at its measurement time.
         let m = &self.cfg.mapping;
+        let elevation = self.cfg.quantisation.is_some_and(|q| q.elevation);
         if have_velocity || m.map_without_velocity {
             let body = self.ekf.pose();
             let sensor_pose = self.sensor_pose_of(body);
@@ -634,6 +843,11 @@ impl Core {
                     continue;
                 }
                 if !usable {
+                    continue;
+                }
+                // With the elevation antenna z is measured: what lies on the floor is floor clutter.
+                if elevation && d.z_m <= m.floor_z_m {
+                    self.stats.detections_floor += 1;
                     continue;
                 }
                 // Sensor frame (x forward = TI y, y left = -TI x) to map.

@@ -33,6 +33,9 @@ pub struct EvalOptions {
     pub seeds: u64,
     /// Output directory (None: write nothing, only return the report).
     pub out: Option<PathBuf>,
+    /// The radar `.cfg` text the simulated board runs and the daemon is given (None: the shipped
+    /// `config/radar.cfg`).
+    pub radar_cfg_text: Option<String>,
 }
 
 impl EvalOptions {
@@ -44,6 +47,7 @@ impl EvalOptions {
             resolutions_m: vec![0.05, 0.02],
             seeds: 5,
             out: Some(out.to_path_buf()),
+            radar_cfg_text: None,
         }
     }
 }
@@ -73,6 +77,8 @@ pub enum EvalError {
     },
     #[error("writing {path}: {reason}")]
     Write { path: PathBuf, reason: String },
+    #[error("radar .cfg {path}: {reason}")]
+    RadarCfg { path: PathBuf, reason: String },
     #[error("nothing to evaluate: {0} is empty")]
     Empty(&'static str),
 }
@@ -108,6 +114,10 @@ pub struct EvalRow {
     pub radar_step_us: f64,
     /// Radar frame period, ms (CPU per frame over this is the real-time load).
     pub frame_period_ms: f64,
+    /// Radar frames per run (mean over the seeds).
+    pub radar_frames: f64,
+    /// Radar frames the core rejected per run (mean over the seeds): decoding or integrity.
+    pub radar_rejected: f64,
 }
 
 /// What the evaluation produced.
@@ -138,6 +148,8 @@ pub struct MapRun {
     pub estimate: Vec<sim::truth::TimedPose>,
     /// Radar frames stepped.
     pub radar_frames: u64,
+    /// Of those, frames the core rejected (decoding or integrity).
+    pub radar_rejected: u64,
     /// Total thread CPU time of the radar steps, ns.
     pub radar_cpu_ns: u64,
 }
@@ -150,6 +162,17 @@ pub fn map_run(
     resolution_m: f64,
 ) -> Result<MapRun, EvalError> {
     map_run_with(run, demo_config(world, preset, resolution_m), DEMO_RADAR_CFG)
+}
+
+/// [`map_run`] with the daemon given the radar `.cfg` `radar_cfg_text` (the one the run was generated with).
+pub fn map_run_cfg(
+    world: &World,
+    run: &sim::offline::OfflineRun,
+    preset: Preset,
+    resolution_m: f64,
+    radar_cfg_text: &str,
+) -> Result<MapRun, EvalError> {
+    map_run_with(run, demo_config(world, preset, resolution_m), radar_cfg_text)
 }
 
 /// [`map_run`] with a config built by the caller (parameter sweeps: start from
@@ -190,10 +213,12 @@ pub fn map_run_with(
             }
         }
     }
+    core.finish();
     Ok(MapRun {
         map: core.map_array(),
         estimate,
         radar_frames,
+        radar_rejected: core.stats().radar_rejected,
         radar_cpu_ns,
     })
 }
@@ -248,6 +273,7 @@ struct Acc {
     drift: f64,
     cpu_ns: f64,
     frames: f64,
+    rejected: f64,
 }
 
 /// Runs the evaluation.
@@ -278,11 +304,12 @@ pub fn run(opts: &EvalOptions) -> Result<EvalReport, EvalError> {
         let mut picture_truth = None;
         let mut frame_period_ms = 0.0;
         for seed in 1..=seeds {
-            let run = generate(&world, seed)?;
+            let cfg_text = opts.radar_cfg_text.as_deref().unwrap_or(DEMO_RADAR_CFG);
+            let run = generate_with_cfg(&world, seed, cfg_text)?;
             frame_period_ms = run.radar.frame_period_s * 1e3;
             for (ip, &preset) in opts.presets.iter().enumerate() {
                 for (ir, &res) in opts.resolutions_m.iter().enumerate() {
-                    let m = map_run(&world, &run, preset, res)?;
+                    let m = map_run_cfg(&world, &run, preset, res, cfg_text)?;
                     let sc =
                         sim::score::score_run(&m.map, &world, &run.truth, Some(&m.estimate), &score_opts)
                             .map_err(|source| EvalError::Score {
@@ -306,6 +333,7 @@ pub fn run(opts: &EvalOptions) -> Result<EvalReport, EvalError> {
                         a.drift += sc.final_drift_ratio.unwrap_or(0.0);
                         a.cpu_ns += m.radar_cpu_ns as f64;
                         a.frames += m.radar_frames as f64;
+                        a.rejected += m.radar_rejected as f64;
                     }
                     if seed == 1 && ir == 0 {
                         if picture_truth.is_none() {
@@ -343,6 +371,8 @@ pub fn run(opts: &EvalOptions) -> Result<EvalReport, EvalError> {
                     final_drift_ratio: a.drift / n,
                     radar_step_us: a.cpu_ns / a.frames.max(1.0) / 1e3,
                     frame_period_ms,
+                    radar_frames: a.frames / n,
+                    radar_rejected: a.rejected / n,
                 });
             }
         }
@@ -373,12 +403,12 @@ pub fn run(opts: &EvalOptions) -> Result<EvalReport, EvalError> {
 /// The report as a markdown table.
 pub fn table_markdown(r: &EvalReport) -> String {
     let mut s = String::from(
-        "| world | preset | cell (cm) | seeds | F1 | precision | recall | ghost ratio | free on wall | ATE (m) | ATE / distance | CPU / frame (µs) |\n",
+        "| world | preset | cell (cm) | seeds | F1 | precision | recall | ghost ratio | free on wall | ATE (m) | ATE / distance | CPU / frame (µs) | frames rejected |\n",
     );
-    s += "|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+    s += "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
     for row in &r.rows {
         s += &format!(
-            "| {} | {} | {:.0} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.2} % | {:.0} |\n",
+            "| {} | {} | {:.0} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.2} % | {:.0} | {:.0} of {:.0} |\n",
             row.world,
             row.preset,
             row.resolution_m * 100.0,
@@ -391,6 +421,8 @@ pub fn table_markdown(r: &EvalReport) -> String {
             row.ate_rmse_m,
             row.ate_ratio * 100.0,
             row.radar_step_us,
+            row.radar_rejected,
+            row.radar_frames,
         );
     }
     s

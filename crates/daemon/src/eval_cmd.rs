@@ -23,6 +23,10 @@ pub struct EvalArgs {
     /// Output directory (eval.md, eval.json, one WORLD.png per world: truth | thesis | default).
     #[arg(long, default_value = "out/eval")]
     pub out: PathBuf,
+    /// The radar .cfg the simulated board runs and the daemon is given (default: the shipped
+    /// config/radar.cfg, compiled in). E.g. config/radar_3tx.cfg.
+    #[arg(long, value_name = "FILE")]
+    pub radar_cfg: Option<PathBuf>,
 }
 
 /// Runs `radarmap eval`.
@@ -34,6 +38,14 @@ pub fn run(args: &EvalArgs) -> Result<(), eval::EvalError> {
     opts.presets = args.presets.clone();
     opts.resolutions_m = args.resolutions.clone();
     opts.seeds = args.seeds;
+    if let Some(path) = &args.radar_cfg {
+        let text = std::fs::read_to_string(path).map_err(|e| eval::EvalError::RadarCfg {
+            path: path.clone(),
+            reason: e.to_string(),
+        })?;
+        eprintln!("radarmap eval: radar .cfg {}", path.display());
+        opts.radar_cfg_text = Some(text);
+    }
     eprintln!(
         "radarmap eval: {} world(s) x {} seed(s) x {} preset(s) x {} resolution(s)...",
         opts.worlds.len(),

@@ -16,7 +16,8 @@ use awr1843::{DecoderConfig, FrameDecoder, FrameView, RejectCounts};
 pub struct InspectArgs {
     /// The raw capture (data-port bytes, e.g. a TI visualizer `.dat` file).
     pub capture: PathBuf,
-    /// The radar `.cfg` that produced it, to print the radar parameters.
+    /// The radar `.cfg` that produced it: prints the radar parameters, and checks every frame against it
+    /// with the daemon's integrity checks (each frame's result and reason; in `--json`, per frame).
     #[arg(long)]
     pub cfg: Option<PathBuf>,
     /// Print one JSON object per frame and a summary line.
@@ -65,6 +66,37 @@ struct Summary {
     first_frame_number: Option<u32>,
     last_frame_number: Option<u32>,
     errors: Vec<String>,
+    /// Per frame (with `--cfg`): frame number and the integrity result.
+    integrity: Vec<(u32, Result<(), awr1843::IntegrityError>)>,
+}
+
+/// The integrity result of a frame against the `.cfg`, as the daemon's core judges it (grids and layout,
+/// then the header against the previous accepted frame).
+fn integrity_of(
+    f: &FrameView<'_>,
+    q: &awr1843::Quantisation,
+    headers: &mut awr1843::integrity::HeaderContinuity,
+) -> Result<(), awr1843::IntegrityError> {
+    match f
+        .check_integrity(q)
+        .and_then(|()| headers.check(f.header()).map(|_| ()))
+    {
+        Ok(()) => {
+            headers.accept(f.header());
+            Ok(())
+        }
+        Err(e) => {
+            headers.reject(f.header());
+            Err(e)
+        }
+    }
+}
+
+fn integrity_json(r: &Result<(), awr1843::IntegrityError>) -> serde_json::Value {
+    match r {
+        Ok(()) => serde_json::json!({ "ok": true }),
+        Err(e) => serde_json::json!({ "ok": false, "check": e.check().name(), "reason": e.to_string() }),
+    }
 }
 
 impl Summary {
@@ -186,12 +218,23 @@ fn report(
     let mut decoder = FrameDecoder::new(DecoderConfig::default());
     let mut summary = Summary::default();
     let mut write_result = Ok(());
+    let quantisation = params.map(awr1843::Quantisation::from_params);
+    let mut headers =
+        awr1843::integrity::HeaderContinuity::new(quantisation.map_or(0.0, |q| q.frame_period_s));
     for chunk in bytes.chunks(CHUNK_BYTES) {
         decoder.decode_all(chunk, |r| match r {
             Ok(f) => {
                 summary.add(&f);
+                let integrity = quantisation.as_ref().map(|q| integrity_of(&f, q, &mut headers));
                 if args.json && write_result.is_ok() {
-                    write_result = writeln!(out, "{}", frame_json(&f));
+                    let mut j = frame_json(&f);
+                    if let (Some(r), Some(obj)) = (&integrity, j.as_object_mut()) {
+                        obj.insert("integrity".into(), integrity_json(r));
+                    }
+                    write_result = writeln!(out, "{j}");
+                }
+                if let Some(r) = integrity {
+                    summary.integrity.push((f.frame_number(), r));
                 }
             }
             Err(e) => {
@@ -204,16 +247,35 @@ fn report(
     }
     decoder.finish();
     let st = *decoder.stats();
+    let failed: Vec<&(u32, Result<(), awr1843::IntegrityError>)> =
+        summary.integrity.iter().filter(|(_, r)| r.is_err()).collect();
+    let mut by_check: BTreeMap<&'static str, u64> = BTreeMap::new();
+    for (_, r) in &failed {
+        if let Err(e) = r {
+            *by_check.entry(e.check().name()).or_default() += 1;
+        }
+    }
     if args.json {
-        let summary = serde_json::json!({ "summary": {
+        let mut summary_json = serde_json::json!({
             "frames": st.frames_accepted,
             "dropped_bytes": st.bytes_skipped,
             "rejected": st.frames_rejected.total(),
             "gaps": st.frame_gaps,
             "missing_frames": st.frames_missing,
             "truncated_at_end": st.frames_rejected.truncated_at_end,
-        }});
-        return writeln!(out, "{summary}");
+        });
+        if let (Some(q), Some(obj)) = (&quantisation, summary_json.as_object_mut()) {
+            obj.insert(
+                "integrity".into(),
+                serde_json::json!({
+                    "checked": summary.integrity.len(),
+                    "failed": failed.len(),
+                    "failed_by_check": by_check,
+                    "checks": q.checks(),
+                }),
+            );
+        }
+        return writeln!(out, "{}", serde_json::json!({ "summary": summary_json }));
     }
     writeln!(out, "{}: {} bytes", args.capture.display(), bytes.len())?;
     let numbers = match (summary.first_frame_number, summary.last_frame_number) {
@@ -259,6 +321,65 @@ fn report(
         )?;
         for line in p.to_string().lines() {
             writeln!(out, "  {line}")?;
+        }
+    }
+    if let Some(q) = &quantisation {
+        writeln!(
+            out,
+            "integrity checks (what the daemon's core applies with this .cfg):"
+        )?;
+        for c in q.checks() {
+            writeln!(out, "  {c}")?;
+        }
+        writeln!(
+            out,
+            "integrity: {} of {} frames pass{}",
+            summary.integrity.len() - failed.len(),
+            summary.integrity.len(),
+            if by_check.is_empty() {
+                String::new()
+            } else {
+                format!(
+                    "; failed: {}",
+                    by_check
+                        .iter()
+                        .map(|(k, n)| format!("{k} {n}"))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                )
+            }
+        )?;
+        // Each frame's result: consecutive passing frames on one line, every failing frame with its reason.
+        let mut i = 0;
+        while let Some((first, r)) = summary.integrity.get(i) {
+            match r {
+                Ok(()) => {
+                    let mut j = i;
+                    while summary.integrity.get(j + 1).is_some_and(|(_, r)| r.is_ok()) {
+                        j += 1;
+                    }
+                    let last = summary.integrity.get(j).map_or(*first, |(n, _)| *n);
+                    if j > i {
+                        writeln!(out, "  frames {first}..{last}: ok ({} frames)", j - i + 1)?;
+                    } else {
+                        writeln!(out, "  frame {first}: ok")?;
+                    }
+                    i = j + 1;
+                }
+                Err(e) => {
+                    writeln!(out, "  frame {first}: REJECTED ({}): {e}", e.check().name())?;
+                    i += 1;
+                }
+            }
+        }
+        if !failed.is_empty() {
+            let first = failed
+                .iter()
+                .find_map(|(_, r)| r.as_ref().err())
+                .map(|e| e.check().likely_cause());
+            if let Some(cause) = first {
+                writeln!(out, "likely cause: {cause}")?;
+            }
         }
     }
     Ok(())

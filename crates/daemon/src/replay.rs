@@ -94,6 +94,23 @@ pub fn run(args: &ReplayArgs) -> Result<(), ReplayError> {
     let map = core.map_array();
     let files = record::write_map_files(&map, &args.out)?;
     let c = &stats.core;
+    if c.radar_rejected > 0 {
+        eprintln!(
+            "radarmap replay: {} of {} radar frames rejected ({})",
+            c.radar_rejected,
+            c.radar_frames + c.radar_rejected,
+            c.rejected_by.summary()
+        );
+    }
+    if map.width == 0 || map.height == 0 {
+        eprintln!(
+            "radarmap replay: no frame was mapped: the map is empty (written as one unknown cell){}",
+            match core.reject_warnings().first() {
+                Some(w) => format!("; {w}"),
+                None => String::new(),
+            }
+        );
+    }
     println!(
         "replay: {} segments, {} radar frames ({} rejected, {} without velocity), {} IMU samples, \
          {} detections mapped; config: {} (preset {}); map {} x {} cells at {} m; {} bytes skipped; \

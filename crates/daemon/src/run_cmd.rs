@@ -116,6 +116,8 @@ pub fn run(args: &RunArgs) -> Result<(), RunCmdError> {
     tracing::info!(
         radar_frames = s.radar_frames,
         radar_rejected = s.radar_rejected,
+        rejected_by = %s.rejected_by.summary(),
+        detections_floor = s.detections_floor,
         imu_samples = s.imu_samples,
         known_cells = summary.core.grid().known_cell_count(),
         recording = summary.recording.as_deref().unwrap_or("off"),
@@ -160,7 +162,20 @@ pub fn check_config(file: &std::path::Path, preset: Option<Preset>) -> Result<()
         p.azimuth_resolution_rad.to_degrees()
     );
     text += &format!(
-        "\n# keys that define the {} preset (`--preset` forces them over the file): {}\n",
+        "\n# integrity checks the core applies to every radar frame with this .cfg (a frame that fails one is \
+         dropped and counted by reason):\n"
+    );
+    for c in awr1843::Quantisation::from_params(p).checks() {
+        text += &format!("#   {c}\n");
+    }
+    if p.has_elevation {
+        text += &format!(
+            "# elevation antenna: detections with z <= mapping.floor_z_m ({} m) are floor clutter, not mapped\n",
+            loaded.config.mapping.floor_z_m
+        );
+    }
+    text += &format!(
+        "# keys that define the {} preset (`--preset` forces them over the file): {}\n",
         loaded.config.preset,
         config::preset_defining_keys(loaded.config.preset).join(", ")
     );

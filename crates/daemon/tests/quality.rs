@@ -76,6 +76,7 @@ fn side_by_side_picture_is_written_for_each_world() {
         resolutions_m: vec![0.1],
         seeds: 1,
         out: Some(dir.path().to_path_buf()),
+        radar_cfg_text: None,
     };
     let report = eval::run(&opts).unwrap();
     assert_eq!(report.rows.len(), 1);

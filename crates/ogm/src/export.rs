@@ -316,9 +316,27 @@ fn write_file(path: &Path, bytes: &[u8]) -> Result<(), ExportError> {
     })
 }
 
+/// The array as it is written to files: an empty one (no known cell, 0 x 0) becomes one unknown cell at its
+/// origin, because image formats and their readers (PNG encoders, map_server's PGM loader) refuse a zero
+/// width. An empty map is still a map: all unknown.
+fn writable(map: &OccupancyArray) -> std::borrow::Cow<'_, OccupancyArray> {
+    if map.width > 0 && map.height > 0 && map.data.len() >= map.width as usize * map.height as usize {
+        std::borrow::Cow::Borrowed(map)
+    } else {
+        std::borrow::Cow::Owned(OccupancyArray {
+            width: 1,
+            height: 1,
+            data: vec![-1],
+            ..map.clone()
+        })
+    }
+}
+
 /// Writes `<stem>.pgm` and `<stem>.yaml` exactly as map_saver would for this array
-/// (`map_saver -f <stem>`), with the image named by its file name in the YAML.
+/// (`map_saver -f <stem>`), with the image named by its file name in the YAML. An empty array is written
+/// as one unknown cell at its origin (a valid 1 x 1 map, all unknown).
 pub fn save_map(map: &OccupancyArray, stem: &Path, flavor: MapSaverFlavor) -> Result<MapFiles, ExportError> {
+    let map = &*writable(map);
     if let MapSaverFlavor::Nav2 {
         occupied_thresh,
         free_thresh,
@@ -343,7 +361,9 @@ pub fn save_map(map: &OccupancyArray, stem: &Path, flavor: MapSaverFlavor) -> Re
 
 /// An 8-bit grayscale PNG of the map for people: the ROS1 map_saver pixels (0 occupied, 254 free,
 /// 205 unknown), first row = max y, each cell drawn as `scale x scale` pixels (scale 0 is treated as 1).
+/// An empty array gives one unknown cell.
 pub fn map_png(map: &OccupancyArray, scale: u32) -> Result<Vec<u8>, ExportError> {
+    let map = &*writable(map);
     let scale = scale.max(1) as usize;
     let pix = map_saver_pixels(map, MapSaverFlavor::Ros1);
     let (w, h) = (map.width as usize, map.height as usize);

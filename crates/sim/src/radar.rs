@@ -124,6 +124,14 @@ pub struct RadarConfig {
     pub range_fov_m: (f64, f64),
     /// `cfarFovCfg` Doppler gate, m/s
     pub doppler_fov_mps: (f64, f64),
+    /// `compRangeBiasAndRxChanPhase` range bias, m: the board's range bins sit this much beyond the true
+    /// distance, and the firmware reports `rangeIdx × rangeStep − rangeBias` (clamped at 0)
+    #[serde(default)]
+    pub range_bias_m: f64,
+    /// `extendedMaxVelocity`: the firmware picks one of `num_tx` Doppler hypotheses, so speeds up to
+    /// `num_tx` times the unambiguous maximum are reported unaliased
+    #[serde(default)]
+    pub extended_max_velocity: bool,
 }
 
 /// A `.cfg` problem.
@@ -172,6 +180,8 @@ impl RadarConfig {
         let mut aoa = (-90.0, 90.0, -90.0, 90.0);
         let mut rfov: Option<(f64, f64)> = None;
         let mut dfov: Option<(f64, f64)> = None;
+        let mut range_bias_m = 0.0;
+        let mut extended_max_velocity = false;
         for (i, raw) in text.lines().enumerate() {
             let line = raw.trim();
             if line.is_empty() || line.starts_with('%') {
@@ -212,6 +222,8 @@ impl RadarConfig {
                     let a = need(5)?;
                     aoa = (a[1], a[2], a[3], a[4]);
                 }
+                "compRangeBiasAndRxChanPhase" => range_bias_m = need(1)?[0],
+                "extendedMaxVelocity" => extended_max_velocity = need(2)?[1] != 0.0,
                 "cfarFovCfg" => {
                     let a = need(4)?;
                     if a[1] == 0.0 {
@@ -318,12 +330,44 @@ impl RadarConfig {
             elevation_fov_deg: (aoa.2, aoa.3),
             range_fov_m: rfov.unwrap_or((0.0, max_range_m)),
             doppler_fov_mps: dfov.unwrap_or((-vmax, vmax)),
+            range_bias_m: if range_bias_m.is_finite() {
+                range_bias_m
+            } else {
+                0.0
+            },
+            extended_max_velocity,
         })
     }
 
     /// Maximum unambiguous radial speed, m/s.
     pub fn max_velocity_mps(&self) -> f64 {
         self.doppler_step_mps * self.num_doppler_bins as f64 / 2.0
+    }
+
+    /// Largest |radial speed| the firmware reports, m/s: [`RadarConfig::max_velocity_mps`], times `num_tx`
+    /// with `extendedMaxVelocity`.
+    pub fn max_reported_velocity_mps(&self) -> f64 {
+        let hypotheses = if self.extended_max_velocity {
+            self.num_tx.max(1)
+        } else {
+            1
+        };
+        self.max_velocity_mps() * hypotheses as f64
+    }
+
+    /// The Doppler hypotheses (multiples of `num_doppler_bins` added to the aliased index `kb`) the AoA DPU
+    /// chooses from with `extendedMaxVelocity` (`AoAProcHWA_angleEstimationAzimElev`): `wrapStart =
+    /// −⌊numTx/2⌋`, plus one for an even `numTx` and a negative index; `numTx` hypotheses from there.
+    fn doppler_wraps(&self, kb: i64) -> std::ops::RangeInclusive<i64> {
+        if !self.extended_max_velocity {
+            return 0..=0;
+        }
+        let n = self.num_tx.max(1) as i64;
+        let mut start = -(n / 2);
+        if n % 2 == 0 && kb < 0 {
+            start += 1;
+        }
+        start..=start + n - 1
     }
 
     /// Wavelength at the centre frequency, metres.
@@ -362,6 +406,8 @@ fn unreachable_thesis() -> RadarConfig {
         elevation_fov_deg: (-90.0, 90.0),
         range_fov_m: (0.0, 15.99),
         doppler_fov_mps: (-2.35, 2.35),
+        range_bias_m: 0.0,
+        extended_max_velocity: false,
     }
 }
 
@@ -525,6 +571,9 @@ struct Scatterer {
 struct Cell {
     ant: Vec<Cx>,
     strongest: (f64, Source),
+    /// Doppler wraps (multiples of `numDopplerBins`) of the strongest contributor: what
+    /// `extendedMaxVelocity`'s hypothesis test recovers.
+    wraps: i64,
 }
 
 /// The radar simulator: a configuration, the model parameters and a seed.
@@ -607,6 +656,26 @@ impl RadarSim {
         (h >> 11) as f64 / (1u64 << 53) as f64 * 2.0 * PI
     }
 
+    /// Where on a surface's visible height band a spot returns from, 0..1, fixed per world position.
+    fn height_fraction(&self, p: [f64; 2]) -> f64 {
+        let qx = (p[0] * 100.0).round() as i64 as u64;
+        let qy = (p[1] * 100.0).round() as i64 as u64;
+        let h = mix64(self.seed ^ 0xE1E7 ^ mix64(qy ^ mix64(qx.wrapping_add(0x7A7A))));
+        (h >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// Elevation and slant range of a return at horizontal distance `t` and height `h_m` above the floor,
+    /// with the radar `h_r` above it, when the `.cfg` has the elevation antenna; else the 2-D model's
+    /// `(0, t)` (the 2-TX firmware reports z = 0 whatever the height).
+    fn elevated(&self, t: f64, h_m: f64, h_r: f64) -> (f64, f64) {
+        if self.config.elevation {
+            let dz = h_m - h_r;
+            (dz.atan2(t), t.hypot(dz))
+        } else {
+            (0.0, t)
+        }
+    }
+
     /// Two-way antenna gain, dB, at azimuth/elevation.
     fn pattern_db(&self, az: f64, el: f64) -> f64 {
         let c = az.cos().max(0.05);
@@ -687,10 +756,12 @@ impl RadarSim {
                         * (-(inc / lobe).powi(2)).exp();
                     let sigma = (diffuse + glint) * area;
                     let snr_db = gain0 + 10.0 * sigma.max(1e-30).log10() - 40.0 * t.log10() + pat + loss_db;
+                    // With the elevation antenna: a spot somewhere on the height band the beam sees.
+                    let (el_rad, range_m) = self.elevated(t, bottom + self.height_fraction(p) * h_eff, h_r);
                     out.push(Scatterer {
-                        range_m: t,
+                        range_m,
                         az_rad: az,
-                        el_rad: 0.0,
+                        el_rad,
                         radial_mps: radial,
                         snr_db,
                         phase: 4.0 * PI * t / lambda + self.roughness_phase(p),
@@ -829,6 +900,13 @@ impl RadarSim {
                 if az.abs() > m.ray_fov_deg.to_radians() || h_r - t * tan_el > seg.height_m {
                     continue;
                 }
+                let f_bottom = (h_r - t * tan_el).max(0.0);
+                let f_top = (h_r + t * tan_el).min(seg.height_m);
+                let (f_el, f_range) = self.elevated(
+                    t,
+                    f_bottom + self.height_fraction([q[0] + 3.0, q[1]]) * (f_top - f_bottom).max(0.0),
+                    h_r,
+                );
                 let d = [(q[0] - origin[0]) / t, (q[1] - origin[1]) / t];
                 if people
                     .iter()
@@ -858,9 +936,9 @@ impl RadarSim {
                 }
                 let snr_db = gain0 + rcs - 40.0 * t.log10() + self.pattern_db(az, 0.0) + loss_db;
                 out.push(Scatterer {
-                    range_m: t,
+                    range_m: f_range,
                     az_rad: az,
-                    el_rad: 0.0,
+                    el_rad: f_el,
                     radial_mps: -(v[0] * d[0] + v[1] * d[1]),
                     snr_db,
                     phase: 4.0 * PI * t / lambda + self.roughness_phase([q[0] - 13.0, q[1] + 29.0]),
@@ -889,10 +967,12 @@ impl RadarSim {
                 .enumerate()
             {
                 let snr_db = gain0 + rcs + drcs - 40.0 * range.log10() + self.pattern_db(az, 0.0);
+                // Torso at 1.1 m, limbs at 0.6 m above the floor.
+                let (el_rad, range_m) = self.elevated(range, if k == 0 { 1.1 } else { 0.6 }, h_r);
                 out.push(Scatterer {
-                    range_m: range,
+                    range_m,
                     az_rad: az,
-                    el_rad: 0.0,
+                    el_rad,
                     radial_mps: radial + extra * speed * (u[0] * vel[0] + u[1] * vel[1]).signum(),
                     snr_db,
                     phase: rng.random::<f64>() * 2.0 * PI + k as f64,
@@ -936,7 +1016,8 @@ impl RadarSim {
             if s.range_m > r_hi || s.range_m < r_lo || s.snr_db < -30.0 {
                 continue;
             }
-            let rb = (s.range_m / cfg.range_step_m).round() as i64;
+            // The board's range bins sit `rangeBias` beyond the true distance.
+            let rb = ((s.range_m + cfg.range_bias_m) / cfg.range_step_m).round() as i64;
             if rb < 1 || rb >= cfg.num_range_bins as i64 {
                 continue;
             }
@@ -977,10 +1058,12 @@ impl RadarSim {
                 let cell = cells.entry((rb, kw)).or_insert_with(|| Cell {
                     ant: vec![Cx::default(); n_ant],
                     strongest: (0.0, s.source),
+                    wraps: 0,
                 });
                 let a = amp * w;
                 if a > cell.strongest.0 {
                     cell.strongest = (a, s.source);
+                    cell.wraps = ((f_raw - kw as f64) / nd as f64).round() as i64;
                 }
                 for (slot, c) in cell.ant.iter_mut().zip(&steer) {
                     slot.re += a * c.re;
@@ -1062,11 +1145,23 @@ impl RadarSim {
                 continue;
             }
             let noise_est = 10f64.powf(noise_r.max(0.0) / 10.0);
-            let range = rb as f64 * cfg.range_step_m;
+            // As the AoA DPU reports it: `rangeIdx × rangeStep − rangeBias`, clamped at 0 (no point then).
+            let range = (rb as f64 * cfg.range_step_m - cfg.range_bias_m).max(0.0);
+            if range <= 0.0 {
+                continue;
+            }
             let vel = kb as f64 * cfg.doppler_step_mps;
             if vel < cfg.doppler_fov_mps.0 - 1e-9 || vel > cfg.doppler_fov_mps.1 + 1e-9 {
                 continue;
             }
+            // extendedMaxVelocity: the hypothesis whose Doppler compensation gives the strongest angle peak,
+            // modelled as the strongest contributor's true wrap when it is one of the hypotheses (else the
+            // nearest one: the firmware's choice is then wrong as well).
+            let vel = {
+                let wraps = cfg.doppler_wraps(kb);
+                let w = cell.wraps.clamp(*wraps.start(), *wraps.end());
+                (kb + w * nd) as f64 * cfg.doppler_step_mps
+            };
             let naz = cfg.num_tx_azimuth * cfg.num_rx;
             let spectrum = angle_spectrum(&cell.ant[..naz.min(cell.ant.len())]);
             let mut peaks = vec![argmax(&spectrum)];
@@ -1091,7 +1186,8 @@ impl RadarSim {
                 let x = range * wx;
                 let z = range * wz;
                 let y2 = range * range - x * x - z * z;
-                if y2 < 0.0 {
+                // The firmware needs `range² − x² − z² > 0` (so angle bin −32, Wx = −1, gives no point).
+                if y2 <= 0.0 {
                     continue;
                 }
                 let y = y2.sqrt();
@@ -1127,20 +1223,26 @@ impl RadarSim {
             let n = Poisson::new(lambda).map(|p| p.sample(rng) as usize).unwrap_or(0);
             for _ in 0..n {
                 let range = rng.random_range(r_lo.max(cfg.range_step_m)..r_hi.max(2.0 * cfg.range_step_m));
-                let range = (range / cfg.range_step_m).round() * cfg.range_step_m;
+                let range = ((range + cfg.range_bias_m) / cfg.range_step_m).round() * cfg.range_step_m
+                    - cfg.range_bias_m;
                 let kb = rng.random_range(-nd / 2..nd / 2);
                 let k = rng.random_range(-(ANGLE_BINS as i64) / 2..ANGLE_BINS as i64 / 2);
                 let wx = 2.0 * k as f64 / ANGLE_BINS as f64;
                 let x = range * wx;
                 let y = (range * range - x * x).max(0.0).sqrt();
                 let e: f64 = rng.sample(Exp1);
+                let noise_db = m.noise_db + rng.random_range(-1.0..1.0);
+                // No point where the firmware gives none: range clamped to 0, or Wx = −1 (y = 0).
+                if range <= 0.0 || y <= 0.0 {
+                    continue;
+                }
                 out.push(SimDetection {
                     x_m: x,
                     y_m: y,
                     z_m: 0.0,
                     doppler_mps: kb as f64 * cfg.doppler_step_mps,
                     snr_db: 10.0 * (thr + e).log10(),
-                    noise_db: m.noise_db + rng.random_range(-1.0..1.0),
+                    noise_db,
                     range_m: range,
                     azimuth_rad: x.atan2(y),
                     elevation_rad: 0.0,

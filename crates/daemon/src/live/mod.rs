@@ -87,6 +87,7 @@ pub struct Shared {
     radar_state: Mutex<DeviceState>,
     imu_state: Mutex<DeviceState>,
     decoder: Mutex<awr1843::DecoderStats>,
+    core_rejects: Mutex<crate::core::RejectCounts>,
     /// Inputs dropped because the pipeline fell behind.
     pub drops_input: AtomicU64,
     /// Log events dropped because the recorder fell behind.
@@ -132,6 +133,7 @@ impl Shared {
             radar_state: Mutex::new(DeviceState::Idle),
             imu_state: Mutex::new(DeviceState::Idle),
             decoder: Mutex::new(awr1843::DecoderStats::default()),
+            core_rejects: Mutex::new(crate::core::RejectCounts::default()),
             drops_input: AtomicU64::new(0),
             drops_record: AtomicU64::new(0),
             drops_share: AtomicU64::new(0),
@@ -299,6 +301,13 @@ impl Shared {
         }
     }
 
+    /// The core's rejection counters (the pipeline sets them at every rejection).
+    pub fn update_core_rejections(&self, r: &crate::core::RejectCounts) {
+        if let Ok(mut g) = self.core_rejects.lock() {
+            *g = *r;
+        }
+    }
+
     /// The decoder's counters.
     pub fn decoder_stats(&self) -> awr1843::DecoderStats {
         self.decoder.lock().map(|g| *g).unwrap_or_default()
@@ -315,6 +324,7 @@ impl Shared {
             .unwrap_or((0, 0));
         let secs = interval.as_secs_f64().max(1e-3);
         let dec = self.decoder_stats();
+        let core_rejects = self.core_rejects.lock().map(|g| *g).unwrap_or_default();
         Diagnostics {
             radar_state: self.radar_state().name().into(),
             imu_state: self.imu_state().name().into(),
@@ -322,6 +332,12 @@ impl Shared {
             imu_hz: imu.saturating_sub(i0) as f64 / secs,
             decoder_bytes_skipped: dec.bytes_skipped,
             decoder_frames_rejected: dec.frames_rejected.total(),
+            core_frames_rejected: core_rejects.total(),
+            core_rejected_by: core_rejects
+                .nonzero()
+                .into_iter()
+                .map(|(n, c)| (n.to_string(), c))
+                .collect(),
             frame_gaps: dec.frame_gaps,
             drops: vec![
                 ("input".into(), self.drops_input.load(Ordering::Relaxed)),

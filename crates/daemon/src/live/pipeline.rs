@@ -211,7 +211,9 @@ pub fn run(
                         stats.trajectory.push(pose);
                     }
                 }
-                StepReport::RadarRejected { .. } => {}
+                StepReport::RadarRejected { .. } => {
+                    shared.update_core_rejections(&core.stats().rejected_by);
+                }
                 StepReport::Imu { .. } => {
                     stats.imu_step_ns += dt;
                     stats.imu_steps += 1;
@@ -315,6 +317,9 @@ pub fn run(
             break;
         }
     }
+    // The last rejection window is judged too.
+    core.finish();
+    shared.update_core_rejections(&core.stats().rejected_by);
     (core, stats)
 }
 

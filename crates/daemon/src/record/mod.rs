@@ -171,6 +171,11 @@ pub struct Diagnostics {
     pub decoder_bytes_skipped: u64,
     /// Frames the decoder rejected.
     pub decoder_frames_rejected: u64,
+    /// Frames the core rejected (they decoded into packets but failed the integrity check, or did not
+    /// decode in the core), all reasons.
+    pub core_frames_rejected: u64,
+    /// The core's rejections by reason (`range`, `angle`, `elevation`, `doppler`, ...), non-zero only.
+    pub core_rejected_by: Vec<(String, u64)>,
     /// Gaps in the radar's frame numbers.
     pub frame_gaps: u64,
     /// Messages dropped because a bounded channel was full, by channel.

@@ -187,6 +187,8 @@ pub fn replay_core(
     }
     // The thread has sent its last batch (or panicked): joining does not wait.
     let _ = thread.join();
+    // The last rejection window is judged too (a WARN if over 10 % of it was rejected).
+    core.finish();
     let read = read.ok_or(ReplayError::ReaderPanicked)??;
     let stats = ReplayStats {
         read,
