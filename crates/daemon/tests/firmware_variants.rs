@@ -124,7 +124,11 @@ fn a_log_whose_frames_are_all_rejected_warns_with_the_reason_and_writes_a_valid_
     assert_eq!(s.radar_rejected, rejected);
     let range = RejectReason::Integrity(awr1843::IntegrityCheck::Range);
     assert_eq!(s.rejected_by.get(range), rejected, "{}", s.rejected_by.summary());
-    assert!(s.rejected_by.summary().starts_with("range "), "{}", s.rejected_by.summary());
+    assert!(
+        s.rejected_by.summary().starts_with("range "),
+        "{}",
+        s.rejected_by.summary()
+    );
     // 150 frames at 15 Hz: two 5 s windows, each over 10 % rejected.
     let warnings = core.reject_warnings();
     assert_eq!(warnings.len(), 2, "{warnings:?}");

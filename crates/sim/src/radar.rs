@@ -762,7 +762,8 @@ impl RadarSim {
                         range_m,
                         az_rad: az,
                         el_rad,
-                        radial_mps: radial,
+                        // The horizontal motion seen along the elevated line of sight.
+                        radial_mps: radial * el_rad.cos(),
                         snr_db,
                         phase: 4.0 * PI * t / lambda + self.roughness_phase(p),
                         source: Source::Surface,
@@ -939,7 +940,7 @@ impl RadarSim {
                     range_m: f_range,
                     az_rad: az,
                     el_rad: f_el,
-                    radial_mps: -(v[0] * d[0] + v[1] * d[1]),
+                    radial_mps: -(v[0] * d[0] + v[1] * d[1]) * f_el.cos(),
                     snr_db,
                     phase: 4.0 * PI * t / lambda + self.roughness_phase([q[0] - 13.0, q[1] + 29.0]),
                     source: Source::Surface,
@@ -973,7 +974,8 @@ impl RadarSim {
                     range_m,
                     az_rad: az,
                     el_rad,
-                    radial_mps: radial + extra * speed * (u[0] * vel[0] + u[1] * vel[1]).signum(),
+                    radial_mps: (radial + extra * speed * (u[0] * vel[0] + u[1] * vel[1]).signum())
+                        * el_rad.cos(),
                     snr_db,
                     phase: rng.random::<f64>() * 2.0 * PI + k as f64,
                     source: Source::Person,
