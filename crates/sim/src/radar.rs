@@ -30,8 +30,19 @@
 //!    peak ≥ `multiObjBeamForming` threshold gives a second point. At low SNR the noise moves the peak by
 //!    bins, i.e. the azimuth is noisy on the order of the 14.5° resolution. With an elevation TX the
 //!    elevation comes from the phase against the elevated channels; without, `z = 0` as in the demo.
-//! 6. **Output** as the demo reports it: `range = k_r·rangeStep`, `x = range·sin(az)`,
-//!    `y = sqrt(range² − x² − z²)`, `velocity = k_d·dopplerStep`, SNR and noise in dB (0.1 dB on the wire).
+//! 6. **Output** as the demo reports it (`AoAProcHWA_XYZestimation`): `range = k_r·rangeStep − rangeBias`
+//!    (the `compRangeBiasAndRxChanPhase` bias: the board's bins sit that much beyond the true distance, so
+//!    the reported range is the true one; a range clamped to 0 gives no point), `x = range·Wx` with
+//!    `Wx = 2k/64`, `z = range·Wz` (0 without the elevation TX), `y = sqrt(range² − x² − z²)` (no point when
+//!    it is not > 0, e.g. at `Wx = −1`), `velocity = k_d·dopplerStep` where, with `extendedMaxVelocity`, `k_d`
+//!    is the aliased bin plus the strongest contributor's wrap among the firmware's `numTx` hypotheses, SNR
+//!    and noise in dB (0.1 dB on the wire).
+//!
+//! With the elevation TX (3 TX) the returns have the heights of their surfaces: a wall's or a box's spot is
+//! somewhere on the height band the elevation beam sees on it (fixed per world position), the floor's
+//! clutter lies the mounting height below the radar, a person's torso at 1.1 m and limbs at 0.6 m; their
+//! slant range and their Doppler (`v·cos el`) follow. With 2 TX the 2-D model (all at the radar's height,
+//! z = 0 on the wire) is unchanged.
 //!
 //! # Parameters and why
 //!
