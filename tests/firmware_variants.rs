@@ -7,7 +7,7 @@ use radarmap::core::{Core, CoreInput, RejectReason, StepReport};
 use radarmap::demo::{DEMO_RADAR_CFG, demo_config, loaded_with_cfg};
 use radarmap::eval;
 
-const RADAR_3TX_CFG: &str = include_str!("../../../config/radar_3tx.cfg");
+const RADAR_3TX_CFG: &str = include_str!("../config/radar_3tx.cfg");
 
 fn set_line(text: &str, command: &str, line: &str) -> String {
     text.lines()

@@ -31,8 +31,60 @@ use std::time::{Duration, Instant};
 
 use radarmap_tests::{config_dir, fixtures_dir, inspect_json, radarmap_bin, replay_golden};
 
-/// The `.cfg` files the fixtures record, by fixture name: the shipped one and every supported variant.
-pub const RADAR_CFGS: &[(&str, &str)] = &[("radar", "radar.cfg")];
+/// Where a fixture's `.cfg` comes from.
+enum CfgSource {
+    /// A file of `config/`.
+    File(&'static str),
+    /// `config/radar.cfg` with the line of one command replaced.
+    Edit(&'static str, &'static str),
+}
+
+/// The `.cfg` files the fixtures record, by fixture name: the shipped ones and every supported variant.
+const RADAR_CFGS: &[(&str, CfgSource)] = &[
+    ("radar", CfgSource::File("radar.cfg")),
+    ("radar_3tx", CfgSource::File("radar_3tx.cfg")),
+    (
+        "radar_range_bias",
+        CfgSource::Edit(
+            "compRangeBiasAndRxChanPhase",
+            "compRangeBiasAndRxChanPhase 0.05 1 0 1 0 1 0 1 0 1 0 1 0 1 0 1 0 1 0 1 0 1 0 1 0",
+        ),
+    ),
+    (
+        "radar_extended_velocity",
+        CfgSource::Edit("extendedMaxVelocity", "extendedMaxVelocity -1 1"),
+    ),
+];
+
+/// The text of a fixture's `.cfg`.
+fn cfg_text(src: &CfgSource) -> Result<String, String> {
+    let read = |name: &str| {
+        let p = config_dir().join(name);
+        std::fs::read_to_string(&p).map_err(|e| format!("{}: {e}", p.display()))
+    };
+    match src {
+        CfgSource::File(name) => read(name),
+        CfgSource::Edit(command, line) => {
+            let base = read("radar.cfg")?;
+            let mut found = false;
+            let mut out = String::new();
+            for l in base.lines() {
+                if l.split_whitespace().next() == Some(command) {
+                    found = true;
+                    out.push_str(line);
+                } else {
+                    out.push_str(l);
+                }
+                out.push('\n');
+            }
+            if found {
+                Ok(out)
+            } else {
+                Err(format!("config/radar.cfg has no {command} line to replace"))
+            }
+        }
+    }
+}
 /// Frames per `.dat` capture (10 s at the shipped 15 Hz).
 pub const DAT_FRAMES: usize = 150;
 /// IMU samples read in the trace after bring-up.
