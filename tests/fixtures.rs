@@ -7,7 +7,7 @@ use std::io::{self, Read, Write};
 use std::path::PathBuf;
 use std::time::Duration;
 
-use radarmap_tests::{fixtures_dir, inspect_json, replay_golden};
+use radarmap_tests::{fixtures_dir, inspect_golden, inspect_json, replay_golden};
 
 /// The `.dat` captures with their `.cfg`, by name.
 fn captures() -> Vec<(String, PathBuf, PathBuf)> {
@@ -33,8 +33,8 @@ fn every_capture_inspects_as_its_golden_with_no_frame_rejected() {
             "{name}: the .cfg it ran, {}, is missing",
             cfg.display()
         );
-        let got = inspect_json(&dat, &cfg).expect("inspect");
-        let golden_path = dat.with_extension("inspect.jsonl");
+        let got = inspect_golden(&dat, &cfg).expect("inspect");
+        let golden_path = dat.with_extension("inspect.golden.jsonl");
         let golden = std::fs::read_to_string(&golden_path).expect("golden inspect output");
         assert_eq!(
             got,
@@ -44,10 +44,16 @@ fn every_capture_inspects_as_its_golden_with_no_frame_rejected() {
             golden_path.display()
         );
         let summary: serde_json::Value =
-            serde_json::from_str(got.lines().last().expect("a summary line")).expect("summary JSON");
+            serde_json::from_str(got.lines().rev().nth(1).expect("a summary line")).expect("summary JSON");
         let s = &summary["summary"];
         assert!(s["frames"].as_u64().unwrap_or(0) >= 100, "{name}: {s}");
         assert_eq!(s["rejected"].as_u64(), Some(0), "{name}: {s}");
+        assert_eq!(s["integrity"]["failed"].as_u64(), Some(0), "{name}: {s}");
+        assert_eq!(
+            s["integrity"]["checked"].as_u64(),
+            s["frames"].as_u64(),
+            "{name}: every frame was checked against its .cfg: {s}"
+        );
         assert_eq!(s["dropped_bytes"].as_u64(), Some(0), "{name}: {s}");
     }
 }
@@ -66,11 +72,16 @@ fn a_capture_with_one_corrupted_point_is_caught() {
     let got = inspect_json(&bad, &cfg).expect("inspect");
     let summary: serde_json::Value =
         serde_json::from_str(got.lines().last().expect("summary")).expect("summary JSON");
+    let integrity = &summary["summary"]["integrity"];
     assert_eq!(
-        summary["summary"]["rejected"].as_u64(),
+        integrity["failed"].as_u64(),
         Some(1),
-        "{name}: a flipped x mantissa bit in frame 0 was not rejected: {}",
-        summary
+        "{name}: a flipped x mantissa bit in frame 0 was not caught: {summary}"
+    );
+    assert_eq!(
+        integrity["failed_by_check"]["range"].as_u64(),
+        Some(1),
+        "{name}: the moved point is off the range grid: {summary}"
     );
 }
 

@@ -133,6 +133,26 @@ pub fn inspect_json(dat: &Path, cfg: &Path) -> Result<String, String> {
     String::from_utf8(o.stdout).map_err(|e| format!("radarmap inspect printed non-UTF-8: {e}"))
 }
 
+/// The golden of a capture: per frame its number, point count and integrity result, then the summary,
+/// and the SHA-256 of the whole `radarmap inspect --json` output (which has every point): small enough to
+/// read in a diff, and exact.
+pub fn inspect_golden(dat: &Path, cfg: &Path) -> Result<String, String> {
+    let full = inspect_json(dat, cfg)?;
+    let mut out = String::new();
+    for line in full.lines().filter(|l| !l.trim().is_empty()) {
+        let mut v: serde_json::Value =
+            serde_json::from_str(line).map_err(|e| format!("inspect --json line: {e}: {line}"))?;
+        if let Some(o) = v.as_object_mut() {
+            o.remove("points");
+        }
+        out.push_str(&v.to_string());
+        out.push('\n');
+    }
+    out.push_str(&serde_json::json!({ "inspect_json_sha256": sha256_hex(full.as_bytes()) }).to_string());
+    out.push('\n');
+    Ok(out)
+}
+
 /// Replays `fixtures/demo/log` and returns the golden JSON: the map's SHA-256 and its scores.
 pub fn replay_golden(fixtures: &Path) -> Result<String, String> {
     let mut logs: Vec<PathBuf> = std::fs::read_dir(fixtures.join("demo").join("log"))

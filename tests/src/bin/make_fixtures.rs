@@ -13,8 +13,9 @@
 //!   simulated board's data-port stream for the first [`DAT_FRAMES`] frames of `thesis_hallway` (seed 1),
 //!   written to the master of a real pseudo-terminal and read back from its slave through the daemon's own
 //!   data-port opener (`awr1843::port::open_data_port`, 921600 baud). The bytes come from the seeded offline
-//!   simulation, so a remake gives the same files byte for byte. Golden: `radar/<name>.inspect.jsonl`, what
-//!   `radarmap inspect --json` prints of it (a line per frame, then the summary).
+//!   simulation, so a remake gives the same files byte for byte. Golden: `radar/<name>.inspect.golden.jsonl`, what
+//!   `radarmap inspect --json` prints of it without the points (a line per frame with its integrity
+//!   result, the summary), and the SHA-256 of the whole output.
 //! * `cli/session.txt`: the CLI session that configures the board with `config/radar.cfg`, the real
 //!   `awr1843::CliSession` against the CLI emulator over a pty: every line sent and the board's reply.
 //! * `imu/bno055_trace.txt`: the real bno055 driver's UART traffic with the register-level emulator (a
@@ -29,7 +30,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
 use std::time::{Duration, Instant};
 
-use radarmap_tests::{config_dir, fixtures_dir, inspect_json, radarmap_bin, replay_golden};
+use radarmap_tests::{config_dir, fixtures_dir, inspect_golden, radarmap_bin, replay_golden};
 
 /// Where a fixture's `.cfg` comes from.
 enum CfgSource {
@@ -138,10 +139,8 @@ fn write(path: &Path, bytes: &[u8]) -> Result<(), String> {
 /// The radar captures: offline frames through a real pty into the daemon's data-port opener.
 fn make_radar(out: &Path) -> Result<(), String> {
     let world = sim::world::World::builtin("thesis_hallway").map_err(|e| e.to_string())?;
-    for (name, cfg_file) in RADAR_CFGS {
-        let cfg_path = config_dir().join(cfg_file);
-        let cfg_text =
-            std::fs::read_to_string(&cfg_path).map_err(|e| format!("{}: {e}", cfg_path.display()))?;
+    for (name, src) in RADAR_CFGS {
+        let cfg_text = cfg_text(src)?;
         let opts = sim::offline::OfflineOptions {
             seed: 1,
             cfg_text: cfg_text.clone(),
@@ -172,9 +171,9 @@ fn make_radar(out: &Path) -> Result<(), String> {
         write(&dat, &got)?;
         let cfg_copy = out.join("radar").join(format!("{name}.cfg"));
         write(&cfg_copy, cfg_text.as_bytes())?;
-        let json = inspect_json(&dat, &cfg_copy)?;
+        let json = inspect_golden(&dat, &cfg_copy)?;
         write(
-            &out.join("radar").join(format!("{name}.inspect.jsonl")),
+            &out.join("radar").join(format!("{name}.inspect.golden.jsonl")),
             json.as_bytes(),
         )?;
         eprintln!("  {name}: {} bytes, {DAT_FRAMES} frames", got.len());
@@ -186,8 +185,8 @@ fn make_radar(out: &Path) -> Result<(), String> {
 fn make_goldens(out: &Path) -> Result<(), String> {
     for (name, _) in RADAR_CFGS {
         let dir = out.join("radar");
-        let json = inspect_json(&dir.join(format!("{name}.dat")), &dir.join(format!("{name}.cfg")))?;
-        write(&dir.join(format!("{name}.inspect.jsonl")), json.as_bytes())?;
+        let json = inspect_golden(&dir.join(format!("{name}.dat")), &dir.join(format!("{name}.cfg")))?;
+        write(&dir.join(format!("{name}.inspect.golden.jsonl")), json.as_bytes())?;
     }
     let golden = replay_golden(out)?;
     write(
