@@ -40,6 +40,10 @@ pub struct DemoOptions {
     pub share: Option<crate::share::ShareConfig>,
     /// Record MCAP.
     pub record: bool,
+    /// Serve the Foxglove live view (with these settings; `enabled` is forced on).
+    pub live: Option<crate::config::LiveSection>,
+    /// Stay up this long after the plan completed (a live viewer keeps the final map on screen).
+    pub linger_after_plan: Duration,
 }
 
 impl DemoOptions {
@@ -54,6 +58,8 @@ impl DemoOptions {
             max_duration: Duration::from_secs(180),
             share: None,
             record: true,
+            live: None,
+            linger_after_plan: Duration::from_millis(500),
         }
     }
 }
@@ -246,11 +252,15 @@ pub fn run(opts: &DemoOptions) -> Result<DemoReport, DemoError> {
         }
         None => cfg.share.enabled = false,
     }
+    if let Some(live) = &opts.live {
+        cfg.live = live.clone();
+        cfg.live.enabled = true;
+    }
     let loaded = loaded_from(cfg, "demo")?;
     let run = live::run(RunOptions {
         loaded: loaded.clone(),
         sim_sink: Some(handle.drive_sink()),
-        stop_after_plan: Some(Duration::from_millis(500)),
+        stop_after_plan: Some(opts.linger_after_plan),
         max_duration: Some(opts.max_duration),
         shutdown: Arc::new(AtomicBool::new(false)),
         handle_signals: true,

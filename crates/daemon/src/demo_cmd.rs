@@ -26,6 +26,28 @@ pub struct DemoArgs {
     /// Do not record an MCAP log (then the thesis preset cannot re-map the run).
     #[arg(long)]
     pub no_log: bool,
+    /// Do not publish over iceoryx2 shared memory (on by default, with iceoryx2's built-in defaults, which
+    /// `radarmap listen` uses too).
+    #[arg(long)]
+    pub no_share: bool,
+    /// Override iceoryx2's root path (then `listen --iceoryx2-root` must say the same).
+    #[arg(long)]
+    pub iceoryx2_root: Option<PathBuf>,
+    /// Override iceoryx2's shared-memory prefix (then `listen --iceoryx2-prefix` must say the same).
+    #[arg(long)]
+    pub iceoryx2_prefix: Option<String>,
+    /// Serve the Foxglove live view (WebSocket, `ws://127.0.0.1:8765`).
+    #[arg(long)]
+    pub live: bool,
+    /// Address the live view binds.
+    #[arg(long, default_value = "127.0.0.1")]
+    pub live_bind: String,
+    /// Port of the live view (0 = any free one; the log says which).
+    #[arg(long, default_value_t = 8765)]
+    pub live_port: u16,
+    /// Seconds to stay up after the plan completed (with --live, the final map stays on screen).
+    #[arg(long)]
+    pub linger_s: Option<f64>,
 }
 
 /// Runs `radarmap demo`.
@@ -35,6 +57,28 @@ pub fn run(args: &DemoArgs) -> Result<(), demo::DemoError> {
     opts.resolution_m = args.resolution_m;
     opts.max_duration = std::time::Duration::from_secs_f64(args.max_s.max(1.0));
     opts.record = !args.no_log;
+    if !args.no_share {
+        opts.share = Some(radarmap::share::ShareConfig {
+            iceoryx2_config: None,
+            root_path: args.iceoryx2_root.clone(),
+            prefix: args.iceoryx2_prefix.clone(),
+        });
+    }
+    if args.live {
+        opts.live = Some(radarmap::config::LiveSection {
+            enabled: true,
+            bind: args.live_bind.clone(),
+            port: args.live_port,
+            ..Default::default()
+        });
+        eprintln!(
+            "radarmap demo: live view on ws://{}:{} (Foxglove: Open connection; layout config/foxglove/radarmap_layout.json)",
+            args.live_bind, args.live_port
+        );
+    }
+    let default_linger = if args.live { 10.0 } else { 0.5 };
+    opts.linger_after_plan =
+        std::time::Duration::from_secs_f64(args.linger_s.unwrap_or(default_linger).max(0.0));
     eprintln!(
         "radarmap demo: simulating {} on pseudo-terminals (real time)...",
         args.world

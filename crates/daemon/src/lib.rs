@@ -12,6 +12,7 @@ pub mod config;
 pub mod core;
 pub mod demo;
 pub mod eval;
+pub mod foxglove_live;
 pub mod live;
 pub mod record;
 pub mod share;

@@ -1,7 +1,11 @@
 //! `radarmap listen`: a client of the shared-memory services, and the example of one.
 //!
 //! It subscribes to `radarmap/map` (and `radarmap/pose` with `--pose`), prints what it receives (map size,
-//! rate, latency from the stamp) and writes the latest map as PGM + YAML + PNG.
+//! rate, latency from the stamp, a checksum of the cells) and writes the latest map as PGM + YAML + PNG.
+//!
+//! With no option it uses iceoryx2's built-in defaults, as `radarmap run` and `radarmap demo` do when their
+//! config does not override them ([`share::ShareConfig`]); `--config` reads the `[share]` section of the
+//! daemon's config file, so whatever the daemon overrides, `listen` overrides the same way.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -24,7 +28,11 @@ pub struct ListenArgs {
     /// Give up after this many seconds without a map (0 = wait forever).
     #[arg(long, default_value_t = 0.0)]
     pub timeout_s: f64,
-    /// An iceoryx2 config file (default: iceoryx2's lookup, `./config/iceoryx2.toml` first).
+    /// The daemon's config file: its `[share]` section (iceoryx2 config file, root path, prefix) is used.
+    /// Without it, iceoryx2's built-in defaults, as the daemon's.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// An iceoryx2 config file (overrides the `[share]` section's; default: iceoryx2's built-in defaults).
     #[arg(long)]
     pub iceoryx2_config: Option<PathBuf>,
     /// Override iceoryx2's root path (must match the daemon's).
@@ -40,6 +48,8 @@ pub struct ListenArgs {
 pub enum ListenError {
     #[error(transparent)]
     Share(#[from] ShareError),
+    #[error(transparent)]
+    Config(#[from] radarmap::config::ConfigError),
     #[error("no map received within {0:.1} s")]
     Timeout(f64),
     #[error("cannot write the map to {path}: {reason}")]
@@ -48,11 +58,21 @@ pub enum ListenError {
 
 /// Runs `radarmap listen`.
 pub fn run(args: &ListenArgs) -> Result<(), ListenError> {
-    let cfg = ShareConfig {
-        iceoryx2_config: args.iceoryx2_config.clone(),
-        root_path: args.iceoryx2_root.clone(),
-        prefix: args.iceoryx2_prefix.clone(),
+    let mut cfg = match &args.config {
+        Some(file) => radarmap::config::load(file, None)?.config.share.share_config(),
+        None => ShareConfig::default(),
     };
+    if let Some(f) = &args.iceoryx2_config {
+        cfg.iceoryx2_config = Some(f.clone());
+    }
+    if let Some(r) = &args.iceoryx2_root {
+        cfg.root_path = Some(r.clone());
+    }
+    if let Some(p) = &args.iceoryx2_prefix {
+        cfg.prefix = Some(p.clone());
+    }
+    let (root, prefix) = share::effective_paths(&cfg)?;
+    eprintln!("radarmap listen: iceoryx2 root {root}, prefix {prefix}");
     let sub = share::Subscriber::new(&format!("radarmap-listen-{}", std::process::id()), &cfg)?;
     let started = Instant::now();
     let mut last_map_at = Instant::now();
@@ -71,14 +91,17 @@ pub fn run(args: &ListenArgs) -> Result<(), ListenError> {
             last_seq = map.header.seq;
             let rate_hz = maps as f64 / started.elapsed().as_secs_f64().max(1e-9);
             println!(
-                "map seq {} {}x{} cells at {:.3} m, origin ({:.2}, {:.2}) in {}, latency {:.2} ms, {:.2} maps/s{}",
+                "map seq {} stamp_ns {} {}x{} cells at {:.3} m, origin ({:.2}, {:.2}) in {}, cells_fnv1a {:016x}, \
+                 latency {:.2} ms, {:.2} maps/s{}",
                 map.header.seq,
+                map.header.stamp_ns,
                 map.header.width,
                 map.header.height,
                 map.header.resolution_m,
                 map.header.origin_x_m,
                 map.header.origin_y_m,
                 share::frame_name(&map.header.frame_id),
+                share::cells_fnv1a(&map.cells),
                 latency_ms,
                 rate_hz,
                 if missed > 0 {

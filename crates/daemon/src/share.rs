@@ -45,6 +45,21 @@ pub const SUBSCRIBER_BUFFER: usize = 2;
 /// The initial cell capacity of a map sample (400 x 400 cells); larger maps reallocate (power of two).
 pub const INITIAL_MAP_CELLS: usize = 400 * 400;
 
+/// iceoryx2's built-in root path on Linux (nodes and services directory), what every radarmap process uses
+/// unless its config overrides it.
+pub const DEFAULT_ROOT_PATH: &str = "/tmp/iceoryx2/";
+/// iceoryx2's built-in prefix of its files in `/dev/shm`.
+pub const DEFAULT_PREFIX: &str = "iox2_";
+
+/// The root path and prefix a [`ShareConfig`] resolves to (for `check-config` and log lines); an error when
+/// its file cannot be loaded.
+pub fn effective_paths(cfg: &ShareConfig) -> Result<(String, String), ShareError> {
+    let c = iox_config(cfg)?;
+    let root = String::from_utf8_lossy(c.global.root_path().as_bytes()).into_owned();
+    let prefix = String::from_utf8_lossy(c.global.prefix.as_bytes()).into_owned();
+    Ok((root, prefix))
+}
+
 /// A frame name as fixed bytes (NUL padded), readable from C.
 pub type FrameId = [u8; 16];
 
@@ -126,10 +141,17 @@ pub struct MapMsg {
 }
 
 /// Where iceoryx2 keeps its files; every participant must agree.
+///
+/// The default (no file, no overrides) is iceoryx2's built-in configuration: root path
+/// [`DEFAULT_ROOT_PATH`] (`/tmp/iceoryx2/`), shared-memory prefix [`DEFAULT_PREFIX`] (`iox2_`). radarmap never
+/// uses iceoryx2's implicit config-file lookup (`./config/iceoryx2.toml`, `~/.config/iceoryx2/...`,
+/// `/etc/iceoryx2/...`): a file found there by one process and not by another (another working directory,
+/// another user) would split publisher and subscribers. So `radarmap run`, `radarmap demo`, `radarmap listen`
+/// and any iceoryx2 client that starts from `Config::default()` agree with no file installed; a file named in
+/// `[share] iceoryx2_config` (or `listen --iceoryx2-config`) only overrides, and so do `root_path`/`prefix`.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct ShareConfig {
-    /// An iceoryx2 TOML config file to load; `None` uses iceoryx2's own lookup (`./config/iceoryx2.toml`,
-    /// `~/.config/iceoryx2/iceoryx2.toml`, `/etc/iceoryx2/iceoryx2.toml`).
+    /// An iceoryx2 TOML config file to load; `None` uses iceoryx2's built-in defaults (see above).
     pub iceoryx2_config: Option<PathBuf>,
     /// Overrides the root path (nodes and services directory) of that config.
     pub root_path: Option<PathBuf>,
@@ -182,7 +204,8 @@ fn iox_config(cfg: &ShareConfig) -> Result<Config, ShareError> {
                 reason: format!("{e:?}"),
             })?
         }
-        None => Config::global_config().clone(),
+        // Not `Config::global_config()`: that one reads whatever file iceoryx2's lookup finds first.
+        None => Config::default(),
     };
     if let Some(root) = &cfg.root_path {
         let mut s = root.to_string_lossy().into_owned();
@@ -557,6 +580,17 @@ pub struct ReceivedMap {
     pub header: MapHeader,
     /// Its cells.
     pub cells: Vec<i8>,
+}
+
+/// The 64-bit FNV-1a hash of a map's cells (as bytes), which `radarmap listen` prints: two clients (listen,
+/// a Foxglove client) can tell that they got the same map.
+pub fn cells_fnv1a(cells: &[i8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &c in cells {
+        h ^= u64::from(c as u8);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h
 }
 
 /// A received map as the grid crate's array (for export).

@@ -216,12 +216,24 @@ pub struct ShareSection {
     pub enabled: bool,
     /// Highest map publication rate, Hz (maps go out only when they changed). Default 15 (every frame).
     pub map_rate_hz: f64,
-    /// iceoryx2 config file; absent = iceoryx2's lookup (`./config/iceoryx2.toml` first).
+    /// iceoryx2 config file; absent = iceoryx2's built-in defaults (root `/tmp/iceoryx2/`, prefix `iox2_`),
+    /// which `radarmap listen` uses too. iceoryx2's own file lookup is never used.
     pub iceoryx2_config: Option<PathBuf>,
     /// Overrides iceoryx2's root path.
     pub root_path: Option<PathBuf>,
     /// Overrides iceoryx2's shared-memory prefix.
     pub prefix: Option<String>,
+}
+
+impl ShareSection {
+    /// Where iceoryx2 keeps its files, per this section.
+    pub fn share_config(&self) -> crate::share::ShareConfig {
+        crate::share::ShareConfig {
+            iceoryx2_config: self.iceoryx2_config.clone(),
+            root_path: self.root_path.clone(),
+            prefix: self.prefix.clone(),
+        }
+    }
 }
 
 impl Default for ShareSection {
@@ -232,6 +244,34 @@ impl Default for ShareSection {
             iceoryx2_config: None,
             root_path: None,
             prefix: None,
+        }
+    }
+}
+
+/// `[live]`: the Foxglove live view (a WebSocket server, [`crate::foxglove_live`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LiveSection {
+    /// Serve the live view at all. Default false (`radarmap demo --live` turns it on).
+    pub enabled: bool,
+    /// Address to bind. Default `127.0.0.1`: reach it from a laptop through an SSH tunnel (README).
+    pub bind: String,
+    /// TCP port. Default 8765 (Foxglove's default); 0 picks a free one.
+    pub port: u16,
+    /// Most maps per second sent to clients, Hz, at most 2. Default 2.
+    pub map_rate_hz: f64,
+    /// Messages queued per client before the oldest are dropped (the foxglove server's backlog). Default 256.
+    pub client_backlog: usize,
+}
+
+impl Default for LiveSection {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            bind: "127.0.0.1".into(),
+            port: 8765,
+            map_rate_hz: 2.0,
+            client_backlog: 256,
         }
     }
 }
@@ -280,6 +320,8 @@ pub struct Config {
     pub log: LogSection,
     /// Shared memory.
     pub share: ShareSection,
+    /// The Foxglove live view.
+    pub live: LiveSection,
     /// systemd.
     pub health: HealthSection,
 }
@@ -309,6 +351,7 @@ impl Config {
             drive: DriveSection::default(),
             log: LogSection::default(),
             share: ShareSection::default(),
+            live: LiveSection::default(),
             health: HealthSection::default(),
         };
         if preset == Preset::Thesis {
@@ -745,6 +788,28 @@ fn validate(c: &Config) -> Result<(), (String, String)> {
         ));
     }
     positive("share.map_rate_hz", c.share.map_rate_hz)?;
+    positive("live.map_rate_hz", c.live.map_rate_hz)?;
+    if c.live.map_rate_hz > 2.0 {
+        return Err((
+            "live.map_rate_hz".into(),
+            format!(
+                "must be at most 2 Hz (a map is up to a few hundred KiB per client), got {}",
+                c.live.map_rate_hz
+            ),
+        ));
+    }
+    if c.live.client_backlog == 0 || c.live.client_backlog > 65_536 {
+        return Err((
+            "live.client_backlog".into(),
+            "must be within 1..=65536 messages".into(),
+        ));
+    }
+    if c.live.bind.trim().is_empty() {
+        return Err((
+            "live.bind".into(),
+            "must be an address (127.0.0.1 by default)".into(),
+        ));
+    }
     positive("health.status_interval_s", c.health.status_interval_s)?;
     Ok(())
 }

@@ -3,7 +3,8 @@
 //! ```text
 //!  radar thread ──┐ (bounded, drops counted)                    ┌──► recorder thread (mcap::Writer)
 //!                 ├──► pipeline thread: order by stamp, Core::step ├──► share thread (iceoryx2, !Send ports)
-//!  imu thread ────┘        │ heading, travelled distance          └──► systemd watchdog, STATUS
+//!  imu thread ────┘        │ heading, travelled distance          ├──► live thread (Foxglove WebSocket, [live])
+//!                          │                                      └──► systemd watchdog, STATUS
 //!                          ▼
 //!                  control thread (PID, plan, DriveGuard) ──► servos
 //! ```
@@ -17,6 +18,7 @@
 pub mod control;
 pub mod health;
 pub mod imu;
+pub mod live_view;
 pub mod metrics;
 pub mod pipeline;
 pub mod radar;
@@ -93,6 +95,11 @@ pub struct Shared {
     pub drops_record: AtomicU64,
     /// Maps/poses dropped because the publisher fell behind.
     pub drops_share: AtomicU64,
+    /// Events dropped because the live view's thread fell behind.
+    pub drops_live: AtomicU64,
+    live_tx: Option<Sender<RecordEvent>>,
+    /// Clients of the live view (the live thread updates it; nothing is cloned for it while it is 0).
+    live_clients: Arc<AtomicU64>,
     /// Bytes read from the radar's data port.
     pub radar_bytes: AtomicU64,
     /// Radar packets handed to the pipeline.
@@ -120,7 +127,12 @@ pub struct Shared {
 const IDLE: u64 = u64::MAX;
 
 impl Shared {
-    fn new(input_tx: Sender<Input>, record_tx: Sender<RecordEvent>) -> Self {
+    fn new(
+        input_tx: Sender<Input>,
+        record_tx: Sender<RecordEvent>,
+        live_tx: Option<Sender<RecordEvent>>,
+        live_clients: Arc<AtomicU64>,
+    ) -> Self {
         Self {
             shutdown: AtomicBool::new(false),
             pipeline_stop: AtomicBool::new(false),
@@ -135,6 +147,9 @@ impl Shared {
             drops_input: AtomicU64::new(0),
             drops_record: AtomicU64::new(0),
             drops_share: AtomicU64::new(0),
+            drops_live: AtomicU64::new(0),
+            live_tx,
+            live_clients,
             radar_bytes: AtomicU64::new(0),
             radar_packets: AtomicU64::new(0),
             imu_samples: AtomicU64::new(0),
@@ -192,10 +207,40 @@ impl Shared {
         now_ns.min(r).min(i)
     }
 
-    /// Hands an event to the recorder (dropped and counted when it is full).
+    /// Hands an event to the recorder (dropped and counted when it is full), and a copy to the live view
+    /// when it serves the event's channel and a client is connected.
     pub fn record(&self, ev: RecordEvent) {
+        if self.live_tx.is_some()
+            && self.live_clients.load(Ordering::Relaxed) > 0
+            && crate::foxglove_live::is_live_event(&ev)
+        {
+            self.send_live(ev.clone());
+        }
         if self.record_tx.try_send(ev).is_err() {
             self.drops_record.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
+    /// Whether the live view is on.
+    pub fn live_enabled(&self) -> bool {
+        self.live_tx.is_some()
+    }
+
+    /// Hands the map to the live view (it keeps the newest for clients that subscribe later).
+    pub fn live_map(&self, stamp_ns: u64, map: &ogm::OccupancyArray) {
+        if self.live_tx.is_some() {
+            self.send_live(RecordEvent::Grid {
+                stamp_ns,
+                map: map.clone(),
+            });
+        }
+    }
+
+    fn send_live(&self, ev: RecordEvent) {
+        if let Some(tx) = &self.live_tx
+            && tx.try_send(ev).is_err()
+        {
+            self.drops_live.fetch_add(1, Ordering::Relaxed);
         }
     }
 
@@ -327,6 +372,7 @@ impl Shared {
                 ("input".into(), self.drops_input.load(Ordering::Relaxed)),
                 ("record".into(), self.drops_record.load(Ordering::Relaxed)),
                 ("share".into(), self.drops_share.load(Ordering::Relaxed)),
+                ("live".into(), self.drops_live.load(Ordering::Relaxed)),
             ],
             map_known_cells: self.map_known_cells.load(Ordering::Relaxed),
             map_bytes: self.map_bytes.load(Ordering::Relaxed),
@@ -367,6 +413,8 @@ pub enum RunError {
     Thread(&'static str, std::io::Error),
     #[error("signals: {0}")]
     Signals(std::io::Error),
+    #[error("{0}")]
+    Live(String),
 }
 
 /// What a run ended with.
@@ -386,6 +434,8 @@ pub struct RunSummary {
     /// Per published map: from the last byte of the newest radar frame in it (the data port read that
     /// completed the frame) to `publish` returning in the share thread, ns.
     pub publish_latency: metrics::Histogram,
+    /// The live view's counters, when it ran.
+    pub live: Option<crate::foxglove_live::LiveStats>,
 }
 
 /// Capacity of the device-to-pipeline channel: 2 s of IMU samples and radar frames.
@@ -394,6 +444,9 @@ const INPUT_CHANNEL: usize = 256;
 const RECORD_CHANNEL: usize = 8192;
 /// Capacity of the pipeline-to-publisher channel.
 const SHARE_CHANNEL: usize = 8;
+/// Capacity of the pipeline-to-live-view channel: about a second of events at 15 radar frames and 100 IMU
+/// samples per second.
+const LIVE_CHANNEL: usize = 512;
 /// READY is sent at the latest this long after start, devices up or not (the daemon keeps retrying and says
 /// so in STATUS; without READY systemd would kill it and restart-loop).
 const READY_DEADLINE: Duration = Duration::from_secs(20);
@@ -439,7 +492,28 @@ pub fn run_with(
 
     let (input_tx, input_rx) = bounded::<Input>(INPUT_CHANNEL);
     let (record_tx, record_rx) = bounded::<RecordEvent>(RECORD_CHANNEL);
-    let shared = Arc::new(Shared::new(input_tx, record_tx));
+    let live_clients = Arc::new(AtomicU64::new(0));
+    // The live view: its server binds before anything else starts, so a port in use fails `run` at once.
+    let (live_tx, live_thread) = if cfg.live.enabled {
+        let server = crate::foxglove_live::LiveServer::start(
+            &crate::foxglove_live::LiveConfig::from_section(&cfg.live),
+        )
+        .map_err(|e| RunError::Live(e.to_string()))?;
+        tracing::info!(
+            target: "radarmap",
+            "live view: Foxglove WebSocket server on ws://{}:{} (Foxglove: Open connection)",
+            cfg.live.bind,
+            server.port()
+        );
+        let (tx, rx) = bounded::<RecordEvent>(LIVE_CHANNEL);
+        let clients = live_clients.clone();
+        let mount = cfg.radar.mount;
+        let t = spawn("live", move || live_view::run(server, rx, clients, mount))?;
+        (Some(tx), Some(t))
+    } else {
+        (None, None)
+    };
+    let shared = Arc::new(Shared::new(input_tx, record_tx, live_tx, live_clients));
 
     // Recorder.
     let recorder = if cfg.log.enabled {
@@ -550,8 +624,10 @@ pub fn run_with(
     };
     let diagnostics = shared.diagnostics(started.elapsed());
     let (shared_maps, publish_latency) = share_thread.and_then(|t| t.join().ok()).unwrap_or_default();
-    // Dropping the last sender closes the recorder's channel; it finishes the segment.
+    // Dropping the last sender closes the recorder's channel; it finishes the segment. The live view's
+    // channel closes with it and its server stops.
     drop(shared);
+    let live = live_thread.and_then(|t| t.join().ok());
     let recording = match recorder {
         Some(handle) => Some(recording::finish(handle).map_err(RunError::Record)?),
         None => None,
@@ -564,6 +640,7 @@ pub fn run_with(
         recording,
         shared_maps,
         publish_latency,
+        live,
     })
 }
 

@@ -238,8 +238,10 @@ pub fn run(
         last_refill = Instant::now();
         map_tokens = (map_tokens + refill_s * map_rate_hz).min(MAP_BURST);
         // Nothing to publish before the first radar frame (the empty map would carry no frame stamp).
-        let want_pub =
-            share_tx.is_some() && newest_radar_stamp > 0 && version != published_version && map_tokens >= 1.0;
+        let want_pub = (share_tx.is_some() || shared.live_enabled())
+            && newest_radar_stamp > 0
+            && version != published_version
+            && map_tokens >= 1.0;
         let want_rec = version != recorded_version && last_grid_rec.elapsed() >= grid_period;
         if want_pub || want_rec {
             let array = core.grid().to_occupancy_array(crate::MAP_CELL_VALUES);
@@ -249,6 +251,10 @@ pub fn run(
             shared
                 .map_bytes
                 .store(core.grid().memory_bytes() as u64, Ordering::Relaxed);
+            if want_pub {
+                // The live view gets the very map (and stamp) that shared memory gets.
+                shared.live_map(newest_radar_stamp, &array);
+            }
             if want_pub && let Some(tx) = &share_tx {
                 let header = MapHeader {
                     seq: 0,
@@ -265,7 +271,6 @@ pub fn run(
                     header,
                     cells: array.data.clone(),
                 });
-                map_tokens -= 1.0;
                 match tx.try_send(msg) {
                     Ok(()) => {
                         stats.maps_published += 1;
@@ -277,6 +282,9 @@ pub fn run(
                         shared.drops_share.fetch_add(1, Ordering::Relaxed);
                     }
                 }
+            }
+            if want_pub {
+                map_tokens -= 1.0;
                 published_version = version;
             }
             if want_rec {
