@@ -14,8 +14,8 @@ fn shipped_config_loads_and_matches_the_default_preset_where_it_sets_defaults() 
         .expect("config/radarmap.toml loads");
     assert_eq!(loaded.config.preset, radarmap::config::Preset::Default);
     // The file documents the defaults; only deployment choices differ from the built-in ones.
-    let mut expected = radarmap::config::Config::default();
-    expected.share.iceoryx2_config = Some("/etc/iceoryx2/iceoryx2.toml".into());
+    // Sharing needs no file: the shipped config leaves iceoryx2 on its built-in defaults.
+    let expected = radarmap::config::Config::default();
     assert_eq!(
         loaded.config, expected,
         "config/radarmap.toml drifted from the built-in defaults"
