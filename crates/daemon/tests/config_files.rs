@@ -90,7 +90,7 @@ fn systemd_unit_passes_systemd_analyze_verify() {
     let unit = unit.replace("/usr/local/bin/radarmap", env!("CARGO_BIN_EXE_radarmap"));
     let dir = tempfile::tempdir().expect("tempdir");
     let path = dir.path().join("radarmap.service");
-    std::fs::write(&path, unit).expect("write unit");
+    std::fs::write(&path, &unit).expect("write unit");
     let out = Command::new("systemd-analyze")
         .arg("verify")
         .arg(&path)
@@ -101,6 +101,54 @@ fn systemd_unit_passes_systemd_analyze_verify() {
         out.status.success() && !stderr.contains("radarmap.service:"),
         "systemd-analyze verify: {stderr}"
     );
+
+    // With the live view's drop-in, found where systemd looks for drop-ins (SYSTEMD_UNIT_PATH).
+    let dropin_dir = dir.path().join("radarmap.service.d");
+    std::fs::create_dir_all(&dropin_dir).expect("drop-in dir");
+    let dropin = std::fs::read_to_string(config_dir().join("radarmap-live.conf")).expect("read drop-in");
+    assert!(dropin.contains("PrivateNetwork=no") && dropin.contains("IPAddressAllow=localhost"));
+    std::fs::write(dropin_dir.join("live.conf"), &dropin).expect("write drop-in");
+    let out = Command::new("systemd-analyze")
+        .arg("verify")
+        .arg(&path)
+        .env("SYSTEMD_UNIT_PATH", format!("{}:", dir.path().display()))
+        .output()
+        .expect("run verify");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success() && !stderr.contains("radarmap.service") && !stderr.contains("live.conf"),
+        "systemd-analyze verify with the live drop-in: {stderr}"
+    );
+    // The same directives appended to the unit (a second [Service] section): verify parses every one of
+    // them even where drop-ins are not looked up.
+    let merged = dir.path().join("radarmap-live.service");
+    std::fs::write(&merged, format!("{unit}\n{dropin}")).expect("write merged unit");
+    let out = Command::new("systemd-analyze")
+        .arg("verify")
+        .arg(&merged)
+        .output()
+        .expect("run verify");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success() && !stderr.contains("radarmap-live.service:"),
+        "systemd-analyze verify of the unit with the drop-in's directives: {stderr}"
+    );
+}
+
+/// The tmpfiles entry creates iceoryx2's built-in root, the one the unit makes writable.
+#[test]
+fn tmpfiles_entry_makes_the_root_the_unit_allows() {
+    let tmpfiles = std::fs::read_to_string(config_dir().join("radarmap-tmpfiles.conf")).expect("read");
+    let unit = std::fs::read_to_string(config_dir().join("radarmap.service")).expect("read unit");
+    let line = tmpfiles
+        .lines()
+        .find(|l| l.starts_with("d "))
+        .expect("a d line");
+    let root = radarmap::share::DEFAULT_ROOT_PATH.trim_end_matches('/');
+    assert_eq!(line.split_whitespace().nth(1), Some(root), "{line}");
+    assert!(unit.contains(&format!("ReadWritePaths=-{root} /dev/shm")), "the unit allows {root}");
+    let (r, p) = radarmap::share::effective_paths(&Default::default()).expect("defaults");
+    assert_eq!((r.as_str(), p.as_str()), (radarmap::share::DEFAULT_ROOT_PATH, radarmap::share::DEFAULT_PREFIX));
 }
 
 /// A Doppler bin wider than half the robot's full speed is valid but drifts the map: `check-config` says so
