@@ -138,6 +138,44 @@ pub fn run(args: &RunArgs) -> Result<(), RunCmdError> {
     Ok(())
 }
 
+/// What `check-config` says of the shared-memory outputs and the live view (the README's story).
+fn share_story(c: &config::Config) -> String {
+    let mut t = String::new();
+    if c.share.enabled {
+        let source =
+            if c.share.iceoryx2_config.is_none() && c.share.root_path.is_none() && c.share.prefix.is_none() {
+                "iceoryx2's built-in defaults; `radarmap listen` with no option uses the same"
+            } else {
+                "overridden in [share]; start `radarmap listen --config` with this file"
+            };
+        match radarmap::share::effective_paths(&c.share.share_config()) {
+            Ok((root, prefix)) => {
+                t += &format!("\n# shared memory: on, iceoryx2 root {root}, prefix {prefix} ({source})")
+            }
+            Err(e) => {
+                t += &format!("\n# warning: share.iceoryx2_config: {e}; run would start with sharing off")
+            }
+        }
+    } else {
+        t += "\n# shared memory: off ([share] enabled = false)";
+    }
+    if c.live.enabled {
+        t += &format!(
+            "\n# live view: on, Foxglove WebSocket on ws://{}:{}{} (under systemd install config/radarmap-live.conf)",
+            c.live.bind,
+            c.live.port,
+            if c.live.bind == "127.0.0.1" || c.live.bind == "localhost" || c.live.bind == "::1" {
+                ", localhost only: ssh -L 8765:localhost:8765 pi@robot"
+            } else {
+                ", reachable from the network: unencrypted and unauthenticated"
+            }
+        );
+    } else {
+        t += "\n# live view: off ([live] enabled = false; `radarmap demo --live` turns it on)";
+    }
+    t
+}
+
 /// Runs `radarmap check-config FILE`: validates it and prints the effective config.
 pub fn check_config(file: &std::path::Path, preset: Option<Preset>) -> Result<(), RunCmdError> {
     let loaded = config::load(file, preset)?;
@@ -159,6 +197,7 @@ pub fn check_config(file: &std::path::Path, preset: Option<Preset>) -> Result<()
         p.frame_period_s * 1e3,
         p.azimuth_resolution_rad.to_degrees()
     );
+    text += &share_story(&loaded.config);
     text += &format!(
         "\n# keys that define the {} preset (`--preset` forces them over the file): {}\n",
         loaded.config.preset,

@@ -55,6 +55,14 @@ fn both_presets_of_the_shipped_config_check() {
         String::from_utf8_lossy(&out.stderr)
     );
     assert!(stdout.contains("sensor_model = \"octomap\""), "{stdout}");
+    // The shared-memory story: no file, iceoryx2's defaults, the same as listen's.
+    assert!(
+        stdout.contains(
+            "# shared memory: on, iceoryx2 root /tmp/iceoryx2/, prefix iox2_ (iceoryx2's built-in defaults"
+        ),
+        "{stdout}"
+    );
+    assert!(stdout.contains("# live view: off"), "{stdout}");
     assert!(stdout.contains("azimuth resolution 14."), "{stdout}");
 }
 
@@ -135,20 +143,76 @@ fn systemd_unit_passes_systemd_analyze_verify() {
     );
 }
 
+/// The shipped Foxglove layout shows only topics that the live view serves (and the log has).
+#[test]
+fn foxglove_layout_uses_the_live_topics() {
+    let text =
+        std::fs::read_to_string(config_dir().join("foxglove/radarmap_layout.json")).expect("read layout");
+    let layout: serde_json::Value = serde_json::from_str(&text).expect("layout is JSON");
+    fn walk(v: &serde_json::Value, out: &mut Vec<String>) {
+        match v {
+            serde_json::Value::String(s) if s.starts_with('/') => out.push(s.clone()),
+            serde_json::Value::Array(a) => a.iter().for_each(|x| walk(x, out)),
+            serde_json::Value::Object(o) => o.iter().for_each(|(k, x)| {
+                if k.starts_with('/') {
+                    out.push(k.clone());
+                }
+                walk(x, out)
+            }),
+            _ => {}
+        }
+    }
+    let mut refs = Vec::new();
+    walk(&layout, &mut refs);
+    let live: Vec<&str> = radarmap::foxglove_live::LIVE_CHANNELS
+        .iter()
+        .map(|c| c.topic())
+        .collect();
+    for r in &refs {
+        // "/diagnostics.radar_hz" is topic + message path; the topic is the longest live topic it starts with.
+        let topic = live
+            .iter()
+            .filter(|t| r == *t || r.starts_with(&format!("{t}.")))
+            .max_by_key(|t| t.len());
+        assert!(
+            topic.is_some(),
+            "the layout refers to {r}, which the live view does not serve"
+        );
+    }
+    for needed in [
+        "/map",
+        "/pose/state.x_m",
+        "/radar/points",
+        "/diagnostics.radar_hz",
+    ] {
+        assert!(
+            refs.iter().any(|r| r == needed),
+            "the layout does not show {needed}"
+        );
+    }
+    assert!(layout["configById"].as_object().is_some_and(|o| o.len() >= 4));
+}
+
 /// The tmpfiles entry creates iceoryx2's built-in root, the one the unit makes writable.
 #[test]
 fn tmpfiles_entry_makes_the_root_the_unit_allows() {
     let tmpfiles = std::fs::read_to_string(config_dir().join("radarmap-tmpfiles.conf")).expect("read");
     let unit = std::fs::read_to_string(config_dir().join("radarmap.service")).expect("read unit");
-    let line = tmpfiles
-        .lines()
-        .find(|l| l.starts_with("d "))
-        .expect("a d line");
+    let line = tmpfiles.lines().find(|l| l.starts_with("d ")).expect("a d line");
     let root = radarmap::share::DEFAULT_ROOT_PATH.trim_end_matches('/');
     assert_eq!(line.split_whitespace().nth(1), Some(root), "{line}");
-    assert!(unit.contains(&format!("ReadWritePaths=-{root} /dev/shm")), "the unit allows {root}");
+    assert!(
+        unit.contains(&format!("ReadWritePaths=-{root} /dev/shm")),
+        "the unit allows {root}"
+    );
     let (r, p) = radarmap::share::effective_paths(&Default::default()).expect("defaults");
-    assert_eq!((r.as_str(), p.as_str()), (radarmap::share::DEFAULT_ROOT_PATH, radarmap::share::DEFAULT_PREFIX));
+    assert_eq!(
+        (r.as_str(), p.as_str()),
+        (
+            radarmap::share::DEFAULT_ROOT_PATH,
+            radarmap::share::DEFAULT_PREFIX
+        )
+    );
 }
 
 /// A Doppler bin wider than half the robot's full speed is valid but drifts the map: `check-config` says so
