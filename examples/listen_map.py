@@ -8,9 +8,10 @@ and, with --out, writes the latest one as a ROS1 map_saver PGM (byte for byte wh
 writes).
 
     pip install iceoryx2==0.10.0        # the iceoryx2 version radarmap is built with
-    python3 examples/listen_map.py --once --out /tmp/live.pgm [--config config/iceoryx2.toml]
+    python3 examples/listen_map.py --once --out /tmp/live.pgm   # iceoryx2's defaults, as the daemon's
 
-Run it as the daemon's user, with the daemon's iceoryx2 config (root path and prefix must match).
+Run it as the daemon's user. With no option it uses iceoryx2's built-in defaults, as radarmap does unless its
+[share] section overrides them (then pass the same --config/--root/--prefix).
 """
 
 import argparse
@@ -77,7 +78,7 @@ def main() -> int:
     ap.add_argument("--out", help="write the latest map here (PGM)")
     ap.add_argument("--once", action="store_true", help="exit after the first map")
     ap.add_argument("--timeout-s", type=float, default=0.0, help="give up after this long without a map")
-    ap.add_argument("--config", help="iceoryx2 config file (default: iceoryx2's lookup)")
+    ap.add_argument("--config", help="iceoryx2 config file (default: iceoryx2's built-in defaults, as radarmap's)")
     ap.add_argument("--root", help="override iceoryx2's root path (must match the daemon's)")
     ap.add_argument("--prefix", help="override iceoryx2's shared-memory prefix (must match the daemon's)")
     args = ap.parse_args()

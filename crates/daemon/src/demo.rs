@@ -107,6 +107,14 @@ pub struct DemoReport {
     pub radar_step_us: f64,
     /// Mean CPU time of one IMU sample in the core, µs.
     pub imu_step_us: f64,
+    /// CPU time of the pipeline thread per radar frame, all included (merge, step, records, map export, the
+    /// hand-offs to shared memory and the live view), µs: mean, p50, p99.
+    pub radar_iteration_us: [f64; 3],
+    /// The live view's counters, when it ran.
+    #[serde(skip)]
+    pub live: Option<crate::foxglove_live::LiveStats>,
+    /// Events the live view's queue dropped (the pipeline never waits for it).
+    pub live_drops: u64,
     /// The controller's stop reason.
     pub stop_reason: Option<String>,
     /// Results per preset (default first).
@@ -309,6 +317,18 @@ pub fn run(opts: &DemoOptions) -> Result<DemoReport, DemoError> {
         imu_samples: s.imu_samples,
         radar_step_us: p.radar_step_ns as f64 / p.radar_steps.max(1) as f64 / 1e3,
         imu_step_us: p.imu_step_ns as f64 / p.imu_steps.max(1) as f64 / 1e3,
+        radar_iteration_us: [
+            p.radar_iteration_cpu.mean_ns() / 1e3,
+            p.radar_iteration_cpu.quantile_ns(0.5) as f64 / 1e3,
+            p.radar_iteration_cpu.quantile_ns(0.99) as f64 / 1e3,
+        ],
+        live: run.live,
+        live_drops: run
+            .diagnostics
+            .drops
+            .iter()
+            .find(|(k, _)| k == "live")
+            .map_or(0, |(_, n)| *n),
         stop_reason: run.control.and_then(|c| c.stop_reason).map(|r| r.to_string()),
         results,
         log_dir: opts.record.then(|| opts.out.join("log")),

@@ -1,5 +1,6 @@
 //! The `radarmap` daemon as a library: the pieces the binary composes, and the ones that other programs on
-//! the robot reuse (the shared-memory service definitions in [`share`]).
+//! the robot reuse (the shared-memory service definitions in [`share`], the Foxglove live-view server in
+//! [`foxglove_live`]).
 //!
 //! The binary (`src/main.rs`) is thin: it parses arguments and calls into these modules.
 
