@@ -65,7 +65,9 @@ fn client(port: u16, stop: Arc<AtomicBool>, bytes: Arc<AtomicU64>) {
     while !stop.load(Ordering::Relaxed) {
         match ws.read() {
             Ok(Message::Text(t)) => {
-                let Ok(v) = serde_json::from_str::<serde_json::Value>(&t) else { continue };
+                let Ok(v) = serde_json::from_str::<serde_json::Value>(&t) else {
+                    continue;
+                };
                 if v["op"] == "advertise" {
                     let subs: Vec<serde_json::Value> = v["channels"]
                         .as_array()
@@ -85,15 +87,23 @@ fn client(port: u16, stop: Arc<AtomicBool>, bytes: Arc<AtomicU64>) {
             }
             Ok(_) => {}
             Err(tungstenite::Error::Io(e))
-                if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => {}
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) => {}
             Err(_) => break,
         }
     }
 }
 
 fn main() {
-    let secs: f64 = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(40.0);
-    println!("| live view | radar frames | Core::step µs/frame | pipeline iteration µs/frame (mean, p50, p99) | process CPU ms/frame | client KiB/s | live drops |");
+    let secs: f64 = std::env::args()
+        .nth(1)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(40.0);
+    println!(
+        "| live view | radar frames | Core::step µs/frame | pipeline iteration µs/frame (mean, p50, p99) | process CPU ms/frame | client KiB/s | live drops |"
+    );
     println!("|---|---|---|---|---|---|---|");
     for (label, live, with_client) in [
         ("off", false, false),

@@ -91,16 +91,16 @@ pub fn run(args: &ListenArgs) -> Result<(), ListenError> {
             last_seq = map.header.seq;
             let rate_hz = maps as f64 / started.elapsed().as_secs_f64().max(1e-9);
             println!(
-                "map seq {} stamp_ns {} {}x{} cells at {:.3} m, origin ({:.2}, {:.2}) in {}, cells_fnv1a {:016x}, \
+                "map seq {} {}x{} cells at {:.3} m, origin ({:.2}, {:.2}) in {}, stamp_ns {}, cells_fnv1a {:016x}, \
                  latency {:.2} ms, {:.2} maps/s{}",
                 map.header.seq,
-                map.header.stamp_ns,
                 map.header.width,
                 map.header.height,
                 map.header.resolution_m,
                 map.header.origin_x_m,
                 map.header.origin_y_m,
                 share::frame_name(&map.header.frame_id),
+                map.header.stamp_ns,
                 share::cells_fnv1a(&map.cells),
                 latency_ms,
                 rate_hz,

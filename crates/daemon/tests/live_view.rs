@@ -520,12 +520,14 @@ impl FoxgloveClient {
     }
 }
 
-/// A map line of `radarmap listen`: (stamp_ns, width, height, origin x, origin y, cells hash).
+/// A map line of `radarmap listen` (`map seq 12 126x165 cells at 0.050 m, origin (-0.10, -4.55) in map,
+/// stamp_ns 1037062009202, cells_fnv1a 7520558937844a66, ...`): (stamp_ns, width, height, origin x, origin
+/// y, cells hash).
 fn listen_line(l: &str) -> Option<(u64, u32, u32, f64, f64, u64)> {
     let rest = l.strip_prefix("map seq ")?;
     let w: Vec<&str> = rest.split_whitespace().collect();
-    let stamp = w.get(2)?.parse().ok()?;
-    let (width, height) = w.get(3)?.split_once('x')?;
+    let (width, height) = w.get(1)?.split_once('x')?;
+    let stamp = rest.split("stamp_ns ").nth(1)?.split(',').next()?.parse().ok()?;
     let origin = rest.split("origin (").nth(1)?.split(')').next()?;
     let (ox, oy) = origin.split_once(", ")?;
     let hash = rest.split("cells_fnv1a ").nth(1)?.split(',').next()?;
@@ -836,7 +838,8 @@ fn a_client_that_never_reads_changes_neither_rate_nor_map() {
         .into_iter()
         .collect();
     assert_eq!(drops.get("input"), Some(&0), "{diag}");
-    assert!(drops.contains_key("live"), "{diag}");
+    // The live view's own queue never filled: the server takes every message without waiting for clients.
+    assert_eq!(drops.get("live"), Some(&0), "{diag}");
     assert!(!radar_hz.is_empty(), "{diag}");
     for hz in &radar_hz {
         assert!(
