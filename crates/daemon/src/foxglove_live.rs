@@ -259,11 +259,16 @@ impl LiveServer {
     /// Gives the newest map: it goes out now if the rate limit allows, else at a later [`LiveServer::tick`]
     /// (unless a newer one replaces it first).
     pub fn publish_map(&self, stamp_ns: u64, map: &ogm::OccupancyArray) {
+        self.publish_map_owned(stamp_ns, map.clone());
+    }
+
+    /// [`LiveServer::publish_map`] without the copy.
+    pub fn publish_map_owned(&self, stamp_ns: u64, map: ogm::OccupancyArray) {
         if let Ok(mut m) = self.map.lock() {
             if matches!(m.newest, Some((_, _, false))) {
                 self.maps_superseded.fetch_add(1, Ordering::Relaxed);
             }
-            m.newest = Some((stamp_ns, map.clone(), false));
+            m.newest = Some((stamp_ns, map, false));
         }
         self.tick();
     }

@@ -83,6 +83,43 @@ fn check_config_names_file_key_and_line_of_a_bad_value() {
     assert!(stderr.contains("imu.rate_hz"), "{stderr}");
 }
 
+/// `[live]`: a map rate above 2 Hz is refused with file, key and line; an enabled live view on a LAN address
+/// is checked and check-config says it is reachable from the network.
+#[test]
+fn check_config_checks_the_live_section() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    std::fs::copy(config_dir().join("radar.cfg"), dir.path().join("radar.cfg")).expect("copy cfg");
+    let bad = dir.path().join("live.toml");
+    std::fs::write(
+        &bad,
+        "preset = \"default\"\n\n[live]\nenabled = true\nmap_rate_hz = 5.0\n",
+    )
+    .expect("write");
+    let out = Command::new(env!("CARGO_BIN_EXE_radarmap"))
+        .arg("check-config")
+        .arg(&bad)
+        .output()
+        .expect("run");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(stderr.contains("live.toml:5"), "{stderr}");
+    assert!(stderr.contains("live.map_rate_hz"), "{stderr}");
+    let lan = dir.path().join("lan.toml");
+    std::fs::write(&lan, "[live]\nenabled = true\nbind = \"0.0.0.0\"\n").expect("write");
+    let out = Command::new(env!("CARGO_BIN_EXE_radarmap"))
+        .arg("check-config")
+        .arg(&lan)
+        .output()
+        .expect("run");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        stdout
+            .contains("# live view: on, Foxglove WebSocket on ws://0.0.0.0:8765, reachable from the network"),
+        "{stdout}"
+    );
+}
+
 #[test]
 fn systemd_unit_passes_systemd_analyze_verify() {
     let Ok(probe) = Command::new("systemd-analyze").arg("--version").output() else {

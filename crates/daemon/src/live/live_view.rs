@@ -31,6 +31,7 @@ pub fn run(
     let mut known_clients = 0usize;
     loop {
         match rx.recv_timeout(TICK) {
+            Ok(RecordEvent::Grid { stamp_ns, map }) => server.publish_map_owned(stamp_ns, map),
             Ok(ev) => server.publish_event(&ev),
             Err(RecvTimeoutError::Timeout) => {}
             Err(RecvTimeoutError::Disconnected) => break,

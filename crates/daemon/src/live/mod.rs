@@ -498,7 +498,11 @@ pub fn run_with(
         let server = crate::foxglove_live::LiveServer::start(
             &crate::foxglove_live::LiveConfig::from_section(&cfg.live),
         )
-        .map_err(|e| RunError::Live(e.to_string()))?;
+        .map_err(|e| {
+            RunError::Live(format!(
+                "{e} (under systemd the unit has no network: install config/radarmap-live.conf, README \"Live view\")"
+            ))
+        })?;
         tracing::info!(
             target: "radarmap",
             "live view: Foxglove WebSocket server on ws://{}:{} (Foxglove: Open connection)",
