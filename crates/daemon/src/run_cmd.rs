@@ -165,9 +165,12 @@ fn share_story(c: &config::Config) -> String {
             c.live.bind,
             c.live.port,
             if c.live.bind == "127.0.0.1" || c.live.bind == "localhost" || c.live.bind == "::1" {
-                ", localhost only: ssh -L 8765:localhost:8765 pi@robot"
+                format!(
+                    ", localhost only: ssh -L {p}:localhost:{p} pi@robot",
+                    p = c.live.port
+                )
             } else {
-                ", reachable from the network: unencrypted and unauthenticated"
+                ", reachable from the network: unencrypted and unauthenticated".to_string()
             }
         );
     } else {
