@@ -111,6 +111,96 @@ fn receive_generation(
     None
 }
 
+/// `radarmap listen --config radarmap.toml` meets a publisher whose `[share]` section overrides the root path
+/// and the prefix (the daemon's side reads the same section: `ShareSection::share_config`); without the
+/// file, on the built-in defaults, it does not find that publisher.
+#[test]
+fn listen_with_the_daemons_config_meets_its_overrides() {
+    let (dir, cfg) = unique_cfg("cfg");
+    let mut publisher = share::Publisher::new(&cfg).expect("publisher");
+    let (w, h) = (20, 10);
+    let cells = pattern(5, 1, w, h);
+    let seq = publisher.publish_map(header(0, w, h), &cells).expect("publish");
+    let conf_dir = tempfile::tempdir().expect("tempdir");
+    std::fs::copy(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/radar.cfg"),
+        conf_dir.path().join("radar.cfg"),
+    )
+    .expect("copy radar.cfg");
+    let conf = conf_dir.path().join("radarmap.toml");
+    std::fs::write(
+        &conf,
+        format!(
+            "[share]\nroot_path = \"{}\"\nprefix = \"{}\"\n",
+            dir.path().display(),
+            cfg.prefix.as_deref().expect("prefix")
+        ),
+    )
+    .expect("write config");
+    let loaded = radarmap::config::load(&conf, None).expect("config loads");
+    assert_eq!(
+        loaded.config.share.share_config(),
+        cfg,
+        "the daemon's side of the section"
+    );
+    let listen = |with_config: bool| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_radarmap"));
+        c.args(["listen", "--once", "--timeout-s", "3"]);
+        if with_config {
+            c.arg("--config").arg(&conf);
+        }
+        c.stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawn listen")
+    };
+    let child = listen(true);
+    let t0 = Instant::now();
+    let mut child = child;
+    let status = loop {
+        publisher.update_connections();
+        if let Some(s) = child.try_wait().expect("wait") {
+            break s;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(20), "listen did not finish");
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    let out = child.wait_with_output().expect("output");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(status.success(), "{stdout}\n{stderr}");
+    assert!(
+        stdout.contains(&format!("map seq {seq} {w}x{h} cells")),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains(&format!("cells_fnv1a {:016x}", share::cells_fnv1a(&cells))),
+        "{stdout}"
+    );
+    assert!(
+        stderr.contains(&format!("prefix {}", cfg.prefix.as_deref().expect("prefix"))),
+        "{stderr}"
+    );
+    // The same listen on the defaults is elsewhere: it times out (our publisher is not on the defaults).
+    let mut child = listen(false);
+    let t0 = Instant::now();
+    let status = loop {
+        publisher.update_connections();
+        if let Some(s) = child.try_wait().expect("wait") {
+            break s;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(20), "listen did not finish");
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    let out = child.wait_with_output().expect("output");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    // Another demo on this machine may be publishing on the defaults; it is not ours if it is not our map.
+    assert!(
+        !status.success() || !stdout.contains(&format!("cells_fnv1a {:016x}", share::cells_fnv1a(&cells))),
+        "listen on the defaults found the overridden publisher: {stdout}"
+    );
+}
+
 /// The map event wakes listeners for every map, also past sequence number 255 (the event service's largest
 /// event id: the id is the sequence number modulo 256).
 #[test]
