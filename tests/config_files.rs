@@ -14,8 +14,8 @@ fn shipped_config_loads_and_matches_the_default_preset_where_it_sets_defaults() 
         .expect("config/radarmap.toml loads");
     assert_eq!(loaded.config.preset, radarmap::config::Preset::Default);
     // The file documents the defaults; only deployment choices differ from the built-in ones.
-    let mut expected = radarmap::config::Config::default();
-    expected.share.iceoryx2_config = Some("/etc/iceoryx2/iceoryx2.toml".into());
+    // Sharing needs no file: the shipped config leaves iceoryx2 on its built-in defaults.
+    let expected = radarmap::config::Config::default();
     assert_eq!(
         loaded.config, expected,
         "config/radarmap.toml drifted from the built-in defaults"
@@ -55,6 +55,14 @@ fn both_presets_of_the_shipped_config_check() {
         String::from_utf8_lossy(&out.stderr)
     );
     assert!(stdout.contains("sensor_model = \"octomap\""), "{stdout}");
+    // The shared-memory story: no file, iceoryx2's defaults, the same as listen's.
+    assert!(
+        stdout.contains(
+            "# shared memory: on, iceoryx2 root /tmp/iceoryx2/, prefix iox2_ (iceoryx2's built-in defaults"
+        ),
+        "{stdout}"
+    );
+    assert!(stdout.contains("# live view: off"), "{stdout}");
     assert!(stdout.contains("azimuth resolution 14."), "{stdout}");
 }
 
@@ -75,6 +83,43 @@ fn check_config_names_file_key_and_line_of_a_bad_value() {
     assert!(stderr.contains("imu.rate_hz"), "{stderr}");
 }
 
+/// `[live]`: a map rate above 2 Hz is refused with file, key and line; an enabled live view on a LAN address
+/// is checked and check-config says it is reachable from the network.
+#[test]
+fn check_config_checks_the_live_section() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    std::fs::copy(config_dir().join("radar.cfg"), dir.path().join("radar.cfg")).expect("copy cfg");
+    let bad = dir.path().join("live.toml");
+    std::fs::write(
+        &bad,
+        "preset = \"default\"\n\n[live]\nenabled = true\nmap_rate_hz = 5.0\n",
+    )
+    .expect("write");
+    let out = Command::new(radarmap_tests::radarmap_bin())
+        .arg("check-config")
+        .arg(&bad)
+        .output()
+        .expect("run");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(stderr.contains("live.toml:5"), "{stderr}");
+    assert!(stderr.contains("live.map_rate_hz"), "{stderr}");
+    let lan = dir.path().join("lan.toml");
+    std::fs::write(&lan, "[live]\nenabled = true\nbind = \"0.0.0.0\"\n").expect("write");
+    let out = Command::new(radarmap_tests::radarmap_bin())
+        .arg("check-config")
+        .arg(&lan)
+        .output()
+        .expect("run");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        stdout
+            .contains("# live view: on, Foxglove WebSocket on ws://0.0.0.0:8765, reachable from the network"),
+        "{stdout}"
+    );
+}
+
 #[test]
 fn systemd_unit_passes_systemd_analyze_verify() {
     let Ok(probe) = Command::new("systemd-analyze").arg("--version").output() else {
@@ -93,7 +138,7 @@ fn systemd_unit_passes_systemd_analyze_verify() {
     );
     let dir = tempfile::tempdir().expect("tempdir");
     let path = dir.path().join("radarmap.service");
-    std::fs::write(&path, unit).expect("write unit");
+    std::fs::write(&path, &unit).expect("write unit");
     let out = Command::new("systemd-analyze")
         .arg("verify")
         .arg(&path)
@@ -103,6 +148,110 @@ fn systemd_unit_passes_systemd_analyze_verify() {
     assert!(
         out.status.success() && !stderr.contains("radarmap.service:"),
         "systemd-analyze verify: {stderr}"
+    );
+
+    // With the live view's drop-in, found where systemd looks for drop-ins (SYSTEMD_UNIT_PATH).
+    let dropin_dir = dir.path().join("radarmap.service.d");
+    std::fs::create_dir_all(&dropin_dir).expect("drop-in dir");
+    let dropin = std::fs::read_to_string(config_dir().join("radarmap-live.conf")).expect("read drop-in");
+    assert!(dropin.contains("PrivateNetwork=no") && dropin.contains("IPAddressAllow=localhost"));
+    std::fs::write(dropin_dir.join("live.conf"), &dropin).expect("write drop-in");
+    let out = Command::new("systemd-analyze")
+        .arg("verify")
+        .arg(&path)
+        .env("SYSTEMD_UNIT_PATH", format!("{}:", dir.path().display()))
+        .output()
+        .expect("run verify");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success() && !stderr.contains("radarmap.service") && !stderr.contains("live.conf"),
+        "systemd-analyze verify with the live drop-in: {stderr}"
+    );
+    // The same directives appended to the unit (a second [Service] section): verify parses every one of
+    // them even where drop-ins are not looked up.
+    let merged = dir.path().join("radarmap-live.service");
+    std::fs::write(&merged, format!("{unit}\n{dropin}")).expect("write merged unit");
+    let out = Command::new("systemd-analyze")
+        .arg("verify")
+        .arg(&merged)
+        .output()
+        .expect("run verify");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success() && !stderr.contains("radarmap-live.service:"),
+        "systemd-analyze verify of the unit with the drop-in's directives: {stderr}"
+    );
+}
+
+/// The shipped Foxglove layout shows only topics that the live view serves (and the log has).
+#[test]
+fn foxglove_layout_uses_the_live_topics() {
+    let text =
+        std::fs::read_to_string(config_dir().join("foxglove/radarmap_layout.json")).expect("read layout");
+    let layout: serde_json::Value = serde_json::from_str(&text).expect("layout is JSON");
+    fn walk(v: &serde_json::Value, out: &mut Vec<String>) {
+        match v {
+            serde_json::Value::String(s) if s.starts_with('/') => out.push(s.clone()),
+            serde_json::Value::Array(a) => a.iter().for_each(|x| walk(x, out)),
+            serde_json::Value::Object(o) => o.iter().for_each(|(k, x)| {
+                if k.starts_with('/') {
+                    out.push(k.clone());
+                }
+                walk(x, out)
+            }),
+            _ => {}
+        }
+    }
+    let mut refs = Vec::new();
+    walk(&layout, &mut refs);
+    let live: Vec<&str> = radarmap::foxglove_live::LIVE_CHANNELS
+        .iter()
+        .map(|c| c.topic())
+        .collect();
+    for r in &refs {
+        // "/diagnostics.radar_hz" is topic + message path; the topic is the longest live topic it starts with.
+        let topic = live
+            .iter()
+            .filter(|t| r == *t || r.starts_with(&format!("{t}.")))
+            .max_by_key(|t| t.len());
+        assert!(
+            topic.is_some(),
+            "the layout refers to {r}, which the live view does not serve"
+        );
+    }
+    for needed in [
+        "/map",
+        "/pose/state.x_m",
+        "/radar/points",
+        "/diagnostics.radar_hz",
+    ] {
+        assert!(
+            refs.iter().any(|r| r == needed),
+            "the layout does not show {needed}"
+        );
+    }
+    assert!(layout["configById"].as_object().is_some_and(|o| o.len() >= 4));
+}
+
+/// The tmpfiles entry creates iceoryx2's built-in root, the one the unit makes writable.
+#[test]
+fn tmpfiles_entry_makes_the_root_the_unit_allows() {
+    let tmpfiles = std::fs::read_to_string(config_dir().join("radarmap-tmpfiles.conf")).expect("read");
+    let unit = std::fs::read_to_string(config_dir().join("radarmap.service")).expect("read unit");
+    let line = tmpfiles.lines().find(|l| l.starts_with("d ")).expect("a d line");
+    let root = radarmap::share::DEFAULT_ROOT_PATH.trim_end_matches('/');
+    assert_eq!(line.split_whitespace().nth(1), Some(root), "{line}");
+    assert!(
+        unit.contains(&format!("ReadWritePaths=-{root} /dev/shm")),
+        "the unit allows {root}"
+    );
+    let (r, p) = radarmap::share::effective_paths(&Default::default()).expect("defaults");
+    assert_eq!(
+        (r.as_str(), p.as_str()),
+        (
+            radarmap::share::DEFAULT_ROOT_PATH,
+            radarmap::share::DEFAULT_PREFIX
+        )
     );
 }
 

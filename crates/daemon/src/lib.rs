@@ -1,5 +1,6 @@
 //! The `radarmap` daemon as a library: the pieces the binary composes, and the ones that other programs on
-//! the robot reuse (the shared-memory service definitions in [`share`]).
+//! the robot reuse (the shared-memory service definitions in [`share`], the Foxglove live-view server in
+//! [`foxglove_live`]).
 //!
 //! The binary (`src/main.rs`) is thin: it parses arguments and calls into these modules.
 
@@ -12,6 +13,7 @@ pub mod config;
 pub mod core;
 pub mod demo;
 pub mod eval;
+pub mod foxglove_live;
 pub mod live;
 pub mod record;
 pub mod share;
