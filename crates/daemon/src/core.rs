@@ -73,15 +73,18 @@ pub struct MappingConfig {
     /// itself).
     pub min_snr_db: f32,
     /// Height band of detections that are mapped, metres in the sensor frame (z up): walls show at every
-    /// height, floor and ceiling clutter at the edges. Default -0.5..=1.5.
+    /// height, floor and ceiling clutter at the edges. Default -0.5..=2.2 (with 2 TX z is always 0; with 3 TX
+    /// a 2.5 m wall seen from a radar 0.15 m up reaches z = 2.35 m, and a 1.5 m top cut 18 % of the wall
+    /// points beyond 4 m in the simulated l_corridor: F1 0.929 against 0.948 with 2.2).
     pub min_z_m: f32,
     /// See `min_z_m`.
     pub max_z_m: f32,
     /// With a radar `.cfg` that uses the elevation antenna (3 TX: the points carry a measured z),
     /// detections at or below this z (sensor frame, metres) are floor clutter and not mapped. Default
-    /// -0.08: the floor lies at minus the radar's mounting height (0.15 m on the thesis robot, z = -0.15),
-    /// and the elevation estimate is good to about 1 cm at 1 m; set it to about half the mounting height,
-    /// negated. Without elevation (2 TX, z always 0) it does nothing. The thesis preset: off (-inf).
+    /// -0.12: the floor lies at minus the radar's mounting height (0.15 m on the thesis robot, z = -0.15);
+    /// set it about 3 cm above that. Higher values also drop the foot of every wall (the beam sees a wall
+    /// from the floor up): -0.08 cost 0.04-0.06 F1 on the simulated corridors (crates/daemon/NOTES.md).
+    /// Without elevation (2 TX, z always 0) it does nothing. The thesis preset: off (`f32::MIN`).
     pub floor_z_m: f32,
     /// Radius of the robot's footprint around the axle midpoint, metres (0 = off; the thesis preset: off).
     /// The cells within it of every pose the robot passed are marked free, and detections that fall in
@@ -109,8 +112,8 @@ impl Default for MappingConfig {
             map_without_velocity: false,
             min_snr_db: 0.0,
             min_z_m: -0.5,
-            max_z_m: 1.5,
-            floor_z_m: -0.08,
+            max_z_m: 2.2,
+            floor_z_m: -0.12,
             footprint_radius_m: 0.1,
             scan_match: ogm::ScanMatchConfig::default(),
             walls: ogm::WallConfig::default(),

@@ -161,10 +161,8 @@ pub fn check_config(file: &std::path::Path, preset: Option<Preset>) -> Result<()
         p.frame_period_s * 1e3,
         p.azimuth_resolution_rad.to_degrees()
     );
-    text += &format!(
-        "\n# integrity checks the core applies to every radar frame with this .cfg (a frame that fails one is \
-         dropped and counted by reason):\n"
-    );
+    text += "\n# integrity checks the core applies to every radar frame with this .cfg (a frame that fails one is \
+             dropped and counted by reason):\n";
     for c in awr1843::Quantisation::from_params(p).checks() {
         text += &format!("#   {c}\n");
     }

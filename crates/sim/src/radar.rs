@@ -79,6 +79,8 @@ use crate::world::{Pose2, World, ray_segment};
 
 const C_MPS: f64 = 3.0e8;
 const ANGLE_BINS: usize = 64;
+/// Highest SNR the simulated board reports, dB (receiver saturation; see `detect`).
+const MAX_REPORTED_SNR_DB: f64 = 85.0;
 
 /// Radar limits derived from a mmw-demo `.cfg` (spec §6.1).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -1220,7 +1222,10 @@ impl RadarSim {
                     y_m: y,
                     z_m: z,
                     doppler_mps: vel,
-                    snr_db: 10.0 * (p / noise_est).log10(),
+                    // A target this strong saturates the receive chain (the demo's CQRxSatMonitor case)
+                    // before its SNR reaches the detection chain's ceiling; the real captures report
+                    // up to 62 dB, awr1843's integrity check accepts up to 90 dB.
+                    snr_db: (10.0 * (p / noise_est).log10()).min(MAX_REPORTED_SNR_DB),
                     noise_db: m.noise_db + 10.0 * noise_est.log10() + rng.random_range(-1.0..1.0),
                     range_m: range,
                     azimuth_rad: az,

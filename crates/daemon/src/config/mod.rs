@@ -326,7 +326,7 @@ impl Config {
             c.mapping.min_snr_db = 0.0;
             c.mapping.min_z_m = f32::MIN;
             c.mapping.max_z_m = f32::MAX;
-            c.mapping.floor_z_m = f32::NEG_INFINITY;
+            c.mapping.floor_z_m = f32::MIN;
             c.mapping.scan_match.enabled = false;
             c.mapping.walls.enabled = false;
             c.mapping.footprint_radius_m = 0.0;
