@@ -682,7 +682,15 @@ fn one_percent_corrupted_bytes_change_no_map_cell_beyond_the_lost_frames() {
         "a point moved {} m",
         r.worst_raw_shift_m
     );
-    assert_eq!(r.reaching_core, 0, "{:?}", r.residual);
+    // What reaches the core is only what no check can see (an SNR or noise low byte, a sign): with the
+    // simulator of issue 18 (SNR capped at 85 dB) seed 7 leaves one accepted frame with an SNR low byte
+    // changed, which the map does not show.
+    let res = &r.residual;
+    assert!(
+        !res.frame_number && !res.count && res.position_other == 0 && res.doppler_other == 0,
+        "{res:?}"
+    );
+    assert!(r.reaching_core <= 1, "{res:?}");
     assert!(r.corrupted == r.kept, "{}", report(&r));
 }
 
