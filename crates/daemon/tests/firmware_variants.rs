@@ -1,4 +1,4 @@
-//! Issue 18: the firmware's variants of the shipped `.cfg` (3 TX with elevation, a range bias,
+//! Issue 18 (short offline runs: the first 200 frames of thesis_hallway, 150 of thesis_box): the firmware's variants of the shipped `.cfg` (3 TX with elevation, a range bias,
 //! extendedMaxVelocity) map a simulated world with no frame rejected, a `.cfg` that is not the board's gets
 //! every frame rejected with a WARN naming the reason, and the empty map is still written as valid files.
 
@@ -54,7 +54,7 @@ fn short_run(world: &sim::world::World, cfg: &str, frames: usize) -> sim::offlin
 
 #[test]
 fn every_variant_of_the_shipped_cfg_maps_the_world_with_no_frame_rejected() {
-    let world = sim::world::World::builtin("thesis_box").unwrap();
+    let world = sim::world::World::builtin("thesis_hallway").unwrap();
     let opts = sim::score::ScoreOptions::default();
     let variants = [
         ("radar.cfg", DEMO_RADAR_CFG.to_string()),
@@ -74,7 +74,16 @@ fn every_variant_of_the_shipped_cfg_maps_the_world_with_no_frame_rejected() {
         let m = eval::map_run_cfg(&world, &run, Preset::Default, 0.05, cfg).unwrap();
         assert!(m.radar_frames >= 200, "{name}: {} frames", m.radar_frames);
         assert_eq!(m.radar_rejected, 0, "{name}: frames rejected");
-        let truth_end = run.truth.last().map_or(0.0, |p| p.t_s);
+        // Scored over what the robot drove in those frames.
+        let truth_end = run
+            .events
+            .iter()
+            .rev()
+            .find_map(|e| match e {
+                sim::offline::Event::Radar { stamp_ns, .. } => Some(*stamp_ns as f64 / 1e9),
+                _ => None,
+            })
+            .unwrap_or(0.0);
         let truth: Vec<_> = run.truth.iter().filter(|p| p.t_s <= truth_end).cloned().collect();
         let score = sim::score::score_run(&m.map, &world, &truth, Some(&m.estimate), &opts).unwrap();
         eprintln!("{name}: F1 {:.3}", score.f1);
@@ -84,7 +93,7 @@ fn every_variant_of_the_shipped_cfg_maps_the_world_with_no_frame_rejected() {
     // The variants see the same world: their maps score alike (the full runs are in crates/daemon/NOTES.md).
     for (i, (name, _)) in variants.iter().enumerate().skip(1) {
         assert!(
-            f1[i] > f1[0] - 0.1,
+            f1[i] > f1[0] - 0.05,
             "{name}: F1 {:.3} against {:.3} with radar.cfg",
             f1[i],
             f1[0]
