@@ -92,3 +92,43 @@ fn inspect_fails_on_a_bad_cfg_naming_the_line() {
         "{stderr}"
     );
 }
+
+/// Issue 18: with `--cfg`, every frame's integrity result and reason: the board's own `.cfg` passes every
+/// frame; the 3-TX `.cfg` (not the board's) fails them, naming the check and the likely cause.
+#[test]
+fn inspect_with_a_cfg_reports_each_frames_integrity_result() {
+    let Some(dir) = fixtures() else { return };
+    let capture = dir.join("xwr18xx_processed_stream_2023_03_07T13_00_32_465_officeTest.dat");
+    let own = dir.join("xwr18xx_profile_2023_03_07T13_00_35_471.cfg");
+    let (ok, stdout, stderr) = inspect(&[capture.as_os_str(), "--cfg".as_ref(), own.as_os_str()]);
+    assert!(ok, "{stderr}");
+    assert!(stdout.contains("integrity: 30 of 30 frames pass"), "{stdout}");
+    assert!(stdout.contains("  frames 143..172: ok (30 frames)"), "{stdout}");
+    assert!(stdout.contains("elevation: z exactly 0"), "{stdout}");
+    let other = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/radar_3tx.cfg");
+    let (ok, stdout, stderr) = inspect(&[capture.as_os_str(), "--cfg".as_ref(), other.as_os_str()]);
+    assert!(ok, "{stderr}");
+    assert!(stdout.contains("REJECTED (range)"), "{stdout}");
+    assert!(
+        stdout.contains("likely cause: the radar .cfg is not the one the board runs"),
+        "{stdout}"
+    );
+    let (ok, stdout, stderr) = inspect(&[
+        capture.as_os_str(),
+        "--cfg".as_ref(),
+        other.as_os_str(),
+        "--json".as_ref(),
+    ]);
+    assert!(ok, "{stderr}");
+    let lines: Vec<serde_json::Value> = stdout.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let rejected = lines
+        .iter()
+        .filter(|l| l["integrity"]["ok"] == false)
+        .inspect(|l| assert_eq!(l["integrity"]["check"], "range", "{l}"))
+        .count();
+    assert!(rejected > 0);
+    let summary = &lines[lines.len() - 1]["summary"]["integrity"];
+    assert_eq!(summary["checked"], 30);
+    assert_eq!(summary["failed"], rejected);
+    assert!(summary["checks"].as_array().is_some_and(|c| !c.is_empty()));
+}
