@@ -95,6 +95,10 @@ pub struct DemoReport {
     pub run_s: f64,
     /// Radar frames mapped.
     pub radar_frames: u64,
+    /// Radar frames the core rejected.
+    pub radar_rejected: u64,
+    /// Those by reason (`range 12, angle 1`; empty when none).
+    pub rejected_by: String,
     /// IMU samples fused.
     pub imu_samples: u64,
     /// Mean CPU time of one radar frame in the core, µs.
@@ -296,6 +300,8 @@ pub fn run(opts: &DemoOptions) -> Result<DemoReport, DemoError> {
         world: world.name.clone(),
         run_s,
         radar_frames: s.radar_frames,
+        radar_rejected: s.radar_rejected,
+        rejected_by: s.rejected_by.summary(),
         imu_samples: s.imu_samples,
         radar_step_us: p.radar_step_ns as f64 / p.radar_steps.max(1) as f64 / 1e3,
         imu_step_us: p.imu_step_ns as f64 / p.imu_steps.max(1) as f64 / 1e3,

@@ -42,6 +42,16 @@ pub fn run(args: &DemoArgs) -> Result<(), demo::DemoError> {
     let report = demo::run(&opts)?;
     println!("{}", demo::scores_markdown(&report));
     println!(
+        "radar: {} frames mapped, {} rejected{}",
+        report.radar_frames,
+        report.radar_rejected,
+        if report.rejected_by.is_empty() {
+            String::new()
+        } else {
+            format!(" ({})", report.rejected_by)
+        }
+    );
+    println!(
         "core CPU: {:.1} µs per radar frame, {:.1} µs per IMU sample; controller: {}",
         report.radar_step_us,
         report.imu_step_us,
