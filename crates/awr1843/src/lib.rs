@@ -8,7 +8,10 @@
 //! - [`cfg`](mod@cfg): the `.cfg` parser and the derived [`RadarParams`] (range/velocity resolution, ...);
 //! - [`cli`]: a CLI session over any `Read + Write` port (send a `.cfg`, `sensorStart`, `version`);
 //! - [`emulator`]: a byte-level model of the board's CLI, for tests and the simulator;
-//! - [`integrity`]: the demo's exact range, angle and Doppler grids, which catch corrupted payload bytes;
+//! - [`integrity`]: the point arithmetic of the demo's AoA DPU (range grid less the `.cfg`'s range bias, the
+//!   64-bin azimuth grid, a continuous z within the field of view with the elevation antenna and none
+//!   without, the Doppler grid over `extendedMaxVelocity`'s hypotheses), which catches corrupted payload
+//!   bytes, and [`Quantisation::checks`], what applies to a given `.cfg`;
 //! - [`port`]: opening the two serial ports.
 //!
 //! Decoding a capture:
