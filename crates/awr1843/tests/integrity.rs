@@ -519,3 +519,31 @@ fn the_shared_cfgs_give_the_firmware_variants() {
     }
     assert!(q.checks().iter().any(|c| c.starts_with("elevation (3 TX)")));
 }
+
+/// The xWR16xx demo runs its AoA on the DSP (`AoAProcDSP_XYZestimation`): the same arithmetic. Its capture
+/// in `../shared` has no `.cfg`, so only what needs none is checked: 2 TX, so z is exactly 0, x / range on
+/// the 64-bin grid with |k| < 32, and y > 0.
+#[test]
+fn the_xwr16xx_dsp_capture_follows_the_same_angle_arithmetic() {
+    let Some(dir) = shared() else { return };
+    let bytes =
+        std::fs::read(dir.join("xwr16xx_processed_stream_2020_06_26T15_06_28_775.dat")).expect("read");
+    let mut dec = FrameDecoder::new(DecoderConfig::default());
+    let mut points = 0;
+    dec.decode_all(&bytes, |f| {
+        let Ok(f) = f else { return };
+        for d in f.detections() {
+            points += 1;
+            let (x, y, z) = (f64::from(d.x_m), f64::from(d.y_m), f64::from(d.z_m));
+            let r = (x * x + y * y + z * z).sqrt();
+            let k = x / r * 32.0;
+            assert_eq!(z, 0.0, "{d:?}");
+            assert!(y > 0.0, "{d:?}");
+            assert!(
+                (k - k.round()).abs() < 5e-4 && k.round().abs() < 32.0,
+                "{d:?}: k {k}"
+            );
+        }
+    });
+    assert_eq!(points, 397);
+}
