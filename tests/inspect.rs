@@ -99,7 +99,7 @@ fn inspect_with_a_cfg_reports_each_frames_integrity_result() {
     assert!(stdout.contains("integrity: 30 of 30 frames pass"), "{stdout}");
     assert!(stdout.contains("  frames 143..172: ok (30 frames)"), "{stdout}");
     assert!(stdout.contains("elevation: z exactly 0"), "{stdout}");
-    let other = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/radar_3tx.cfg");
+    let other = radarmap_tests::config_dir().join("radar_3tx.cfg");
     let (ok, stdout, stderr) = inspect(&[capture.as_os_str(), "--cfg".as_ref(), other.as_os_str()]);
     assert!(ok, "{stderr}");
     assert!(stdout.contains("REJECTED (range)"), "{stdout}");

@@ -123,7 +123,7 @@ fn listen_with_the_daemons_config_meets_its_overrides() {
     let seq = publisher.publish_map(header(0, w, h), &cells).expect("publish");
     let conf_dir = tempfile::tempdir().expect("tempdir");
     std::fs::copy(
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/radar.cfg"),
+        radarmap_tests::config_dir().join("radar.cfg"),
         conf_dir.path().join("radar.cfg"),
     )
     .expect("copy radar.cfg");
