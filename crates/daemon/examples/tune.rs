@@ -3,6 +3,9 @@
 //! Generates each world's simulated run per seed (with the shipped or the given radar `.cfg`), maps it with
 //! the preset's config plus each JSON override (merged into the config: `{"mapping":{"min_snr_db":8}}`), and
 //! prints the mean scores per override. `-` as CFG_FILE means the shipped `config/radar.cfg`.
+//! With `TUNE_ENSEMBLE=N` in the environment, every seed is run under sensor models 1..=N of
+//! `sim::ensemble::SensorFamily::new(1)` (`TUNE_MEMBERS=a,b` picks members), and the worst member's F1 is
+//! printed beside the mean.
 use radarmap::config::{Config, Preset};
 use radarmap::demo::{DEMO_RADAR_CFG, demo_config};
 use radarmap::eval::{generate_with_cfg, map_run_with};
@@ -42,20 +45,44 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let opts = sim::score::ScoreOptions::default();
     for world_name in worlds {
         let world = sim::world::World::load_named(world_name)?;
-        let runs: Vec<_> = (1..=seeds)
-            .map(|s| generate_with_cfg(&world, s, &cfg_text))
-            .collect::<Result<_, _>>()?;
+        let ensemble: u64 = std::env::var("TUNE_ENSEMBLE").ok().and_then(|v| v.parse().ok()).unwrap_or(0);
+        let member_ids: Vec<u64> = match std::env::var("TUNE_MEMBERS") {
+            Ok(v) => v.split(',').filter_map(|t| t.parse().ok()).collect(),
+            Err(_) => (1..=ensemble).collect(),
+        };
+        let family = sim::ensemble::SensorFamily::new(1);
+        let mut runs = Vec::new();
+        let mut run_member = Vec::new();
+        if member_ids.is_empty() {
+            for s in 1..=seeds {
+                runs.push(generate_with_cfg(&world, s, &cfg_text)?);
+                run_member.push(0u64);
+            }
+        } else {
+            for &k in &member_ids {
+                let m = family.member(k);
+                let varied = m.world(&world);
+                for s in 1..=seeds {
+                    runs.push(sim::offline::generate(&varied, &m.offline_options(s, &cfg_text))?);
+                    run_member.push(k);
+                }
+            }
+        }
         for ov in &overrides {
             let over: serde_json::Value = serde_json::from_str(ov)?;
             let (mut f1, mut p, mut r, mut g, mut fw, mut ate, mut dist) =
                 (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
-            for run in &runs {
+            let mut per_member: std::collections::BTreeMap<u64, (f64, f64)> = Default::default();
+            for (run, k) in runs.iter().zip(&run_member) {
                 let mut v = serde_json::to_value(demo_config(&world, preset, res))?;
                 merge(&mut v, &over);
                 let config: Config = serde_json::from_value(v)?;
                 let m = map_run_with(run, config, &cfg_text)?;
                 let sc = sim::score::score_run(&m.map, &world, &run.truth, Some(&m.estimate), &opts)?;
                 f1 += sc.f1;
+                let e = per_member.entry(*k).or_default();
+                e.0 += sc.f1;
+                e.1 += 1.0;
                 p += sc.precision;
                 r += sc.recall;
                 g += sc.ghost_ratio;
@@ -64,15 +91,24 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 dist += sc.distance_m;
             }
             let n = runs.len() as f64;
+            let worst = per_member
+                .iter()
+                .map(|(k, (s, c))| (*k, s / c))
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .unwrap_or((0, 0.0));
+            let members: Vec<String> = per_member.iter().map(|(k, (s, c))| format!("{k}:{:.3}", s / c)).collect();
             println!(
-                "{world_name:15} F1 {:.3} P {:.3} R {:.3} ghost {:.3} freewall {:.3} ATE {:.3} m ({:.2} %)  {ov}",
+                "{world_name:15} F1 {:.3} worst {:.3} (m{}) P {:.3} R {:.3} ghost {:.3} freewall {:.3} ATE {:.3} m ({:.2} %)  {ov}  [{}]",
                 f1 / n,
+                worst.1,
+                worst.0,
                 p / n,
                 r / n,
                 g / n,
                 fw / n,
                 ate / n,
-                100.0 * ate / dist.max(1e-9)
+                100.0 * ate / dist.max(1e-9),
+                members.join(" ")
             );
         }
     }

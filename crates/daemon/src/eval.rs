@@ -33,6 +33,12 @@ pub struct EvalOptions {
     pub seeds: u64,
     /// Output directory (None: write nothing, only return the report).
     pub out: Option<PathBuf>,
+    /// Sensor models: 0 maps with the nominal simulated sensors only; N > 0 maps every (world, seed)
+    /// under members 1..=N of [`sim::ensemble::SensorFamily`] and reports mean, worst and spread
+    /// ([`EvalReport::ensemble`]).
+    pub ensemble: u64,
+    /// Seed of the sensor family (members are a pure function of it and their index).
+    pub family_seed: u64,
 }
 
 impl EvalOptions {
@@ -44,6 +50,8 @@ impl EvalOptions {
             resolutions_m: vec![0.05, 0.02],
             seeds: 5,
             out: Some(out.to_path_buf()),
+            ensemble: 0,
+            family_seed: 1,
         }
     }
 }
@@ -117,6 +125,77 @@ pub struct EvalReport {
     pub rows: Vec<EvalRow>,
     /// The side-by-side pictures written, one per world.
     pub pictures: Vec<PathBuf>,
+    /// With an ensemble: per (world, preset, resolution), the spread over the sensor models.
+    pub ensemble: Vec<EnsembleRow>,
+    /// With an ensemble: the sensor models used.
+    pub members: Vec<sim::ensemble::SensorModel>,
+}
+
+/// One score over the members of an ensemble (each member's value is its mean over the seeds).
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct Spread {
+    /// Mean over the members.
+    pub mean: f64,
+    /// Worst member (lowest F1/precision/recall, highest ghosts/free-on-wall/ATE).
+    pub worst: f64,
+    /// Best member.
+    pub best: f64,
+    /// Standard deviation over the members.
+    pub std: f64,
+}
+
+impl Spread {
+    /// The spread of `v`; `higher_is_better` says which end is the worst.
+    pub fn of(v: &[f64], higher_is_better: bool) -> Spread {
+        if v.is_empty() {
+            return Spread::default();
+        }
+        let n = v.len() as f64;
+        let mean = v.iter().sum::<f64>() / n;
+        let var = v.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / n;
+        let lo = v.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let (worst, best) = if higher_is_better { (lo, hi) } else { (hi, lo) };
+        Spread {
+            mean,
+            worst,
+            best,
+            std: var.sqrt(),
+        }
+    }
+}
+
+/// The scores of one (world, preset, resolution) over the members of the ensemble.
+#[derive(Debug, Clone, Serialize)]
+pub struct EnsembleRow {
+    /// World name.
+    pub world: String,
+    /// Preset name.
+    pub preset: String,
+    /// Cell size, m.
+    pub resolution_m: f64,
+    /// Members (sensor models).
+    pub members: u64,
+    /// Seeds per member.
+    pub seeds: u64,
+    /// F1 of occupied cells.
+    pub f1: Spread,
+    /// Precision.
+    pub precision: Spread,
+    /// Recall.
+    pub recall: Spread,
+    /// Ghost ratio.
+    pub ghost_ratio: Spread,
+    /// Free-on-wall ratio.
+    pub free_on_wall_ratio: Spread,
+    /// ATE RMSE, m.
+    pub ate_rmse_m: Spread,
+    /// ATE over the distance travelled.
+    pub ate_ratio: Spread,
+    /// Index of the member with the lowest F1.
+    pub worst_member: u64,
+    /// Each member's F1 (mean over seeds), in member order.
+    pub member_f1: Vec<f64>,
 }
 
 /// CPU time of this thread, ns (the eval's own measurement; never used by the mapping code).
@@ -250,6 +329,280 @@ struct Acc {
     frames: f64,
 }
 
+impl Acc {
+    fn add(&mut self, sc: &sim::score::Scores, m: &MapRun) {
+        let ate = sc.ate_rmse_m.unwrap_or(0.0);
+        self.n += 1.0;
+        self.f1 += sc.f1;
+        self.precision += sc.precision;
+        self.recall += sc.recall;
+        self.ghost += sc.ghost_ratio;
+        self.free_on_wall += sc.free_on_wall_ratio;
+        self.ate += ate;
+        self.ate_ratio += if sc.distance_m > 0.0 {
+            ate / sc.distance_m
+        } else {
+            0.0
+        };
+        self.drift += sc.final_drift_ratio.unwrap_or(0.0);
+        self.cpu_ns += m.radar_cpu_ns as f64;
+        self.frames += m.radar_frames as f64;
+    }
+
+    fn merge(&mut self, o: &Acc) {
+        self.n += o.n;
+        self.f1 += o.f1;
+        self.precision += o.precision;
+        self.recall += o.recall;
+        self.ghost += o.ghost;
+        self.free_on_wall += o.free_on_wall;
+        self.ate += o.ate;
+        self.ate_ratio += o.ate_ratio;
+        self.drift += o.drift;
+        self.cpu_ns += o.cpu_ns;
+        self.frames += o.frames;
+    }
+
+    fn row(&self, world: &str, preset: Preset, res: f64, seeds: u64, frame_period_ms: f64) -> EvalRow {
+        let n = self.n.max(1.0);
+        EvalRow {
+            world: world.to_string(),
+            preset: preset_name(preset).into(),
+            resolution_m: res,
+            seeds,
+            f1: self.f1 / n,
+            precision: self.precision / n,
+            recall: self.recall / n,
+            ghost_ratio: self.ghost / n,
+            free_on_wall_ratio: self.free_on_wall / n,
+            ate_rmse_m: self.ate / n,
+            ate_ratio: self.ate_ratio / n,
+            final_drift_ratio: self.drift / n,
+            radar_step_us: self.cpu_ns / self.frames.max(1.0) / 1e3,
+            frame_period_ms,
+        }
+    }
+}
+
+/// The ensemble evaluation: every (world, member, seed) generated with the member's sensors and the
+/// member's materials, mapped by every (preset, resolution), scored against the world's true geometry.
+fn run_ensemble(opts: &EvalOptions) -> Result<EvalReport, EvalError> {
+    let seeds = opts.seeds.max(1);
+    let family = sim::ensemble::SensorFamily::new(opts.family_seed);
+    let members = family.members(opts.ensemble);
+    let score_opts = sim::score::ScoreOptions::default();
+    let nk = opts.presets.len() * opts.resolutions_m.len();
+    let (mut rows, mut ensemble, mut pictures) = (Vec::new(), Vec::new(), Vec::new());
+    for name in &opts.worlds {
+        let world = World::load_named(name).map_err(|source| EvalError::World {
+            world: name.clone(),
+            source,
+        })?;
+        // per member, per (preset, resolution)
+        let mut acc = vec![vec![Acc::default(); nk]; members.len()];
+        let mut picture_maps: Vec<(u64, ogm::OccupancyArray)> = Vec::new();
+        let mut picture_truth = None;
+        let mut frame_period_ms = 0.0;
+        for (im, member) in members.iter().enumerate() {
+            let varied = member.world(&world);
+            for seed in 1..=seeds {
+                let run = sim::offline::generate(&varied, &member.offline_options(seed, DEMO_RADAR_CFG))
+                    .map_err(|source| EvalError::Generate {
+                        world: world.name.clone(),
+                        seed,
+                        source,
+                    })?;
+                frame_period_ms = run.radar.frame_period_s * 1e3;
+                for (ip, &preset) in opts.presets.iter().enumerate() {
+                    for (ir, &res) in opts.resolutions_m.iter().enumerate() {
+                        let m = map_run(&world, &run, preset, res)?;
+                        let sc = sim::score::score_run(&m.map, &world, &run.truth, Some(&m.estimate), &score_opts)
+                            .map_err(|source| EvalError::Score {
+                                world: world.name.clone(),
+                                source,
+                            })?;
+                        if let Some(a) = acc.get_mut(im).and_then(|v| v.get_mut(ip * opts.resolutions_m.len() + ir)) {
+                            a.add(&sc, &m);
+                        }
+                        if seed == 1 && ir == 0 && ip == 0 {
+                            if picture_truth.is_none() {
+                                picture_truth = Some(sim::score::truth_array(
+                                    &world,
+                                    &run.truth,
+                                    res,
+                                    &score_opts.visibility,
+                                ));
+                            }
+                            picture_maps.push((member.index, m.map));
+                        }
+                    }
+                }
+            }
+        }
+        let mut first_f1: Vec<f64> = Vec::new();
+        for (ip, &preset) in opts.presets.iter().enumerate() {
+            for (ir, &res) in opts.resolutions_m.iter().enumerate() {
+                let k = ip * opts.resolutions_m.len() + ir;
+                let per: Vec<Acc> = acc.iter().map(|v| v.get(k).copied().unwrap_or_default()).collect();
+                let mut all = Acc::default();
+                for a in &per {
+                    all.merge(a);
+                }
+                rows.push(all.row(&world.name, preset, res, seeds * members.len() as u64, frame_period_ms));
+                let mean_of = |f: &dyn Fn(&Acc) -> f64| -> Vec<f64> { per.iter().map(|a| f(a) / a.n.max(1.0)).collect() };
+                let f1 = mean_of(&|a| a.f1);
+                let worst_member = f1
+                    .iter()
+                    .enumerate()
+                    .min_by(|a, b| a.1.total_cmp(b.1))
+                    .and_then(|(i, _)| members.get(i))
+                    .map(|m| m.index)
+                    .unwrap_or(0);
+                if k == 0 {
+                    first_f1 = f1.clone();
+                }
+                ensemble.push(EnsembleRow {
+                    world: world.name.clone(),
+                    preset: preset_name(preset).into(),
+                    resolution_m: res,
+                    members: members.len() as u64,
+                    seeds,
+                    f1: Spread::of(&f1, true),
+                    precision: Spread::of(&mean_of(&|a| a.precision), true),
+                    recall: Spread::of(&mean_of(&|a| a.recall), true),
+                    ghost_ratio: Spread::of(&mean_of(&|a| a.ghost), false),
+                    free_on_wall_ratio: Spread::of(&mean_of(&|a| a.free_on_wall), false),
+                    ate_rmse_m: Spread::of(&mean_of(&|a| a.ate), false),
+                    ate_ratio: Spread::of(&mean_of(&|a| a.ate_ratio), false),
+                    worst_member,
+                    member_f1: f1,
+                });
+            }
+        }
+        if let (Some(out), Some(truth)) = (&opts.out, picture_truth) {
+            // truth | the first preset on the worst member | on the median member (seed 1, first cell size)
+            let mut order: Vec<usize> = (0..first_f1.len()).collect();
+            order.sort_by(|a, b| first_f1[*a].total_cmp(&first_f1[*b]));
+            let mut panels = vec![&truth];
+            for pick in [order.first(), order.get(order.len() / 2)].into_iter().flatten() {
+                if let Some((_, m)) = picture_maps.get(*pick) {
+                    panels.push(m);
+                }
+            }
+            let path = out.join(format!("{}_ensemble.png", world.name));
+            write_side_by_side(&panels, &path)?;
+            pictures.push(path);
+        }
+    }
+    let report = EvalReport {
+        rows,
+        pictures,
+        ensemble,
+        members,
+    };
+    if let Some(out) = &opts.out {
+        let path = out.join("ensemble.json");
+        let json = serde_json::to_string_pretty(&report).map_err(|e| write_err(&path)(e.to_string()))?;
+        std::fs::write(&path, json).map_err(|e| write_err(&path)(e.to_string()))?;
+        let path = out.join("ensemble.md");
+        std::fs::write(&path, ensemble_markdown(&report)).map_err(|e| write_err(&path)(e.to_string()))?;
+        let path = out.join("ensemble.png");
+        write_ensemble_chart(&report, &path)?;
+    }
+    Ok(report)
+}
+
+/// The ensemble table (markdown): per (world, preset, cell) the mean, worst and spread (σ over members).
+pub fn ensemble_markdown(r: &EvalReport) -> String {
+    let mut s = String::from(
+        "| world | preset | cell (cm) | members x seeds | F1 mean | F1 worst | F1 σ | ghosts mean | ghosts worst | free on wall mean | free on wall worst | ATE mean (m) | ATE worst (m) | worst member |\n",
+    );
+    s += "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+    for e in &r.ensemble {
+        s += &format!(
+            "| {} | {} | {:.0} | {} x {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {} |\n",
+            e.world,
+            e.preset,
+            e.resolution_m * 100.0,
+            e.members,
+            e.seeds,
+            e.f1.mean,
+            e.f1.worst,
+            e.f1.std,
+            e.ghost_ratio.mean,
+            e.ghost_ratio.worst,
+            e.free_on_wall_ratio.mean,
+            e.free_on_wall_ratio.worst,
+            e.ate_rmse_m.mean,
+            e.ate_rmse_m.worst,
+            e.worst_member,
+        );
+    }
+    s
+}
+
+/// One picture of the ensemble: per world (left to right in table order), per preset (default dark,
+/// thesis light), per cell size (narrower bars for the later ones), a bar to the mean F1 and a whisker from
+/// the worst to the best member. Guide lines at F1 0.80 and 0.85; the frame spans F1 0 to 1.
+pub fn write_ensemble_chart(r: &EvalReport, path: &Path) -> Result<(), EvalError> {
+    const H: usize = 240;
+    const MARGIN: usize = 10;
+    const BAR: usize = 8;
+    let mut worlds: Vec<&str> = Vec::new();
+    for e in &r.ensemble {
+        if !worlds.contains(&e.world.as_str()) {
+            worlds.push(&e.world);
+        }
+    }
+    let per_world = r.ensemble.iter().filter(|e| Some(&e.world.as_str()) == worlds.first()).count().max(1);
+    let group = per_world * (BAR + 3) + 14;
+    let width = 2 * MARGIN + group * worlds.len().max(1);
+    let height = H + 2 * MARGIN;
+    let mut img = vec![255u8; width * height];
+    let y_of = |f1: f64| MARGIN + H - ((f1.clamp(0.0, 1.0) * H as f64).round() as usize).min(H);
+    let mut put = |img: &mut Vec<u8>, x: usize, y: usize, v: u8| {
+        if let Some(p) = img.get_mut(y * width + x) {
+            *p = v;
+        }
+    };
+    for x in MARGIN..width - MARGIN {
+        for (f, dash) in [(0.0, 1), (1.0, 1), (0.8, 4), (0.85, 2)] {
+            if x % dash == 0 || dash == 1 {
+                put(&mut img, x, y_of(f), 150);
+            }
+        }
+    }
+    for (iw, w) in worlds.iter().enumerate() {
+        let x0 = MARGIN + iw * group + 7;
+        for (j, e) in r.ensemble.iter().filter(|e| e.world == *w).enumerate() {
+            let shade = if e.preset == "default" { 40 } else { 170 };
+            let bx = x0 + j * (BAR + 3);
+            for y in y_of(e.f1.mean)..=y_of(0.0) {
+                for x in bx..bx + BAR {
+                    put(&mut img, x, y, shade);
+                }
+            }
+            let cx = bx + BAR / 2;
+            for y in y_of(e.f1.best)..=y_of(e.f1.worst) {
+                put(&mut img, cx, y, 0);
+                put(&mut img, cx + 1, y, 0);
+            }
+            for x in bx + 1..bx + BAR - 1 {
+                put(&mut img, x, y_of(e.f1.worst), 0);
+                put(&mut img, x, y_of(e.f1.best), 0);
+            }
+        }
+    }
+    let file = std::fs::File::create(path).map_err(|e| write_err(path)(e.to_string()))?;
+    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), width as u32, height as u32);
+    enc.set_color(png::ColorType::Grayscale);
+    enc.set_depth(png::BitDepth::Eight);
+    let mut wr = enc.write_header().map_err(|e| write_err(path)(e.to_string()))?;
+    wr.write_image_data(&img)
+        .map_err(|e| write_err(path)(e.to_string()))?;
+    wr.finish().map_err(|e| write_err(path)(e.to_string()))
+}
+
 /// Runs the evaluation.
 pub fn run(opts: &EvalOptions) -> Result<EvalReport, EvalError> {
     if opts.worlds.is_empty() {
@@ -263,6 +616,9 @@ pub fn run(opts: &EvalOptions) -> Result<EvalReport, EvalError> {
     }
     if let Some(out) = &opts.out {
         std::fs::create_dir_all(out).map_err(|e| write_err(out)(e.to_string()))?;
+    }
+    if opts.ensemble > 0 {
+        return run_ensemble(opts);
     }
     let seeds = opts.seeds.max(1);
     let score_opts = sim::score::ScoreOptions::default();
@@ -359,7 +715,12 @@ pub fn run(opts: &EvalOptions) -> Result<EvalReport, EvalError> {
             pictures.push(path);
         }
     }
-    let report = EvalReport { rows, pictures };
+    let report = EvalReport {
+        rows,
+        pictures,
+        ensemble: Vec::new(),
+        members: Vec::new(),
+    };
     if let Some(out) = &opts.out {
         let path = out.join("eval.json");
         let json = serde_json::to_string_pretty(&report).map_err(|e| write_err(&path)(e.to_string()))?;

@@ -20,9 +20,17 @@ pub struct EvalArgs {
     /// Number of seeds (1..=N); scores are means over them.
     #[arg(long, default_value_t = 5)]
     pub seeds: u64,
-    /// Output directory (eval.md, eval.json, one WORLD.png per world: truth | thesis | default).
+    /// Output directory (eval.md, eval.json, one WORLD.png per world: truth | thesis | default; with
+    /// --ensemble: ensemble.md, ensemble.json, ensemble.png, WORLD_ensemble.png).
     #[arg(long, default_value = "out/eval")]
     pub out: PathBuf,
+    /// Map every world under N sampled sensor models (sim::ensemble, seeded, reproducible) x the seeds and
+    /// report the mean, worst case and spread over the models; 0 = the nominal model only.
+    #[arg(long, default_value_t = 0)]
+    pub ensemble: u64,
+    /// Seed of the sensor-model family.
+    #[arg(long, default_value_t = 1)]
+    pub family_seed: u64,
 }
 
 /// Runs `radarmap eval`.
@@ -34,15 +42,26 @@ pub fn run(args: &EvalArgs) -> Result<(), eval::EvalError> {
     opts.presets = args.presets.clone();
     opts.resolutions_m = args.resolutions.clone();
     opts.seeds = args.seeds;
+    opts.ensemble = args.ensemble;
+    opts.family_seed = args.family_seed;
     eprintln!(
-        "radarmap eval: {} world(s) x {} seed(s) x {} preset(s) x {} resolution(s)...",
+        "radarmap eval: {} world(s) x {} sensor model(s) x {} seed(s) x {} preset(s) x {} resolution(s)...",
         opts.worlds.len(),
+        opts.ensemble.max(1),
         opts.seeds,
         opts.presets.len(),
         opts.resolutions_m.len()
     );
     let report = eval::run(&opts)?;
-    println!("{}", eval::table_markdown(&report));
-    println!("wrote {}/: eval.md, eval.json, <world>.png", args.out.display());
+    if opts.ensemble > 0 {
+        println!("{}", eval::ensemble_markdown(&report));
+        println!(
+            "wrote {}/: ensemble.md, ensemble.json, ensemble.png, <world>_ensemble.png",
+            args.out.display()
+        );
+    } else {
+        println!("{}", eval::table_markdown(&report));
+        println!("wrote {}/: eval.md, eval.json, <world>.png", args.out.display());
+    }
     Ok(())
 }

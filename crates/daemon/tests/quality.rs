@@ -76,6 +76,8 @@ fn side_by_side_picture_is_written_for_each_world() {
         resolutions_m: vec![0.1],
         seeds: 1,
         out: Some(dir.path().to_path_buf()),
+        ensemble: 0,
+        family_seed: 1,
     };
     let report = eval::run(&opts).unwrap();
     assert_eq!(report.rows.len(), 1);
@@ -92,6 +94,42 @@ fn side_by_side_picture_is_written_for_each_world() {
     let info = reader.info();
     // two panels (truth | default) with a gap: wider than tall for a square box
     assert!(info.width > info.height, "{}x{}", info.width, info.height);
+}
+
+/// `--ensemble 2`: two sensor models, each with its own F1; the table, the JSON with the members, the
+/// summary chart and the per-world picture are written.
+#[test]
+fn ensemble_reports_mean_worst_and_spread_over_sensor_models() {
+    let dir = tempfile::tempdir().unwrap();
+    let opts = eval::EvalOptions {
+        worlds: vec!["thesis_box".into()],
+        presets: vec![Preset::Default],
+        resolutions_m: vec![0.1],
+        seeds: 1,
+        out: Some(dir.path().to_path_buf()),
+        ensemble: 2,
+        family_seed: 1,
+    };
+    let report = eval::run(&opts).unwrap();
+    assert_eq!(report.ensemble.len(), 1);
+    let e = &report.ensemble[0];
+    assert_eq!(e.member_f1.len(), 2);
+    assert_ne!(e.member_f1[0], e.member_f1[1], "the two sensor models map differently");
+    assert!(e.f1.worst <= e.f1.mean && e.f1.mean <= e.f1.best);
+    assert!(e.f1.worst == e.member_f1[0].min(e.member_f1[1]));
+    assert!(e.ghost_ratio.worst >= e.ghost_ratio.mean);
+    let md = std::fs::read_to_string(dir.path().join("ensemble.md")).unwrap();
+    assert!(md.contains("| thesis_box | default | 10 | 2 x 1 |"), "{md}");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("ensemble.json")).unwrap()).unwrap();
+    assert_eq!(json["members"].as_array().map(Vec::len), Some(2));
+    assert_eq!(json["ensemble"][0]["f1"]["worst"], serde_json::json!(e.f1.worst));
+    for f in ["ensemble.png", "thesis_box_ensemble.png"] {
+        let decoder = png::Decoder::new(std::io::BufReader::new(
+            std::fs::File::open(dir.path().join(f)).unwrap(),
+        ));
+        assert!(decoder.read_info().is_ok(), "{f}");
+    }
 }
 
 /// Floor clutter seen twice along a path driven out and back is not mapped: no occupied cell of the saved

@@ -245,6 +245,18 @@ pub struct RadarModelConfig {
     /// Occupancy probability of that clearing, per scan and cell. Default 0.3 (log-odds −0.85: about four
     /// frames of a walking person undo a cell a standing person filled to the clamp).
     pub mover_clear_prob: f64,
+    /// Mirror images (the geometry of a two-bounce path), m; 0 = off. A detection that lies behind an
+    /// occupied cell (at least `mirror_prob`) on its ray, by more than `2 * range_sigma_m` and at most this
+    /// much, is the mirror image of a surface in front of that wall when its reflection across the wall's
+    /// local line (fitted to the occupied cells around the crossing) lands on an occupied cell: the path
+    /// radar -> wall -> that surface -> back unfolds to exactly that point. It marks nothing and clears
+    /// only up to the wall. This is what doubles the end wall of a corridor (the corner's second bounce
+    /// lies a few tens of cm behind it) and the short walls of a metal box; a real return from behind a thin
+    /// wall is kept unless its mirror position happens to be occupied.
+    pub mirror_depth_m: f32,
+    /// See `mirror_depth_m`: the occupancy probability of the wall cell and of the mirrored position.
+    /// Default 0.7.
+    pub mirror_prob: f64,
 }
 
 impl Default for RadarModelConfig {
@@ -273,6 +285,8 @@ impl Default for RadarModelConfig {
             ghost_near_m: 0.0,
             ghost_near_block_prob: 0.97,
             shadow_snr_db: Some(44.0),
+            mirror_depth_m: 0.0,
+            mirror_prob: 0.7,
             mover_clear_radius_m: 0.2,
             mover_clear_prob: 0.3,
         }
@@ -418,6 +432,18 @@ impl RadarModelConfig {
             "ghost_near_block_prob",
             self.ghost_near_block_prob,
             open(self.ghost_near_block_prob) && self.ghost_near_block_prob > 0.5,
+            "must be in (0.5, 1)",
+        )?;
+        check(
+            "mirror_depth_m",
+            f(self.mirror_depth_m),
+            nonneg(self.mirror_depth_m) && self.mirror_depth_m <= 100.0,
+            "must be in [0, 100]",
+        )?;
+        check(
+            "mirror_prob",
+            self.mirror_prob,
+            open(self.mirror_prob) && self.mirror_prob > 0.5,
             "must be in (0.5, 1)",
         )?;
         if let Some(v) = self.shadow_snr_db {

@@ -155,6 +155,8 @@ pub struct InsertStats {
     pub points_beyond_range: usize,
     /// Radar detections dropped as multipath ghosts (behind a confidently occupied cell).
     pub ghosts: usize,
+    /// Of `ghosts`, those found by the mirror-image test (`RadarModelConfig::mirror_depth_m`).
+    pub mirror_images: usize,
     /// Radar detections dropped for low SNR or too short a range.
     pub weak: usize,
     /// Cells marked occupied (each at most once per scan).

@@ -125,6 +125,102 @@ impl OccupancyGrid {
         }
     }
 
+    /// The mirror-image test (`RadarModelConfig::mirror_depth_m`): if the detection at `e` seen from `o`
+    /// lies `gap_min_m..=gap_max_m` behind the first cell at `wall_lo` or above on its ray (beyond `skip_m`),
+    /// and its reflection across that wall's local line lands on a cell at `wall_lo` or above, returns the
+    /// wall's distance from `o`. The local line is the direction through the crossing cell that the most
+    /// occupied cells within 0.25 m lie on; with fewer than 3 on it there is no test. Read-only.
+    fn mirror_wall(
+        &self,
+        o: (f64, f64),
+        e: (f64, f64),
+        wall_lo: f32,
+        gap_min_m: f64,
+        gap_max_m: f64,
+        skip_m: f64,
+    ) -> Option<f64> {
+        let res = self.resolution_m();
+        let range = (e.0 - o.0).hypot(e.1 - o.1);
+        let mut dda = Dda::new(o.0 as f32, o.1 as f32, e.0 as f32, e.1 as f32, res, 1.0 / res)?;
+        let (kx, ky, d) = loop {
+            let (kx, ky) = (dda.cx, dda.cy);
+            if let Some(l) = self.logodds_at_key(kx, ky)
+                && l >= wall_lo
+            {
+                let d = ((f64::from(kx) + 0.5) * res - o.0).hypot((f64::from(ky) + 0.5) * res - o.1);
+                if d >= skip_m {
+                    break (kx, ky, d);
+                }
+            }
+            dda.advance()?;
+        };
+        let gap = range - d;
+        if gap < gap_min_m || gap > gap_max_m {
+            return None;
+        }
+        // The wall's local line: of 36 directions through the crossing cell, the one with the most occupied
+        // cells within 0.75 cell of it (an L corner next to the crossing does not tilt it, as a principal
+        // axis would), through the mean offset of those cells.
+        let k = (0.25 / res).ceil() as i32;
+        let mut cells: Vec<(f64, f64)> = Vec::new();
+        for dy in -k..=k {
+            for dx in -k..=k {
+                if self.logodds_at_key(kx + dx, ky + dy).is_some_and(|l| l >= wall_lo) {
+                    cells.push((f64::from(dx) * res, f64::from(dy) * res));
+                }
+            }
+        }
+        let tol = 0.75 * res;
+        let mut best: Option<(usize, f64, f64)> = None;
+        for j in 0..36 {
+            let a = f64::from(j) * std::f64::consts::PI / 36.0;
+            let (nx, ny) = (-a.sin(), a.cos());
+            let (mut cnt, mut off) = (0usize, 0.0);
+            for (x, y) in &cells {
+                let perp = x * nx + y * ny;
+                if perp.abs() <= tol {
+                    cnt += 1;
+                    off += perp;
+                }
+            }
+            if best.is_none_or(|(c, _, _)| cnt > c) {
+                best = Some((cnt, a, off / cnt.max(1) as f64));
+            }
+        }
+        let (cnt, ang, off) = best?;
+        if cnt < 3 {
+            return None;
+        }
+        let (nx, ny) = (-ang.sin(), ang.cos());
+        let px = (f64::from(kx) + 0.5) * res + off * nx;
+        let py = (f64::from(ky) + 0.5) * res + off * ny;
+        let s = (e.0 - px) * nx + (e.1 - py) * ny;
+        let s_o = (o.0 - px) * nx + (o.1 - py) * ny;
+        // behind the wall as seen from the sensor, and far enough from it that the reflection cannot land
+        // on the wall's own cells
+        let off_wall_m = gap_min_m.max(1.5 * res);
+        if s * s_o >= 0.0 || s.abs() < off_wall_m {
+            return None;
+        }
+        let (rx, ry) = (e.0 - 2.0 * s * nx, e.1 - 2.0 * s * ny);
+        let (qx, qy) = (self.key_of(rx), self.key_of(ry));
+        for dy in -1..=1 {
+            for dx in -1..=1 {
+                let (cx, cy) = (
+                    (f64::from(qx + dx) + 0.5) * res,
+                    (f64::from(qy + dy) + 0.5) * res,
+                );
+                let to_line = (cx - px) * nx + (cy - py) * ny;
+                if to_line.abs() >= off_wall_m
+                    && self.logodds_at_key(qx + dx, qy + dy).is_some_and(|l| l >= wall_lo)
+                {
+                    return Some(d);
+                }
+            }
+        }
+        None
+    }
+
     /// The distance of the first cell on the ray `o -> e` (beyond `skip_m`) at `conf_lo` or above.
     fn first_confident(&self, o: (f64, f64), e: (f64, f64), conf_lo: f32, skip_m: f64) -> Option<f64> {
         self.first_blocker(o, e, conf_lo, conf_lo, 0.0, skip_m)
@@ -167,6 +263,7 @@ impl OccupancyGrid {
         let conf_lo = logodds(model.confident_prob);
         let ghost_lo = logodds(model.ghost_block_prob.unwrap_or(model.confident_prob));
         let ghost_near_lo = logodds(model.ghost_near_block_prob).max(ghost_lo);
+        let mirror_lo = logodds(model.mirror_prob);
         let hit_lo = logodds(model.prob_hit);
         let miss_lo = logodds(model.prob_miss);
         let range_sigma = f64::from(model.range_sigma_m);
@@ -263,10 +360,24 @@ impl OccupancyGrid {
                             .filter(|(_, a2)| (a2 - az).abs() <= shadow_half)
                             .map(|(r2, _)| *r2),
                     )
-                    .reduce(f64::min);
-                if let Some(d) = block
-                    && d < range - f64::from(model.ghost_margin_m)
-                {
+                    .reduce(f64::min)
+                    .filter(|d| *d < range - f64::from(model.ghost_margin_m));
+                let mirror = if block.is_none() && model.mirror_depth_m > 0.0 {
+                    self.mirror_wall(
+                        origin,
+                        end,
+                        mirror_lo,
+                        2.0 * range_sigma,
+                        f64::from(model.mirror_depth_m),
+                        f64::from(model.min_range_m),
+                    )
+                } else {
+                    None
+                };
+                if mirror.is_some() {
+                    stats.mirror_images += 1;
+                }
+                if let Some(d) = block.or(mirror) {
                     stats.ghosts += 1;
                     clear_len = clear_len.min(d);
                 } else {
@@ -619,6 +730,44 @@ mod tests {
 
     /// A wall at x = 2 seen many times; then a detection "through" it at 4 m is a ghost and the wall is not
     /// cleared by it.
+    /// The end of a corridor: wall A at x = 3 m, side wall B at y = -1 m. The corner's second bounce
+    /// (radar -> A -> B -> back) shows B's point (2.85, -1) at its mirror across A, (3.15, -1): 0.16 m
+    /// behind A, nearer than `ghost_margin_m`, so only the mirror test sees it. A point as far behind A
+    /// whose mirror position is empty is kept (a return through a thin wall).
+    #[test]
+    fn a_corner_image_behind_the_end_wall_is_a_mirror_ghost() {
+        let walls = |g: &mut OccupancyGrid, m: &RadarModelConfig| {
+            let mut pts: Vec<(f32, f32)> = (-18..=18).map(|i| (3.0, i as f32 * 0.05)).collect();
+            pts.extend((30..=59).map(|i| (i as f32 * 0.05, -1.0)));
+            let hits: Vec<RadarHit> = pts.iter().map(|(x, y)| hit(x.hypot(*y), y.atan2(*x))).collect();
+            for _ in 0..10 {
+                g.insert_radar_scan(P0, &hits, m);
+            }
+        };
+        let on = RadarModelConfig {
+            mirror_depth_m: 0.5,
+            ..RadarModelConfig::default()
+        };
+        let polar = |x: f32, y: f32| hit(x.hypot(y), y.atan2(x));
+        let mut g = grid();
+        walls(&mut g, &on);
+        let s = g.insert_radar_scan(P0, &[polar(3.15, -1.0)], &on);
+        assert_eq!((s.ghosts, s.mirror_images), (1, 1), "{s:?}");
+        let s = g.insert_radar_scan(P0, &[polar(3.15, 0.5)], &on);
+        assert_eq!(s.ghosts, 0, "nothing at its mirror position: {s:?}");
+        // off (the default): the image is mapped
+        let off = RadarModelConfig::default();
+        let mut g = grid();
+        walls(&mut g, &off);
+        let s = g.insert_radar_scan(P0, &[polar(3.15, -1.0)], &off);
+        assert_eq!((s.ghosts, s.mirror_images), (0, 0), "{s:?}");
+        // the walls' own detections are never mirror images of themselves
+        let mut g = grid();
+        walls(&mut g, &on);
+        let s = g.insert_radar_scan(P0, &[polar(3.0, 0.3), polar(3.04, -0.2), polar(2.2, -1.0)], &on);
+        assert_eq!(s.ghosts, 0, "{s:?}");
+    }
+
     #[test]
     fn ghost_behind_confident_wall_is_rejected_and_wall_not_cleared() {
         let mut g = grid();

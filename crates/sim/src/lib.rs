@@ -4,7 +4,7 @@
 //!
 //! - [`world`]: floor plans as wall segments with 77 GHz materials (concrete, drywall, plastic,
 //!   cardboard, wood, glass, metal), box obstacles, walking people, a start pose and a motion plan in
-//!   servo_pid's plan format; five worlds ship in `config/worlds/` ([`world::World::builtin`]).
+//!   servo_pid's plan format; ten worlds ship in `config/worlds/` ([`world::World::builtin`]).
 //! - [`radar`]: the AWR1843 measurement model: ray casting, radar equation, the radar cube with Doppler
 //!   aliasing and static clutter removal, log-domain CFAR with peak grouping, the 64-bin angle FFT of the
 //!   configured virtual array (14.5° for 2 TX × 4 RX), multipath ghosts, through-plastic returns, floor
@@ -18,6 +18,8 @@
 //!   samples (the real bno055 driver against its emulator), time-ordered, plus the truth.
 //! - [`pty`]: the live robot on real pseudo-terminals ([`pty::SimWorld::start`]) with fault injection.
 //! - [`render`]: a PNG of a world's truth with points drawn on it.
+//! - [`ensemble`]: the radar and IMU models as a seeded family (board, room and IMU parameters varied over
+//!   the range real ones span), for evaluating the mapper on sensors it was not tuned on.
 //!
 //! ```
 //! use sim::radar::{RadarConfig, RadarSim};
@@ -35,6 +37,7 @@
 //! }
 //! ```
 
+pub mod ensemble;
 pub mod offline;
 pub mod pty;
 pub mod radar;

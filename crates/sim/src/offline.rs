@@ -290,6 +290,11 @@ pub fn imu_samples(body: &[BodyState], opts: &OfflineOptions) -> Result<Vec<Samp
     let emu = Emulator::new(EmulatorConfig {
         seed: opts.seed ^ 0xB0055,
         yaw_offset_rad: opts.imu_errors.yaw_offset_rad,
+        noise: bno055::emulator::Noise {
+            angle_rad: opts.imu_errors.heading_noise_rad,
+            gyro_rps: opts.imu_errors.gyro_noise_rps,
+            ..bno055::emulator::Noise::default()
+        },
         ..EmulatorConfig::default()
     });
     let mut drv = Bno055::new(Loopback::new(emu, clock.clone()), clock.clone());

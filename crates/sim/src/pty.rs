@@ -352,6 +352,11 @@ impl SimWorld {
             bno055::emulator::EmulatorConfig {
                 seed: opts.seed ^ 0xB0055,
                 yaw_offset_rad: opts.imu_errors.yaw_offset_rad,
+                noise: bno055::emulator::Noise {
+                    angle_rad: opts.imu_errors.heading_noise_rad,
+                    gyro_rps: opts.imu_errors.gyro_noise_rps,
+                    ..Default::default()
+                },
                 faults: bno055::emulator::Faults {
                     unresponsive: opts.faults.imu_unresponsive,
                     ..Default::default()

@@ -53,6 +53,7 @@
 //! | false alarms | `Pfa = exp(−T_lin)` per range-Doppler cell, uniform | exponential noise statistics of a square-law detector (≈ 2.7 per frame at 9.4 dB over 512×32 cells) |
 //! | reported noise | 60 dB ± 1 | inside the 42–111 dB the captures show |
 //! | person | −1 dBsm torso + 2 limbs at −8 dBsm with ±0.5·v swing, 0.2 m radius | pedestrian RCS at 77 GHz is −5…+5 dBsm; limbs give micro-Doppler |
+//! | board and room variation | [`RadarModel`]'s `cfar_offset_db`, `diffuse_cos_exponent`, `grazing_reflection`, `mirror_gain_db`, `azimuth_bias_deg`, `channel_phase_error_deg`, `angle_noise_deg`, `range_noise_m`: neutral by default | sampled by [`crate::ensemble`] over the range real boards and rooms span (its table says why) |
 //!
 //! Everything is deterministic for a seed: the frame's RNG is seeded from `(seed, frame_number)` and the
 //! roughness phase of a surface spot from `(seed, position)`.
@@ -418,6 +419,26 @@ pub struct RadarModel {
     pub noise_db: f64,
     /// At most this many points per frame (the demo's output limit).
     pub max_points: usize,
+    /// Offset added to both `cfarCfg` thresholds, dB (a board whose detector is more or less sensitive
+    /// than the `.cfg` says: log-magnitude approximation, noise-floor estimate).
+    pub cfar_offset_db: f64,
+    /// Exponent of the diffuse backscatter's incidence dependence `σ⁰·cos^n(θ)` (2 = the module table).
+    pub diffuse_cos_exponent: f64,
+    /// Share (0..1) of the way the specular weight `|Γ|²·specular` rises to 1 at grazing incidence, as
+    /// `w + (1 − w)·g·(1 − cos θ)²` (Fresnel reflection and the Rayleigh roughness criterion both tend to
+    /// total reflection at grazing incidence); 0 = the weight is the same at every incidence.
+    pub grazing_reflection: f64,
+    /// Gain on every mirror path (multipath image strength), dB.
+    pub mirror_gain_db: f64,
+    /// Boresight error of the whole array (calibration, mount), degrees, + right.
+    pub azimuth_bias_deg: f64,
+    /// Phase error of each virtual channel (RX/TX mismatch left after calibration), degrees; empty = none.
+    /// It biases each target's angle by an amount that depends on the angle.
+    pub channel_phase_error_deg: Vec<f64>,
+    /// Per-target, per-frame azimuth jitter (1 σ), degrees.
+    pub angle_noise_deg: f64,
+    /// Per-target, per-frame range jitter before the range bin (1 σ), metres.
+    pub range_noise_m: f64,
 }
 
 impl Default for RadarModel {
@@ -435,6 +456,14 @@ impl Default for RadarModel {
             false_alarm_scale: 1.0,
             noise_db: 60.0,
             max_points: 500,
+            cfar_offset_db: 0.0,
+            diffuse_cos_exponent: 2.0,
+            grazing_reflection: 0.0,
+            mirror_gain_db: 0.0,
+            azimuth_bias_deg: 0.0,
+            channel_phase_error_deg: Vec::new(),
+            angle_noise_deg: 0.0,
+            range_noise_m: 0.0,
         }
     }
 }
@@ -607,6 +636,27 @@ impl RadarSim {
         (h >> 11) as f64 / (1u64 << 53) as f64 * 2.0 * PI
     }
 
+    /// Incidence dependence of the diffuse backscatter (`cos^n θ`).
+    fn diffuse_incidence(&self, cos_inc: f64) -> f64 {
+        let n = self.model.diffuse_cos_exponent;
+        if n == 2.0 {
+            cos_inc * cos_inc
+        } else {
+            cos_inc.powf(n)
+        }
+    }
+
+    /// Specular (mirror) weight `|Γ|²·specular` at incidence `acos(cos_inc)`.
+    fn specular_weight(&self, w: f64, cos_inc: f64) -> f64 {
+        let g = self.model.grazing_reflection.clamp(0.0, 1.0);
+        if g <= 0.0 {
+            w
+        } else {
+            let f = (1.0 - cos_inc).powi(2);
+            (w + (1.0 - w).max(0.0) * g * f).min(1.0)
+        }
+    }
+
     /// Two-way antenna gain, dB, at azimuth/elevation.
     fn pattern_db(&self, az: f64, el: f64) -> f64 {
         let c = az.cos().max(0.05);
@@ -679,7 +729,7 @@ impl RadarSim {
                 let p = [origin[0] + t * d[0], origin[1] + t * d[1]];
                 if h_eff > 0.0 {
                     let area = t * step / cos_inc.max(0.05) * h_eff;
-                    let diffuse = 10f64.powf(mat.sigma0_db / 10.0) * cos_inc * cos_inc;
+                    let diffuse = 10f64.powf(mat.sigma0_db / 10.0) * self.diffuse_incidence(cos_inc);
                     let lobe = mat.specular_lobe_deg.to_radians().max(1e-3);
                     let glint = mat.reflectance
                         * mat.specular_fraction
@@ -720,8 +770,8 @@ impl RadarSim {
                     }
                 }
                 // Mirror path.
-                let w = mat.reflectance * mat.specular_fraction;
-                let mirror_db = 20.0 * w.max(1e-12).log10() + loss_db;
+                let w = self.specular_weight(mat.reflectance * mat.specular_fraction, cos_inc);
+                let mirror_db = 20.0 * w.max(1e-12).log10() + loss_db + m.mirror_gain_db;
                 if mirror_db > m.min_mirror_db {
                     let dn = d[0] * nrm[0] + d[1] * nrm[1];
                     let r = [d[0] - 2.0 * dn * nrm[0], d[1] - 2.0 * dn * nrm[1]];
@@ -742,7 +792,7 @@ impl RadarSim {
                             let area = total * step / cos2.max(0.05) * h_eff;
                             let lobe2 = mat2.specular_lobe_deg.to_radians().max(1e-3);
                             let inc2 = cos2.acos();
-                            let sig0 = 10f64.powf(mat2.sigma0_db / 10.0) * cos2 * cos2
+                            let sig0 = 10f64.powf(mat2.sigma0_db / 10.0) * self.diffuse_incidence(cos2)
                                 + mat2.reflectance
                                     * mat2.specular_fraction
                                     * m.glint_gain
@@ -932,11 +982,24 @@ impl RadarSim {
         let mut cells: BTreeMap<(i64, i64), Cell> = BTreeMap::new();
         let r_lo = cfg.range_fov_m.0.max(0.0);
         let r_hi = cfg.range_fov_m.1.min(cfg.max_range_m);
+        let bias_rad = m.azimuth_bias_deg.to_radians();
         for s in scat {
             if s.range_m > r_hi || s.range_m < r_lo || s.snr_db < -30.0 {
                 continue;
             }
-            let rb = (s.range_m / cfg.range_step_m).round() as i64;
+            let range_m = if m.range_noise_m > 0.0 {
+                let n: f64 = rng.sample(StandardNormal);
+                s.range_m + m.range_noise_m * n
+            } else {
+                s.range_m
+            };
+            let az_rad = if m.angle_noise_deg > 0.0 {
+                let n: f64 = rng.sample(StandardNormal);
+                s.az_rad + bias_rad + m.angle_noise_deg.to_radians() * n
+            } else {
+                s.az_rad + bias_rad
+            };
+            let rb = (range_m / cfg.range_step_m).round() as i64;
             if rb < 1 || rb >= cfg.num_range_bins as i64 {
                 continue;
             }
@@ -956,11 +1019,15 @@ impl RadarSim {
                 bins.sort_unstable();
                 bins.dedup();
             }
-            let su = s.az_rad.sin() * s.el_rad.cos();
+            let su = az_rad.sin() * s.el_rad.cos();
             let se = s.el_rad.sin();
             let steer: Vec<Cx> = layout
                 .iter()
-                .map(|(pa, pe)| Cx::from_polar(1.0, s.phase + PI * (pa * su + pe * se)))
+                .enumerate()
+                .map(|(n, (pa, pe))| {
+                    let err = m.channel_phase_error_deg.get(n).copied().unwrap_or(0.0).to_radians();
+                    Cx::from_polar(1.0, s.phase + PI * (pa * su + pe * se) + err)
+                })
                 .collect();
             for k in bins {
                 let mut d = (k as f64 - f).abs();
@@ -1000,7 +1067,9 @@ impl RadarSim {
             let p = cell.ant.iter().map(|c| c.norm2()).sum::<f64>() / n_ant.max(1) as f64;
             power.insert(*key, p);
         }
-        let thr = 10f64.powf(cfg.cfar_range_threshold_db.max(cfg.cfar_doppler_threshold_db) / 10.0);
+        let thr = 10f64.powf(
+            (cfg.cfar_range_threshold_db.max(cfg.cfar_doppler_threshold_db) + m.cfar_offset_db) / 10.0,
+        );
         let mut out = Vec::new();
         let noise_of = |k: &(i64, i64)| power.get(k).copied().unwrap_or(1.0);
         let wrap = |k: i64| (k + nd / 2).rem_euclid(nd) - nd / 2;
@@ -1045,12 +1114,12 @@ impl RadarSim {
                     Some(db(noise_of(&(r, kb))))
                 }
             });
-            if p_db < cfg.cfar_range_threshold_db + noise_r {
+            if p_db < cfg.cfar_range_threshold_db + m.cfar_offset_db + noise_r {
                 continue;
             }
             let (md, wd, gd) = cfg.cfar_doppler_window;
             let noise_d = estimate(md, wd, gd, &|o| Some(db(noise_of(&(rb, wrap(kb + o))))));
-            if p_db < cfg.cfar_doppler_threshold_db + noise_d {
+            if p_db < cfg.cfar_doppler_threshold_db + m.cfar_offset_db + noise_d {
                 continue;
             }
             if cfg.range_peak_grouping && (noise_of(&(rb - 1, kb)) > p || noise_of(&(rb + 1, kb)) > p) {

@@ -345,6 +345,14 @@ pub struct ImuErrors {
     pub random_walk_rad_per_sqrt_s: f64,
     /// Offset between the chip's heading and the robot's (given to the emulator), rad.
     pub yaw_offset_rad: f64,
+    /// Gyro scale error: the fused heading turns `(1 + this)` times the true rotation (0.01 = 1 %).
+    pub gyro_scale_error: f64,
+    /// Bias instability: the heading drift rate itself random-walks, rad/s per √s.
+    pub drift_walk_rps_per_sqrt_s: f64,
+    /// White noise on each reported heading (1 σ), rad (the emulator's `Noise::angle_rad`).
+    pub heading_noise_rad: f64,
+    /// White noise on each reported yaw rate (1 σ), rad/s (the emulator's `Noise::gyro_rps`).
+    pub gyro_noise_rps: f64,
 }
 
 impl Default for ImuErrors {
@@ -353,6 +361,10 @@ impl Default for ImuErrors {
             drift_rps: (0.5f64 / 60.0).to_radians(),
             random_walk_rad_per_sqrt_s: 0.0005,
             yaw_offset_rad: 0.7,
+            gyro_scale_error: 0.0,
+            drift_walk_rps_per_sqrt_s: 0.0,
+            heading_noise_rad: bno055::emulator::Noise::default().angle_rad,
+            gyro_noise_rps: bno055::emulator::Noise::default().gyro_rps,
         }
     }
 }
@@ -362,6 +374,10 @@ impl Default for ImuErrors {
 pub struct ImuTruth {
     errors: ImuErrors,
     walk_rad: f64,
+    /// heading accumulated by the drifting part of the bias and the scale error, rad
+    extra_rad: f64,
+    /// the random-walking part of the drift rate, rad/s
+    drift_walk_rps: f64,
     last_t_s: f64,
     rng: ChaCha8Rng,
 }
@@ -372,6 +388,8 @@ impl ImuTruth {
         ImuTruth {
             errors,
             walk_rad: 0.0,
+            extra_rad: 0.0,
+            drift_walk_rps: 0.0,
             last_t_s: 0.0,
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0x14D_0055),
         }
@@ -388,8 +406,17 @@ impl ImuTruth {
         self.last_t_s = body.t_s;
         let n: f64 = self.rng.sample(StandardNormal);
         self.walk_rad += self.errors.random_walk_rad_per_sqrt_s * dt.sqrt() * n;
-        let yaw = wrap_angle(body.pose.yaw_rad + self.errors.drift_rps * body.t_s + self.walk_rad);
-        (yaw, body.omega_rps + self.errors.drift_rps)
+        if self.errors.drift_walk_rps_per_sqrt_s > 0.0 {
+            let nb: f64 = self.rng.sample(StandardNormal);
+            self.drift_walk_rps += self.errors.drift_walk_rps_per_sqrt_s * dt.sqrt() * nb;
+        }
+        let scale_rps = self.errors.gyro_scale_error * body.omega_rps;
+        self.extra_rad += (self.drift_walk_rps + scale_rps) * dt;
+        let yaw = wrap_angle(body.pose.yaw_rad + self.errors.drift_rps * body.t_s + self.walk_rad + self.extra_rad);
+        (
+            yaw,
+            body.omega_rps + self.errors.drift_rps + self.drift_walk_rps + scale_rps,
+        )
     }
 }
 

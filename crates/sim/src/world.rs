@@ -23,6 +23,7 @@
 //! [[people]]
 //! path = [[3.0, -2.0], [3.0, 2.0]]
 //! speed_mps = 1.0
+//! dwell_s = 0.0        # stands this long at each end (stop and go)
 //! [plan]
 //! mode = "sequence"
 //! [[plan.steps]]
@@ -159,6 +160,9 @@ pub struct Person {
     pub radius_m: f64,
     /// Mean radar cross-section, dBsm (adult ≈ −1 dBsm at 77 GHz).
     pub rcs_dbsm: f64,
+    /// Seconds the person stands still at each end of the path before walking back (stop and go); 0 =
+    /// turns at once.
+    pub dwell_s: f64,
 }
 
 impl Person {
@@ -174,13 +178,20 @@ impl Person {
         if total <= 1e-9 || self.speed_mps <= 0.0 || t_s < self.start_s {
             return (first, [0.0, 0.0]);
         }
-        let s_total = (t_s - self.start_s) * self.speed_mps;
-        let cycle = s_total.rem_euclid(2.0 * total);
-        let (s, dir) = if cycle <= total {
-            (cycle, 1.0)
+        // One cycle: walk out, stand `dwell_s`, walk back, stand `dwell_s`.
+        let walk_s = total / self.speed_mps;
+        let dwell = self.dwell_s.max(0.0);
+        let tc = (t_s - self.start_s).rem_euclid(2.0 * (walk_s + dwell));
+        let (s, dir, standing) = if tc <= walk_s {
+            (tc * self.speed_mps, 1.0, false)
+        } else if tc <= walk_s + dwell {
+            (total, 1.0, true)
+        } else if tc <= 2.0 * walk_s + dwell {
+            (total - (tc - walk_s - dwell) * self.speed_mps, -1.0, false)
         } else {
-            (2.0 * total - cycle, -1.0)
+            (0.0, -1.0, true)
         };
+        let speed = if standing { 0.0 } else { self.speed_mps };
         let mut acc = 0.0;
         for (i, len) in legs.iter().enumerate() {
             if s <= acc + len || i + 1 == legs.len() {
@@ -193,7 +204,7 @@ impl Person {
                 let pos = [p[0] + f * (q[0] - p[0]), p[1] + f * (q[1] - p[1])];
                 let ux = if *len > 0.0 { (q[0] - p[0]) / len } else { 0.0 };
                 let uy = if *len > 0.0 { (q[1] - p[1]) / len } else { 0.0 };
-                return (pos, [dir * ux * self.speed_mps, dir * uy * self.speed_mps]);
+                return (pos, [dir * ux * speed, dir * uy * speed]);
             }
             acc += len;
         }
@@ -449,6 +460,8 @@ struct PersonFile {
     radius_m: f64,
     #[serde(default = "default_person_rcs")]
     rcs_dbsm: f64,
+    #[serde(default)]
+    dwell_s: f64,
 }
 
 fn default_person_radius() -> f64 {
@@ -507,6 +520,15 @@ const BUILTIN: &[(&str, &str)] = &[
         "corridor_doors",
         include_str!("../../../config/worlds/corridor_doors.toml"),
     ),
+    (
+        "long_corridor",
+        include_str!("../../../config/worlds/long_corridor.toml"),
+    ),
+    (
+        "glass_room",
+        include_str!("../../../config/worlds/glass_room.toml"),
+    ),
+    ("clutter", include_str!("../../../config/worlds/clutter.toml")),
 ];
 
 impl World {
@@ -647,6 +669,7 @@ impl World {
                 start_s: p.start_s,
                 radius_m: p.radius_m,
                 rcs_dbsm: p.rcs_dbsm,
+                dwell_s: p.dwell_s,
             });
         }
         let robot = wf.robot.unwrap_or_default();
@@ -917,12 +940,34 @@ mod tests {
             start_s: 1.0,
             radius_m: 0.2,
             rcs_dbsm: 0.0,
+            dwell_s: 0.0,
         };
         assert_eq!(p.state_at(0.5).0, [0.0, 0.0]);
         let (pos, vel) = p.state_at(2.0);
         assert!((pos[0] - 1.0).abs() < 1e-9 && vel[0] > 0.0);
         let (pos, vel) = p.state_at(4.0);
         assert!((pos[0] - 1.0).abs() < 1e-9 && vel[0] < 0.0);
+    }
+
+    #[test]
+    fn person_stops_and_goes() {
+        let p = Person {
+            path_m: vec![[0.0, 0.0], [2.0, 0.0]],
+            speed_mps: 1.0,
+            start_s: 0.0,
+            radius_m: 0.2,
+            rcs_dbsm: 0.0,
+            dwell_s: 3.0,
+        };
+        // walks 0-2 s, stands at the far end 2-5 s, walks back 5-7 s, stands 7-10 s
+        let (pos, vel) = p.state_at(3.5);
+        assert!((pos[0] - 2.0).abs() < 1e-9 && vel == [0.0, 0.0], "{pos:?} {vel:?}");
+        let (pos, vel) = p.state_at(6.0);
+        assert!((pos[0] - 1.0).abs() < 1e-9 && vel[0] < 0.0);
+        let (pos, vel) = p.state_at(8.0);
+        assert!(pos[0].abs() < 1e-9 && vel == [0.0, 0.0]);
+        let (pos, vel) = p.state_at(10.5);
+        assert!((pos[0] - 0.5).abs() < 1e-9 && vel[0] > 0.0);
     }
 
     #[test]
