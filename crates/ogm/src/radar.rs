@@ -126,7 +126,7 @@ impl OccupancyGrid {
     }
 
     /// The mirror-image test (`RadarModelConfig::mirror_depth_m`): if the detection at `e` seen from `o`
-    /// lies `gap_min_m..=gap_max_m` behind the first cell at `wall_lo` or above on its ray (beyond `skip_m`),
+    /// lies `gap_min_m..=gap_max_m` behind the last cell at `wall_lo` or above on its ray (beyond `skip_m`),
     /// and its reflection across that wall's local line lands on a cell at `wall_lo` or above, returns the
     /// wall's distance from `o`. The local line is the direction through the crossing cell that the most
     /// occupied cells within 0.25 m lie on; with fewer than 3 on it there is no test. Read-only.
@@ -142,20 +142,24 @@ impl OccupancyGrid {
         let res = self.resolution_m();
         let range = (e.0 - o.0).hypot(e.1 - o.1);
         let mut dda = Dda::new(o.0 as f32, o.1 as f32, e.0 as f32, e.1 as f32, res, 1.0 / res)?;
-        let (kx, ky, d) = loop {
+        // The wall nearest in front of the detection: the last occupied cell at least `gap_min_m` before it
+        // (near a corner the ray first crosses the other wall's spread; the mirror is the wall just in front).
+        let mut last: Option<(i32, i32, f64)> = None;
+        loop {
             let (kx, ky) = (dda.cx, dda.cy);
-            if let Some(l) = self.logodds_at_key(kx, ky)
-                && l >= wall_lo
-            {
-                let d = ((f64::from(kx) + 0.5) * res - o.0).hypot((f64::from(ky) + 0.5) * res - o.1);
-                if d >= skip_m {
-                    break (kx, ky, d);
-                }
+            let d = ((f64::from(kx) + 0.5) * res - o.0).hypot((f64::from(ky) + 0.5) * res - o.1);
+            if d > range - gap_min_m {
+                break;
             }
-            dda.advance()?;
-        };
-        let gap = range - d;
-        if gap < gap_min_m || gap > gap_max_m {
+            if d >= skip_m && self.logodds_at_key(kx, ky).is_some_and(|l| l >= wall_lo) {
+                last = Some((kx, ky, d));
+            }
+            if dda.advance().is_none() {
+                break;
+            }
+        }
+        let (kx, ky, d) = last?;
+        if range - d > gap_max_m {
             return None;
         }
         // The wall's local line: of 36 directions through the crossing cell, the one with the most occupied
@@ -730,15 +734,16 @@ mod tests {
 
     /// A wall at x = 2 seen many times; then a detection "through" it at 4 m is a ghost and the wall is not
     /// cleared by it.
-    /// The end of a corridor: wall A at x = 3 m, side wall B at y = -1 m. The corner's second bounce
-    /// (radar -> A -> B -> back) shows B's point (2.85, -1) at its mirror across A, (3.15, -1): 0.16 m
-    /// behind A, nearer than `ghost_margin_m`, so only the mirror test sees it. A point as far behind A
-    /// whose mirror position is empty is kept (a return through a thin wall).
+    /// The end of a corridor: wall A at x = 3 m, side wall B at y = -2 m. The corner's second bounce
+    /// (radar -> A -> B -> back) shows B's point (2.8, -2) at its mirror across A, (3.2, -2): 0.24 m
+    /// behind A along the ray (the confident-cell rule is put out of reach with a 1 m margin, so only the
+    /// mirror test can see it). A point as far behind A whose mirror position is empty is kept (a return
+    /// through a thin wall).
     #[test]
     fn a_corner_image_behind_the_end_wall_is_a_mirror_ghost() {
         let walls = |g: &mut OccupancyGrid, m: &RadarModelConfig| {
-            let mut pts: Vec<(f32, f32)> = (-18..=18).map(|i| (3.0, i as f32 * 0.05)).collect();
-            pts.extend((30..=59).map(|i| (i as f32 * 0.05, -1.0)));
+            let mut pts: Vec<(f32, f32)> = (-40..=20).map(|i| (3.0, i as f32 * 0.05)).collect();
+            pts.extend((30..=59).map(|i| (i as f32 * 0.05, -2.0)));
             let hits: Vec<RadarHit> = pts.iter().map(|(x, y)| hit(x.hypot(*y), y.atan2(*x))).collect();
             for _ in 0..10 {
                 g.insert_radar_scan(P0, &hits, m);
@@ -746,25 +751,29 @@ mod tests {
         };
         let on = RadarModelConfig {
             mirror_depth_m: 0.5,
+            ghost_margin_m: 1.0,
             ..RadarModelConfig::default()
         };
         let polar = |x: f32, y: f32| hit(x.hypot(y), y.atan2(x));
         let mut g = grid();
         walls(&mut g, &on);
-        let s = g.insert_radar_scan(P0, &[polar(3.15, -1.0)], &on);
+        let s = g.insert_radar_scan(P0, &[polar(3.2, -2.0)], &on);
         assert_eq!((s.ghosts, s.mirror_images), (1, 1), "{s:?}");
-        let s = g.insert_radar_scan(P0, &[polar(3.15, 0.5)], &on);
+        let s = g.insert_radar_scan(P0, &[polar(3.2, 0.5)], &on);
         assert_eq!(s.ghosts, 0, "nothing at its mirror position: {s:?}");
         // off (the default): the image is mapped
-        let off = RadarModelConfig::default();
+        let off = RadarModelConfig {
+            ghost_margin_m: 1.0,
+            ..RadarModelConfig::default()
+        };
         let mut g = grid();
         walls(&mut g, &off);
-        let s = g.insert_radar_scan(P0, &[polar(3.15, -1.0)], &off);
+        let s = g.insert_radar_scan(P0, &[polar(3.2, -2.0)], &off);
         assert_eq!((s.ghosts, s.mirror_images), (0, 0), "{s:?}");
         // the walls' own detections are never mirror images of themselves
         let mut g = grid();
         walls(&mut g, &on);
-        let s = g.insert_radar_scan(P0, &[polar(3.0, 0.3), polar(3.04, -0.2), polar(2.2, -1.0)], &on);
+        let s = g.insert_radar_scan(P0, &[polar(3.0, 0.3), polar(3.04, -0.2), polar(2.2, -2.0)], &on);
         assert_eq!(s.ghosts, 0, "{s:?}");
     }
 
