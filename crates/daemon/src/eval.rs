@@ -560,7 +560,7 @@ pub fn write_ensemble_chart(r: &EvalReport, path: &Path) -> Result<(), EvalError
     let height = H + 2 * MARGIN;
     let mut img = vec![255u8; width * height];
     let y_of = |f1: f64| MARGIN + H - ((f1.clamp(0.0, 1.0) * H as f64).round() as usize).min(H);
-    let mut put = |img: &mut Vec<u8>, x: usize, y: usize, v: u8| {
+    let put = |img: &mut [u8], x: usize, y: usize, v: u8| {
         if let Some(p) = img.get_mut(y * width + x) {
             *p = v;
         }

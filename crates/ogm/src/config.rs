@@ -252,7 +252,11 @@ pub struct RadarModelConfig {
     /// radar -> wall -> that surface -> back unfolds to exactly that point. It marks nothing and clears
     /// only up to the wall. This is what doubles the end wall of a corridor (the corner's second bounce
     /// lies a few tens of cm behind it) and the short walls of a metal box; a real return from behind a thin
-    /// wall is kept unless its mirror position happens to be occupied.
+    /// wall is kept unless its mirror position happens to be occupied. With the test on, a detection at
+    /// twice the range of such a cell on its ray (within `2 * range_sigma_m`, at least 2 cells) is a
+    /// second-trip echo (radar -> plate -> board -> plate -> radar) at any depth. Default 0.5 m, chosen on
+    /// the sensor-model ensemble of `radarmap eval --ensemble` (crates/daemon/NOTES.md, issue 19: mean F1
+    /// +0.00 to +0.01 on five worlds, worst member +0.00 to +0.04 but -0.02 on the L corridor).
     pub mirror_depth_m: f32,
     /// See `mirror_depth_m`: the occupancy probability of the wall cell and of the mirrored position.
     /// Default 0.7.
@@ -285,7 +289,7 @@ impl Default for RadarModelConfig {
             ghost_near_m: 0.0,
             ghost_near_block_prob: 0.97,
             shadow_snr_db: Some(44.0),
-            mirror_depth_m: 0.0,
+            mirror_depth_m: 0.5,
             mirror_prob: 0.7,
             mover_clear_radius_m: 0.2,
             mover_clear_prob: 0.3,

@@ -40,7 +40,9 @@ pub struct ScanMatchConfig {
     pub sigma_floor_xy_m: f64,
     /// Floor of the returned yaw standard deviation, rad.
     pub sigma_floor_yaw_rad: f64,
-    /// Detections farther than this are not matched, m (their azimuth spread is too wide).
+    /// Detections farther than this are not matched, m (their azimuth spread is too wide). Default 4.0:
+    /// chosen on the sensor-model ensemble (issue 19; 8.0 before): a degree or two of angle error moves a
+    /// far detection by more than the match resolves (metal box worst member F1 0.34 -> 0.53).
     pub max_range_m: f64,
     /// The caller matches at most this often, s (the daemon: 0.1, every other frame at 15 Hz; drift grows
     /// slowly, and each match costs about a millisecond).
@@ -60,7 +62,7 @@ impl Default for ScanMatchConfig {
             temperature: 0.1,
             sigma_floor_xy_m: 0.02,
             sigma_floor_yaw_rad: 0.005,
-            max_range_m: 8.0,
+            max_range_m: 4.0,
             min_interval_s: 0.1,
         }
     }

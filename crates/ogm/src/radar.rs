@@ -128,7 +128,8 @@ impl OccupancyGrid {
     /// The mirror-image test (`RadarModelConfig::mirror_depth_m`): if the detection at `e` seen from `o`
     /// lies `gap_min_m..=gap_max_m` behind the last cell at `wall_lo` or above on its ray (beyond `skip_m`),
     /// and its reflection across that wall's local line lands on a cell at `wall_lo` or above, returns the
-    /// wall's distance from `o`. The local line is the direction through the crossing cell that the most
+    /// wall's distance from `o`. So does a detection at twice the range of an occupied cell on its ray (a
+    /// second-trip echo between the board and a plate, at any depth). The local line is the direction through the crossing cell that the most
     /// occupied cells within 0.25 m lie on; with fewer than 3 on it there is no test. Read-only.
     fn mirror_wall(
         &self,
@@ -145,6 +146,9 @@ impl OccupancyGrid {
         // The wall nearest in front of the detection: the last occupied cell at least `gap_min_m` before it
         // (near a corner the ray first crosses the other wall's spread; the mirror is the wall just in front).
         let mut last: Option<(i32, i32, f64)> = None;
+        // A second-trip echo (radar -> wall -> radar board -> wall -> radar) lies at twice the wall's range.
+        let trip_tol = gap_min_m.max(2.0 * res);
+        let mut second_trip: Option<f64> = None;
         loop {
             let (kx, ky) = (dda.cx, dda.cy);
             let d = ((f64::from(kx) + 0.5) * res - o.0).hypot((f64::from(ky) + 0.5) * res - o.1);
@@ -153,10 +157,16 @@ impl OccupancyGrid {
             }
             if d >= skip_m && self.logodds_at_key(kx, ky).is_some_and(|l| l >= wall_lo) {
                 last = Some((kx, ky, d));
+                if second_trip.is_none() && (range - 2.0 * d).abs() <= trip_tol {
+                    second_trip = Some(d);
+                }
             }
             if dda.advance().is_none() {
                 break;
             }
+        }
+        if second_trip.is_some() {
+            return second_trip;
         }
         let (kx, ky, d) = last?;
         if range - d > gap_max_m {
@@ -736,14 +746,16 @@ mod tests {
     /// cleared by it.
     /// The end of a corridor: wall A at x = 3 m, side wall B at y = -2 m. The corner's second bounce
     /// (radar -> A -> B -> back) shows B's point (2.8, -2) at its mirror across A, (3.2, -2): 0.24 m
-    /// behind A along the ray (the confident-cell rule is put out of reach with a 1 m margin, so only the
+    /// behind A along the ray (the confident-cell rule is put out of reach with a 2 m margin, so only the
     /// mirror test can see it). A point as far behind A whose mirror position is empty is kept (a return
-    /// through a thin wall).
+    /// through a thin wall). A point at twice the range of the plate C is its second-trip echo.
     #[test]
     fn a_corner_image_behind_the_end_wall_is_a_mirror_ghost() {
         let walls = |g: &mut OccupancyGrid, m: &RadarModelConfig| {
             let mut pts: Vec<(f32, f32)> = (-40..=20).map(|i| (3.0, i as f32 * 0.05)).collect();
             pts.extend((30..=59).map(|i| (i as f32 * 0.05, -2.0)));
+            // a small plate C at x = 1.4 m
+            pts.extend((12..=20).map(|i| (1.4, i as f32 * 0.05)));
             let hits: Vec<RadarHit> = pts.iter().map(|(x, y)| hit(x.hypot(*y), y.atan2(*x))).collect();
             for _ in 0..10 {
                 g.insert_radar_scan(P0, &hits, m);
@@ -751,7 +763,7 @@ mod tests {
         };
         let on = RadarModelConfig {
             mirror_depth_m: 0.5,
-            ghost_margin_m: 1.0,
+            ghost_margin_m: 2.0,
             ..RadarModelConfig::default()
         };
         let polar = |x: f32, y: f32| hit(x.hypot(y), y.atan2(x));
@@ -761,15 +773,19 @@ mod tests {
         assert_eq!((s.ghosts, s.mirror_images), (1, 1), "{s:?}");
         let s = g.insert_radar_scan(P0, &[polar(3.2, 0.5)], &on);
         assert_eq!(s.ghosts, 0, "nothing at its mirror position: {s:?}");
-        // off (the default): the image is mapped
+        // off: the image is mapped
         let off = RadarModelConfig {
-            ghost_margin_m: 1.0,
+            mirror_depth_m: 0.0,
+            ghost_margin_m: 2.0,
             ..RadarModelConfig::default()
         };
         let mut g = grid();
         walls(&mut g, &off);
         let s = g.insert_radar_scan(P0, &[polar(3.2, -2.0)], &off);
         assert_eq!((s.ghosts, s.mirror_images), (0, 0), "{s:?}");
+        // a second-trip echo of C at twice its range
+        let s = g.insert_radar_scan(P0, &[polar(2.8, 1.6)], &on);
+        assert_eq!((s.ghosts, s.mirror_images), (1, 1), "{s:?}");
         // the walls' own detections are never mirror images of themselves
         let mut g = grid();
         walls(&mut g, &on);
