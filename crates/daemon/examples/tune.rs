@@ -45,7 +45,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let opts = sim::score::ScoreOptions::default();
     for world_name in worlds {
         let world = sim::world::World::load_named(world_name)?;
-        let ensemble: u64 = std::env::var("TUNE_ENSEMBLE").ok().and_then(|v| v.parse().ok()).unwrap_or(0);
+        let ensemble: u64 = std::env::var("TUNE_ENSEMBLE")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(0);
         let member_ids: Vec<u64> = match std::env::var("TUNE_MEMBERS") {
             Ok(v) => v.split(',').filter_map(|t| t.parse().ok()).collect(),
             Err(_) => (1..=ensemble).collect(),
@@ -96,7 +99,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 .map(|(k, (s, c))| (*k, s / c))
                 .min_by(|a, b| a.1.total_cmp(&b.1))
                 .unwrap_or((0, 0.0));
-            let members: Vec<String> = per_member.iter().map(|(k, (s, c))| format!("{k}:{:.3}", s / c)).collect();
+            let members: Vec<String> = per_member
+                .iter()
+                .map(|(k, (s, c))| format!("{k}:{:.3}", s / c))
+                .collect();
             println!(
                 "{world_name:15} F1 {:.3} worst {:.3} (m{}) P {:.3} R {:.3} ghost {:.3} freewall {:.3} ATE {:.3} m ({:.2} %)  {ov}  [{}]",
                 f1 / n,

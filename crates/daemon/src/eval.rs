@@ -416,12 +416,16 @@ fn run_ensemble(opts: &EvalOptions) -> Result<EvalReport, EvalError> {
                 for (ip, &preset) in opts.presets.iter().enumerate() {
                     for (ir, &res) in opts.resolutions_m.iter().enumerate() {
                         let m = map_run(&world, &run, preset, res)?;
-                        let sc = sim::score::score_run(&m.map, &world, &run.truth, Some(&m.estimate), &score_opts)
-                            .map_err(|source| EvalError::Score {
-                                world: world.name.clone(),
-                                source,
-                            })?;
-                        if let Some(a) = acc.get_mut(im).and_then(|v| v.get_mut(ip * opts.resolutions_m.len() + ir)) {
+                        let sc =
+                            sim::score::score_run(&m.map, &world, &run.truth, Some(&m.estimate), &score_opts)
+                                .map_err(|source| EvalError::Score {
+                                    world: world.name.clone(),
+                                    source,
+                                })?;
+                        if let Some(a) = acc
+                            .get_mut(im)
+                            .and_then(|v| v.get_mut(ip * opts.resolutions_m.len() + ir))
+                        {
                             a.add(&sc, &m);
                         }
                         if seed == 1 && ir == 0 && ip == 0 {
@@ -443,13 +447,24 @@ fn run_ensemble(opts: &EvalOptions) -> Result<EvalReport, EvalError> {
         for (ip, &preset) in opts.presets.iter().enumerate() {
             for (ir, &res) in opts.resolutions_m.iter().enumerate() {
                 let k = ip * opts.resolutions_m.len() + ir;
-                let per: Vec<Acc> = acc.iter().map(|v| v.get(k).copied().unwrap_or_default()).collect();
+                let per: Vec<Acc> = acc
+                    .iter()
+                    .map(|v| v.get(k).copied().unwrap_or_default())
+                    .collect();
                 let mut all = Acc::default();
                 for a in &per {
                     all.merge(a);
                 }
-                rows.push(all.row(&world.name, preset, res, seeds * members.len() as u64, frame_period_ms));
-                let mean_of = |f: &dyn Fn(&Acc) -> f64| -> Vec<f64> { per.iter().map(|a| f(a) / a.n.max(1.0)).collect() };
+                rows.push(all.row(
+                    &world.name,
+                    preset,
+                    res,
+                    seeds * members.len() as u64,
+                    frame_period_ms,
+                ));
+                let mean_of = |f: &dyn Fn(&Acc) -> f64| -> Vec<f64> {
+                    per.iter().map(|a| f(a) / a.n.max(1.0)).collect()
+                };
                 let f1 = mean_of(&|a| a.f1);
                 let worst_member = f1
                     .iter()
@@ -554,7 +569,12 @@ pub fn write_ensemble_chart(r: &EvalReport, path: &Path) -> Result<(), EvalError
             worlds.push(&e.world);
         }
     }
-    let per_world = r.ensemble.iter().filter(|e| Some(&e.world.as_str()) == worlds.first()).count().max(1);
+    let per_world = r
+        .ensemble
+        .iter()
+        .filter(|e| Some(&e.world.as_str()) == worlds.first())
+        .count()
+        .max(1);
     let group = per_world * (BAR + 3) + 14;
     let width = 2 * MARGIN + group * worlds.len().max(1);
     let height = H + 2 * MARGIN;

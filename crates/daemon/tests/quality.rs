@@ -114,7 +114,10 @@ fn ensemble_reports_mean_worst_and_spread_over_sensor_models() {
     assert_eq!(report.ensemble.len(), 1);
     let e = &report.ensemble[0];
     assert_eq!(e.member_f1.len(), 2);
-    assert_ne!(e.member_f1[0], e.member_f1[1], "the two sensor models map differently");
+    assert_ne!(
+        e.member_f1[0], e.member_f1[1],
+        "the two sensor models map differently"
+    );
     assert!(e.f1.worst <= e.f1.mean && e.f1.mean <= e.f1.best);
     assert!(e.f1.worst == e.member_f1[0].min(e.member_f1[1]));
     assert!(e.ghost_ratio.worst >= e.ghost_ratio.mean);

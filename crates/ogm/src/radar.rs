@@ -179,7 +179,10 @@ impl OccupancyGrid {
         let mut cells: Vec<(f64, f64)> = Vec::new();
         for dy in -k..=k {
             for dx in -k..=k {
-                if self.logodds_at_key(kx + dx, ky + dy).is_some_and(|l| l >= wall_lo) {
+                if self
+                    .logodds_at_key(kx + dx, ky + dy)
+                    .is_some_and(|l| l >= wall_lo)
+                {
                     cells.push((f64::from(dx) * res, f64::from(dy) * res));
                 }
             }
@@ -220,13 +223,12 @@ impl OccupancyGrid {
         let (qx, qy) = (self.key_of(rx), self.key_of(ry));
         for dy in -1..=1 {
             for dx in -1..=1 {
-                let (cx, cy) = (
-                    (f64::from(qx + dx) + 0.5) * res,
-                    (f64::from(qy + dy) + 0.5) * res,
-                );
+                let (cx, cy) = ((f64::from(qx + dx) + 0.5) * res, (f64::from(qy + dy) + 0.5) * res);
                 let to_line = (cx - px) * nx + (cy - py) * ny;
                 if to_line.abs() >= off_wall_m
-                    && self.logodds_at_key(qx + dx, qy + dy).is_some_and(|l| l >= wall_lo)
+                    && self
+                        .logodds_at_key(qx + dx, qy + dy)
+                        .is_some_and(|l| l >= wall_lo)
                 {
                     return Some(d);
                 }

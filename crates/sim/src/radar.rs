@@ -1025,7 +1025,12 @@ impl RadarSim {
                 .iter()
                 .enumerate()
                 .map(|(n, (pa, pe))| {
-                    let err = m.channel_phase_error_deg.get(n).copied().unwrap_or(0.0).to_radians();
+                    let err = m
+                        .channel_phase_error_deg
+                        .get(n)
+                        .copied()
+                        .unwrap_or(0.0)
+                        .to_radians();
                     Cx::from_polar(1.0, s.phase + PI * (pa * su + pe * se) + err)
                 })
                 .collect();
@@ -1067,9 +1072,8 @@ impl RadarSim {
             let p = cell.ant.iter().map(|c| c.norm2()).sum::<f64>() / n_ant.max(1) as f64;
             power.insert(*key, p);
         }
-        let thr = 10f64.powf(
-            (cfg.cfar_range_threshold_db.max(cfg.cfar_doppler_threshold_db) + m.cfar_offset_db) / 10.0,
-        );
+        let thr = 10f64
+            .powf((cfg.cfar_range_threshold_db.max(cfg.cfar_doppler_threshold_db) + m.cfar_offset_db) / 10.0);
         let mut out = Vec::new();
         let noise_of = |k: &(i64, i64)| power.get(k).copied().unwrap_or(1.0);
         let wrap = |k: i64| (k + nd / 2).rem_euclid(nd) - nd / 2;

@@ -412,7 +412,8 @@ impl ImuTruth {
         }
         let scale_rps = self.errors.gyro_scale_error * body.omega_rps;
         self.extra_rad += (self.drift_walk_rps + scale_rps) * dt;
-        let yaw = wrap_angle(body.pose.yaw_rad + self.errors.drift_rps * body.t_s + self.walk_rad + self.extra_rad);
+        let yaw =
+            wrap_angle(body.pose.yaw_rad + self.errors.drift_rps * body.t_s + self.walk_rad + self.extra_rad);
         (
             yaw,
             body.omega_rps + self.errors.drift_rps + self.drift_walk_rps + scale_rps,

@@ -961,7 +961,10 @@ mod tests {
         };
         // walks 0-2 s, stands at the far end 2-5 s, walks back 5-7 s, stands 7-10 s
         let (pos, vel) = p.state_at(3.5);
-        assert!((pos[0] - 2.0).abs() < 1e-9 && vel == [0.0, 0.0], "{pos:?} {vel:?}");
+        assert!(
+            (pos[0] - 2.0).abs() < 1e-9 && vel == [0.0, 0.0],
+            "{pos:?} {vel:?}"
+        );
         let (pos, vel) = p.state_at(6.0);
         assert!((pos[0] - 1.0).abs() < 1e-9 && vel[0] < 0.0);
         let (pos, vel) = p.state_at(8.0);
