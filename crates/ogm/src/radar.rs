@@ -16,7 +16,10 @@
 //!    returns through a near face come from close behind it, a mirror image from a reflector's distance
 //!    behind); so is a detection behind a strong one of the same scan
 //!    (`shadow_snr_db`, within a quarter of the azimuth resolution), which catches the mirror images of a
-//!    metal plate before the map knows the plate;
+//!    metal plate before the map knows the plate; and, with `mirror_depth_m`, a detection up to that far
+//!    behind an occupied cell whose reflection across that wall's local line lands on an occupied cell (the
+//!    two-bounce path radar -> wall -> that surface -> back unfolds to it: the corner image that doubles a
+//!    corridor's end wall), or one at twice the range of an occupied cell on its ray (a second-trip echo);
 //! 3. spreads every other detection over its uncertainty: a patch `+-azimuth_spread_sigmas` sigmas (the
 //!    accuracy sigma, `azimuth_sigma_rad`) wide in azimuth and `+-range_spread_sigmas` sigmas deep in range,
 //!    each cell weighted by the Gaussians in azimuth and range times the detection's weight, so cells where
