@@ -20,13 +20,21 @@ pub struct EvalArgs {
     /// Number of seeds (1..=N); scores are means over them.
     #[arg(long, default_value_t = 5)]
     pub seeds: u64,
-    /// Output directory (eval.md, eval.json, one WORLD.png per world: truth | thesis | default).
+    /// Output directory (eval.md, eval.json, one WORLD.png per world: truth | thesis | default; with
+    /// --ensemble: ensemble.md, ensemble.json, ensemble.png, WORLD_ensemble.png).
     #[arg(long, default_value = "out/eval")]
     pub out: PathBuf,
     /// The radar .cfg the simulated board runs and the daemon is given (default: the shipped
     /// config/radar.cfg, compiled in). E.g. config/radar_3tx.cfg.
     #[arg(long, value_name = "FILE")]
     pub radar_cfg: Option<PathBuf>,
+    /// Map every world under N sampled sensor models (sim::ensemble, seeded, reproducible) x the seeds and
+    /// report the mean, worst case and spread over the models; 0 = the nominal model only.
+    #[arg(long, default_value_t = 0)]
+    pub ensemble: u64,
+    /// Seed of the sensor-model family.
+    #[arg(long, default_value_t = 1)]
+    pub family_seed: u64,
 }
 
 /// Runs `radarmap eval`.
@@ -46,15 +54,26 @@ pub fn run(args: &EvalArgs) -> Result<(), eval::EvalError> {
         eprintln!("radarmap eval: radar .cfg {}", path.display());
         opts.radar_cfg_text = Some(text);
     }
+    opts.ensemble = args.ensemble;
+    opts.family_seed = args.family_seed;
     eprintln!(
-        "radarmap eval: {} world(s) x {} seed(s) x {} preset(s) x {} resolution(s)...",
+        "radarmap eval: {} world(s) x {} sensor model(s) x {} seed(s) x {} preset(s) x {} resolution(s)...",
         opts.worlds.len(),
+        opts.ensemble.max(1),
         opts.seeds,
         opts.presets.len(),
         opts.resolutions_m.len()
     );
     let report = eval::run(&opts)?;
-    println!("{}", eval::table_markdown(&report));
-    println!("wrote {}/: eval.md, eval.json, <world>.png", args.out.display());
+    if opts.ensemble > 0 {
+        println!("{}", eval::ensemble_markdown(&report));
+        println!(
+            "wrote {}/: ensemble.md, ensemble.json, ensemble.png, <world>_ensemble.png",
+            args.out.display()
+        );
+    } else {
+        println!("{}", eval::table_markdown(&report));
+        println!("wrote {}/: eval.md, eval.json, <world>.png", args.out.display());
+    }
     Ok(())
 }
