@@ -26,10 +26,20 @@ pub struct DemoArgs {
     /// Do not record an MCAP log (then the thesis preset cannot re-map the run).
     #[arg(long)]
     pub no_log: bool,
+    /// Run a fleet of N robots instead (each its own daemon and emulated devices, publishing over Zenoh on
+    /// loopback) with the base station aligning and fusing their maps; the world is the fleet file's.
+    #[arg(long, value_name = "N")]
+    pub fleet: Option<usize>,
+    /// With --fleet: the fleet description (default: the built-in config/worlds/fleet_floor.fleet.toml).
+    #[arg(long)]
+    pub fleet_file: Option<PathBuf>,
 }
 
 /// Runs `radarmap demo`.
 pub fn run(args: &DemoArgs) -> Result<(), demo::DemoError> {
+    if let Some(n) = args.fleet {
+        return run_fleet(args, n);
+    }
     let mut opts = DemoOptions::new(&args.world, &args.out);
     opts.seed = args.seed;
     opts.resolution_m = args.resolution_m;
@@ -49,6 +59,25 @@ pub fn run(args: &DemoArgs) -> Result<(), demo::DemoError> {
     );
     println!(
         "wrote {}/: map_default.{{pgm,yaml,png}}, truth.*, trajectory.csv, scores.{{md,json}}",
+        args.out.display()
+    );
+    Ok(())
+}
+
+fn run_fleet(args: &DemoArgs, n: usize) -> Result<(), demo::DemoError> {
+    let opts = radarmap::fleet_demo::FleetDemoOptions {
+        robots: n,
+        fleet_file: args.fleet_file.clone(),
+        out: args.out.clone(),
+        seed: args.seed,
+        resolution_m: args.resolution_m,
+        max_duration: std::time::Duration::from_secs_f64(args.max_s.max(1.0)),
+    };
+    eprintln!("radarmap demo --fleet {n}: {n} simulated robots and the base station on loopback (real time)...");
+    let report = radarmap::fleet_demo::run(&opts)?;
+    println!("{}", radarmap::fleet_demo::report_markdown(&report));
+    println!(
+        "wrote {}/: merged.{{pgm,yaml,png}}, truth.*, <robot>/map.*, fleet_scores.{{md,json}}",
         args.out.display()
     );
     Ok(())

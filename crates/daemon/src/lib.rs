@@ -12,6 +12,8 @@ pub mod config;
 pub mod core;
 pub mod demo;
 pub mod eval;
+pub mod fleet_demo;
+pub mod fleet_station;
 pub mod live;
 pub mod record;
 pub mod share;

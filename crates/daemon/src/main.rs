@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 
 mod demo_cmd;
 mod eval_cmd;
+mod fleet_cmd;
 mod inspect;
 mod listen;
 mod replay;
@@ -28,6 +29,9 @@ enum Command {
     Demo(demo_cmd::DemoArgs),
     /// Map quality against ground truth: offline simulated runs through every preset, scored, side by side.
     Eval(eval_cmd::EvalArgs),
+    /// The base station of a fleet: subscribe to every robot over Zenoh, align, fuse, serve and save the
+    /// building map.
+    Fleet(fleet_cmd::FleetArgs),
     /// Run the daemon: configure the radar and IMU, estimate, map, drive, record, publish.
     Run(run_cmd::RunArgs),
     /// Validate a config file and print the effective configuration with every default filled in.
@@ -70,6 +74,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Demo(args) => demo_cmd::run(&args).map_err(|e| e.to_string()),
         Command::Eval(args) => eval_cmd::run(&args).map_err(|e| e.to_string()),
+        Command::Fleet(args) => fleet_cmd::run(&args).map_err(|e| e.to_string()),
         Command::Run(args) => run_cmd::run(&args).map_err(|e| e.to_string()),
         Command::CheckConfig { file, preset } => {
             run_cmd::check_config(&file, preset).map_err(|e| e.to_string())

@@ -9,6 +9,8 @@ use crate::dda::{Dda, Runs, key};
 /// Tiles are `TILE_SIZE x TILE_SIZE` cells (64 x 64: 1.28 m at 2 cm, 3.2 m at 5 cm).
 pub(crate) const TILE_BITS: u32 = 6;
 pub(crate) const TILE_SIZE: i32 = 1 << TILE_BITS;
+/// Cells along one side of a tile (the unit of [`OccupancyGrid::tile_logodds`]).
+pub const TILE_SIDE_CELLS: i32 = TILE_SIZE;
 pub(crate) const TILE_MASK: i32 = TILE_SIZE - 1;
 pub(crate) const TILE_CELLS: usize = 1 << (2 * TILE_BITS);
 const NO_TILE: u32 = u32::MAX;
@@ -357,6 +359,56 @@ impl OccupancyGrid {
     /// `true` if the cell containing the point is known and free.
     pub fn is_free(&self, x_m: f64, y_m: f64) -> bool {
         self.state_at(x_m, y_m) == CellState::Free
+    }
+
+    /// The allocated tiles' indices `(tx, ty)` (cell keys `tx * 64 ..`, `ty * 64 ..`), in (ty, tx) order. For
+    /// map exchange by tiles (the fleet crate sends changed tiles).
+    pub fn tile_keys(&self) -> Vec<(i32, i32)> {
+        self.sorted_tiles()
+            .into_iter()
+            .map(|i| (self.tiles[i as usize].tx, self.tiles[i as usize].ty))
+            .collect()
+    }
+
+    /// The log-odds of tile `(tx, ty)`'s cells, row-major (`ly * 64 + lx`, cell key `(tx * 64 + lx, ty * 64 +
+    /// ly)`), `None` for a cell never observed; `None` if the tile was never allocated.
+    pub fn tile_logodds(&self, tx: i32, ty: i32) -> Option<Vec<Option<f32>>> {
+        let ti = self.tile_lookup(tx, ty)?;
+        Some(
+            self.tiles[ti as usize]
+                .cells
+                .iter()
+                .map(|c| (c.stamp != 0).then_some(c.lo))
+                .collect(),
+        )
+    }
+
+    /// Sets the cell with index `(kx, ky)` to log-odds `lo` (clamped to the grid's clamping bounds) and marks it
+    /// observed, creating its tile; `None` makes it unknown again. For maps assembled from other maps (fusion,
+    /// received tiles), not for sensor updates. Non-finite values and keys beyond [`MAX_ABS_COORD_M`] are
+    /// ignored (returns `false`).
+    pub fn set_logodds_at_key(&mut self, kx: i32, ky: i32, lo: Option<f32>) -> bool {
+        let lim = (f64::from(MAX_ABS_COORD_M) * self.inv_res) as i64;
+        if i64::from(kx).abs() > lim || i64::from(ky).abs() > lim {
+            return false;
+        }
+        match lo {
+            Some(v) if v.is_finite() => {
+                let v = v.clamp(self.params.clamp_min, self.params.clamp_max);
+                let c = self.cell_mut(kx, ky);
+                c.lo = v;
+                c.stamp = STAMP_OLD;
+                true
+            }
+            Some(_) => false,
+            None => {
+                if self.tile_lookup(kx >> TILE_BITS, ky >> TILE_BITS).is_some() {
+                    let c = self.cell_mut(kx, ky);
+                    *c = Cell::default();
+                }
+                true
+            }
+        }
     }
 
     /// Tile indices in (ty, tx) order.

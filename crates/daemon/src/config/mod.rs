@@ -11,6 +11,7 @@
 //!
 //! The preset is chosen by the `preset` key (or `--preset`); the file's keys are then laid over it.
 
+pub mod fleet;
 pub mod locate;
 
 use std::path::{Path, PathBuf};
@@ -282,6 +283,8 @@ pub struct Config {
     pub share: ShareSection,
     /// systemd.
     pub health: HealthSection,
+    /// Fleet mapping over Zenoh (off by default).
+    pub fleet: fleet::FleetSection,
 }
 
 impl Default for Config {
@@ -310,6 +313,7 @@ impl Config {
             log: LogSection::default(),
             share: ShareSection::default(),
             health: HealthSection::default(),
+            fleet: fleet::FleetSection::default(),
         };
         if preset == Preset::Thesis {
             // Spec mapping.md §6: what the thesis code did.
@@ -652,6 +656,7 @@ fn positive(key: &str, v: f64) -> Result<(), (String, String)> {
 
 /// Checks ranges; the error is (dotted key, message).
 fn validate(c: &Config) -> Result<(), (String, String)> {
+    fleet::validate(&c.fleet)?;
     let r = &c.radar;
     for (key, baud) in [("radar.cli_baud", r.cli_baud), ("radar.data_baud", r.data_baud)] {
         if !(1200..=12_000_000).contains(&baud) {

@@ -15,6 +15,7 @@
 //! finished.
 
 pub mod control;
+pub mod fleet_link;
 pub mod health;
 pub mod imu;
 pub mod metrics;
@@ -475,6 +476,11 @@ pub fn run_with(
         (None, None)
     };
 
+    // Fleet (Zenoh), when enabled: a failure to open is an error, as for a bad config.
+    let fleet_tap = fleet_link::FleetTap::open(&cfg.fleet, cfg.mapping.grid.resolution_m)
+        .map_err(|e| RunError::Control(format!("fleet: {e}")))?
+        .map(|t| Arc::new(std::sync::Mutex::new(t)));
+
     // Devices.
     let radar_cfg = radar::RadarTaskConfig {
         cli_port: cfg.radar.cli_port.to_string_lossy().into_owned(),
@@ -508,6 +514,7 @@ pub fn run_with(
         grid_rate_hz: cfg.log.grid_rate_hz,
         status_interval: Duration::from_secs_f64(cfg.health.status_interval_s),
         collect_trajectory,
+        fleet: fleet_tap.clone(),
     };
     let sh = shared.clone();
     let pipeline_thread = spawn("pipeline", move || {

@@ -42,6 +42,8 @@ pub struct PipelineConfig {
     /// Keep the pose after every radar frame in [`PipelineStats::trajectory`] (the demo scores it; a daemon
     /// that runs for days leaves it off).
     pub collect_trajectory: bool,
+    /// The fleet publisher, when `[fleet]` is enabled.
+    pub fleet: Option<std::sync::Arc<std::sync::Mutex<super::fleet_link::FleetTap>>>,
 }
 
 /// What the pipeline measured.
@@ -107,6 +109,7 @@ pub fn run(
     let mut map_tokens = MAP_BURST;
     let mut last_refill = Instant::now();
     let map_rate_hz = cfg.map_rate_hz.max(1e-3);
+    let mut last_status_json = String::from("{}");
     loop {
         let iteration_cpu0 = thread_cpu_ns();
         let mut stepped_radar = false;
@@ -289,6 +292,14 @@ pub fn run(
             }
         }
 
+        // Fleet: changed tiles, pose and the last status over Zenoh, at their own rates.
+        if let Some(f) = &cfg.fleet
+            && newest_radar_stamp > 0
+            && let Ok(mut f) = f.lock()
+        {
+            f.tick(&core, newest_radar_stamp, || last_status_json.clone());
+        }
+
         // Health: the watchdog is pinged from here, so a stuck pipeline gets the service restarted.
         if last_watchdog.elapsed() >= Duration::from_millis(500) {
             super::health::watchdog();
@@ -297,6 +308,9 @@ pub fn run(
         if last_status.elapsed() >= cfg.status_interval {
             let status = shared.diagnostics(last_status.elapsed());
             super::health::status(&status);
+            if cfg.fleet.is_some() {
+                last_status_json = serde_json::to_string(&status).unwrap_or_default();
+            }
             shared.record(RecordEvent::Diagnostics {
                 stamp_ns: monotonic_ns(),
                 status,
@@ -314,6 +328,11 @@ pub fn run(
         if shared.pipeline_stop.load(Ordering::SeqCst) && heap.is_empty() {
             break;
         }
+    }
+    if let Some(f) = &cfg.fleet
+        && let Ok(mut f) = f.lock()
+    {
+        f.flush(&core, newest_radar_stamp);
     }
     (core, stats)
 }

@@ -1,0 +1,412 @@
+//! `radarmap demo --fleet N`: N simulated robots in one building, each the whole daemon against its own
+//! emulated radar, IMU and servos on pseudo-terminals, each publishing its map over Zenoh, and the base
+//! station aligning and fusing them, all on loopback (`tcp/127.0.0.1:<free port>`, no multicast).
+//!
+//! The fleet is described by a `.fleet.toml` (default: the built-in `config/worlds/fleet_floor.fleet.toml`):
+//! the world, and per robot an id, a start pose in the world's frame, a path, and whether the station is
+//! told its start (`known_start`) or must find it by map matching. The world's frame is the building frame.
+//!
+//! Scores: each robot's own map against the truth it could observe (the single demo's F1), the merged map
+//! against the truth all robots together could observe, and each matched robot's alignment error against
+//! its true start pose, in metres and degrees.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use serde::{Deserialize, Serialize};
+use sim::world::World;
+
+use crate::config::Preset;
+use crate::config::fleet::{FleetSection, StartPose};
+use crate::demo::{DemoError, demo_config, loaded_from, write_map};
+use crate::fleet_station::{self, StationOptions, StationReport};
+use crate::live::{self, RunOptions};
+
+/// The built-in fleet.
+pub const FLEET_FLOOR: &str = include_str!("../../../config/worlds/fleet_floor.fleet.toml");
+/// Its world.
+pub const FLEET_FLOOR_WORLD: &str = include_str!("../../../config/worlds/fleet_floor.toml");
+
+/// A fleet description file.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FleetFile {
+    /// the world file, relative to the fleet file
+    pub world: String,
+    /// the robots
+    pub robots: Vec<FleetRobot>,
+}
+
+/// One robot of a fleet file.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FleetRobot {
+    /// its id
+    pub id: String,
+    /// the station is told its start pose
+    #[serde(default)]
+    pub known_start: bool,
+    /// its start, world frame
+    pub start: StartPose,
+    /// its plan steps (the world file's `[[plan.steps]]` format)
+    pub steps: Vec<toml::Value>,
+}
+
+/// How to run the fleet demo.
+#[derive(Debug, Clone)]
+pub struct FleetDemoOptions {
+    /// robots (the first N of the fleet file)
+    pub robots: usize,
+    /// a `.fleet.toml`, or `None` for the built-in fleet_floor
+    pub fleet_file: Option<PathBuf>,
+    /// output directory
+    pub out: PathBuf,
+    /// seed of robot 1's simulation (robot k: seed + k - 1)
+    pub seed: u64,
+    /// cell size, m
+    pub resolution_m: f64,
+    /// give up after this long
+    pub max_duration: Duration,
+}
+
+/// One robot's results.
+#[derive(Debug, Clone, Serialize)]
+pub struct FleetRobotResult {
+    /// id
+    pub robot: String,
+    /// told the start pose, or matched
+    pub known_start: bool,
+    /// its own map's scores, against what it could observe
+    pub scores: sim::score::Scores,
+    /// the station's alignment, if accepted
+    pub alignment: Option<fleet::Alignment>,
+    /// alignment error: distance between the aligned and the true start, m
+    pub alignment_error_m: Option<f64>,
+    /// alignment error: heading, degrees
+    pub alignment_error_deg: Option<f64>,
+    /// bytes per second on the wire (accepted at the station) over the robot's run
+    pub bytes_per_s: f64,
+    /// the robot's live run, s
+    pub run_s: f64,
+    /// radar frames mapped
+    pub radar_frames: u64,
+}
+
+/// What the fleet demo produced.
+#[derive(Debug, Clone, Serialize)]
+pub struct FleetDemoReport {
+    /// the world
+    pub world: String,
+    /// per robot
+    pub robots: Vec<FleetRobotResult>,
+    /// the merged map against the truth of all robots
+    pub merged: sim::score::Scores,
+    /// mean of the robots' own F1
+    pub mean_single_f1: f64,
+    /// merged F1 ≥ mean single F1, and every matched robot aligned within 10 cm and 1°
+    pub passed: bool,
+    /// the station's report
+    pub station: StationReport,
+}
+
+fn fleet_err(reason: impl Into<String>) -> DemoError {
+    DemoError::Write {
+        path: PathBuf::from("fleet"),
+        reason: reason.into(),
+    }
+}
+
+/// The world of one robot: the fleet's world with this robot's start and plan.
+pub fn robot_world(world_text: &str, world_file: &str, r: &FleetRobot) -> Result<World, DemoError> {
+    let mut table: toml::Table = world_text
+        .parse()
+        .map_err(|e: toml::de::Error| fleet_err(format!("{world_file}: {e}")))?;
+    let mut start = toml::Table::new();
+    start.insert("x_m".into(), r.start.x_m.into());
+    start.insert("y_m".into(), r.start.y_m.into());
+    start.insert("yaw_deg".into(), r.start.yaw_deg.into());
+    table.insert("start".into(), start.into());
+    let mut plan = toml::Table::new();
+    plan.insert("mode".into(), "sequence".into());
+    plan.insert("steps".into(), toml::Value::Array(r.steps.clone()));
+    table.insert("plan".into(), plan.into());
+    if let Some(toml::Value::Table(w)) = table.get_mut("world") {
+        let name = w.get("name").and_then(|v| v.as_str()).unwrap_or("fleet").to_string();
+        w.insert("name".into(), format!("{name}/{}", r.id).into());
+    }
+    let text = toml::to_string(&table).map_err(|e| fleet_err(e.to_string()))?;
+    Ok(World::from_toml_str(&text, world_file)?)
+}
+
+fn free_port() -> Result<u16, DemoError> {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .map_err(|e| fleet_err(format!("no free loopback port: {e}")))
+}
+
+fn wrap(a: f64) -> f64 {
+    sim::world::wrap_angle(a)
+}
+
+/// Runs the fleet demo.
+pub fn run(opts: &FleetDemoOptions) -> Result<FleetDemoReport, DemoError> {
+    let (fleet_text, world_text, world_file) = match &opts.fleet_file {
+        None => (
+            FLEET_FLOOR.to_string(),
+            FLEET_FLOOR_WORLD.to_string(),
+            "config/worlds/fleet_floor.toml".to_string(),
+        ),
+        Some(p) => {
+            let t = std::fs::read_to_string(p).map_err(|e| fleet_err(format!("{}: {e}", p.display())))?;
+            let f: FleetFile = toml::from_str(&t).map_err(|e| fleet_err(format!("{}: {e}", p.display())))?;
+            let wp = p.parent().unwrap_or(Path::new(".")).join(&f.world);
+            let w = std::fs::read_to_string(&wp).map_err(|e| fleet_err(format!("{}: {e}", wp.display())))?;
+            (t, w, wp.display().to_string())
+        }
+    };
+    let fleet_file: FleetFile = toml::from_str(&fleet_text).map_err(|e| fleet_err(format!("fleet file: {e}")))?;
+    if opts.robots == 0 || opts.robots > fleet_file.robots.len() {
+        return Err(fleet_err(format!(
+            "--fleet {}: the fleet file has {} robots",
+            opts.robots,
+            fleet_file.robots.len()
+        )));
+    }
+    let robots: Vec<FleetRobot> = fleet_file.robots[..opts.robots].to_vec();
+    let worlds: Vec<World> = robots
+        .iter()
+        .map(|r| robot_world(&world_text, &world_file, r))
+        .collect::<Result<_, _>>()?;
+    std::fs::create_dir_all(&opts.out).map_err(|e| fleet_err(format!("{}: {e}", opts.out.display())))?;
+
+    // The station: listens on loopback; told the known starts; accepts only the fleet's ids.
+    let port = free_port()?;
+    let mut station_fleet = FleetSection::default();
+    station_fleet.zenoh.listen = vec![format!("tcp/127.0.0.1:{port}")];
+    station_fleet.station.robots = robots.iter().map(|r| r.id.clone()).collect();
+    for r in robots.iter().filter(|r| r.known_start) {
+        station_fleet.station.start_poses.insert(r.id.clone(), r.start);
+    }
+    let grid_cfg = demo_config(&worlds[0], Preset::Default, opts.resolution_m).mapping.grid;
+    let stop_station = Arc::new(AtomicBool::new(false));
+    let station_opts = StationOptions {
+        fleet: station_fleet,
+        grid: grid_cfg,
+        share: None,
+        save_map: Some(opts.out.join("merged")),
+        save_interval: None,
+        duration: Some(opts.max_duration + Duration::from_secs(30)),
+        shutdown: stop_station.clone(),
+    };
+    let station = std::thread::Builder::new()
+        .name("fleet-station".into())
+        .spawn(move || fleet_station::run(&station_opts))
+        .map_err(|e| fleet_err(e.to_string()))?;
+
+    // The robots, each on its own thread with its own emulated devices.
+    let mut handles = Vec::new();
+    for (k, (r, world)) in robots.iter().zip(&worlds).enumerate() {
+        let dir = opts.out.join(&r.id);
+        std::fs::create_dir_all(&dir).map_err(|e| fleet_err(format!("{}: {e}", dir.display())))?;
+        let sim_opts = sim::pty::SimOptions {
+            seed: opts.seed + k as u64,
+            link_dir: Some(dir.join("dev")),
+            firmware: awr1843::emulator::Firmware::SDK_3_5,
+            ..sim::pty::SimOptions::default()
+        };
+        let mut cfg = demo_config(world, Preset::Default, opts.resolution_m);
+        cfg.log.enabled = false;
+        cfg.share.enabled = false;
+        cfg.fleet.enabled = true;
+        cfg.fleet.robot_id = r.id.clone();
+        cfg.fleet.zenoh.connect = vec![format!("tcp/127.0.0.1:{port}")];
+        let world = world.clone();
+        let max = opts.max_duration;
+        let t = std::thread::Builder::new()
+            .name(format!("fleet-{}", r.id))
+            .spawn(move || -> Result<_, DemoError> {
+                let t0 = crate::clock::monotonic_ns();
+                let handle = sim::pty::SimWorld::start(world, sim_opts).map_err(DemoError::Sim)?;
+                let t_sim_ns = (t0 + crate::clock::monotonic_ns()) / 2;
+                cfg.radar.cli_port = handle.radar_cli_path.clone();
+                cfg.radar.data_port = handle.radar_data_path.clone();
+                cfg.imu.port = handle.imu_path.clone();
+                let loaded = loaded_from(cfg, "fleet-demo")?;
+                let run = live::run(RunOptions {
+                    loaded,
+                    sim_sink: Some(handle.drive_sink()),
+                    stop_after_plan: Some(Duration::from_millis(500)),
+                    max_duration: Some(max),
+                    shutdown: Arc::new(AtomicBool::new(false)),
+                    handle_signals: false,
+                    collect_trajectory: true,
+                });
+                let truth = handle.truth();
+                handle.stop();
+                let run = run?;
+                let run_s = crate::clock::monotonic_ns().saturating_sub(t0) as f64 / 1e9;
+                let est: Vec<sim::truth::TimedPose> = run
+                    .pipeline
+                    .trajectory
+                    .iter()
+                    .map(|p| sim::truth::TimedPose {
+                        t_s: (p.stamp_ns as f64 - t_sim_ns as f64) / 1e9,
+                        x_m: p.x_m,
+                        y_m: p.y_m,
+                        yaw_rad: p.yaw_rad,
+                    })
+                    .collect();
+                Ok((run.core.map_array(), truth, est, run_s, run.core.stats().radar_frames))
+            })
+            .map_err(|e| fleet_err(e.to_string()))?;
+        handles.push(t);
+    }
+    let mut runs = Vec::new();
+    for h in handles {
+        runs.push(h.join().map_err(|_| fleet_err("a robot thread panicked"))??);
+    }
+    // Let the last tiles arrive, then stop the station (it aligns and fuses a last time).
+    std::thread::sleep(Duration::from_secs(2));
+    stop_station.store(true, Ordering::SeqCst);
+    let (mut station_report, mut state) = station
+        .join()
+        .map_err(|_| fleet_err("the station thread panicked"))?
+        .map_err(|e| fleet_err(e.to_string()))?;
+    // With all the overlap there is, match once more.
+    if state.station.rematch_all() {
+        let r2 = fleet_station::report(
+            &state,
+            station_report.run_s,
+            station_report.station_cpu_s,
+            station_report.fusions + 1,
+            station_report.shared_maps,
+        );
+        station_report = r2;
+        ogm::save_map(
+            &state.station.fused().to_occupancy_array(crate::MAP_CELL_VALUES),
+            &opts.out.join("merged"),
+            ogm::MapSaverFlavor::Ros1,
+        )
+        .map_err(|e| fleet_err(e.to_string()))?;
+    }
+
+    // Scores.
+    let score_opts = sim::score::ScoreOptions::default();
+    let mut results = Vec::new();
+    let mut all_truth = Vec::new();
+    for (k, ((r, world), (map, truth, est, run_s, frames))) in robots.iter().zip(&worlds).zip(&runs).enumerate() {
+        let dir = opts.out.join(&r.id);
+        write_map(map, &dir.join("map"))?;
+        let scores = sim::score::score_run(map, world, truth, Some(est), &score_opts)?;
+        let start = world.start;
+        all_truth.extend(truth.iter().map(|p| {
+            let q = start.apply([p.x_m, p.y_m]);
+            sim::truth::TimedPose {
+                t_s: p.t_s + 1000.0 * k as f64,
+                x_m: q[0],
+                y_m: q[1],
+                yaw_rad: wrap(p.yaw_rad + start.yaw_rad),
+            }
+        }));
+        let st = station_report.robots.iter().find(|s| s.robot == r.id);
+        let alignment = st.and_then(|s| s.alignment);
+        let (err_m, err_deg) = match alignment {
+            Some(a) if !r.known_start => (
+                Some((a.x_m - start.x_m).hypot(a.y_m - start.y_m)),
+                Some(wrap(a.yaw_rad - start.yaw_rad).abs().to_degrees()),
+            ),
+            _ => (None, None),
+        };
+        results.push(FleetRobotResult {
+            robot: r.id.clone(),
+            known_start: r.known_start,
+            scores,
+            alignment,
+            alignment_error_m: err_m,
+            alignment_error_deg: err_deg,
+            bytes_per_s: st.map_or(0.0, |s| s.bytes as f64 / run_s.max(1e-3)),
+            run_s: *run_s,
+            radar_frames: *frames,
+        });
+    }
+    // The building frame is the world's: score the merged map against the world with its origin at (0, 0).
+    let mut building = worlds[0].clone();
+    building.start = sim::world::Pose2 {
+        x_m: 0.0,
+        y_m: 0.0,
+        yaw_rad: 0.0,
+    };
+    let merged_map = state.station.fused().to_occupancy_array(crate::MAP_CELL_VALUES);
+    write_map(&merged_map, &opts.out.join("merged"))?;
+    let truth_map = sim::score::truth_array(&building, &all_truth, opts.resolution_m, &score_opts.visibility);
+    write_map(&truth_map, &opts.out.join("truth"))?;
+    let merged = sim::score::score_map(&merged_map, &building, &all_truth, &score_opts)?;
+    let mean_single_f1 = results.iter().map(|r| r.scores.f1).sum::<f64>() / results.len() as f64;
+    let aligned_ok = results.iter().all(|r| {
+        r.known_start || matches!((r.alignment_error_m, r.alignment_error_deg), (Some(m), Some(d)) if m < 0.10 && d < 1.0)
+    });
+    let report = FleetDemoReport {
+        world: worlds[0].name.split('/').next().unwrap_or("fleet").to_string(),
+        robots: results,
+        merged,
+        mean_single_f1,
+        passed: merged.f1 >= mean_single_f1 && aligned_ok,
+        station: station_report,
+    };
+    let json = serde_json::to_string_pretty(&report).map_err(|e| fleet_err(e.to_string()))?;
+    std::fs::write(opts.out.join("fleet_scores.json"), json).map_err(|e| fleet_err(e.to_string()))?;
+    std::fs::write(opts.out.join("fleet_scores.md"), report_markdown(&report)).map_err(|e| fleet_err(e.to_string()))?;
+    Ok(report)
+}
+
+/// The fleet demo's results as a table.
+pub fn report_markdown(r: &FleetDemoReport) -> String {
+    let mut s = format!("# fleet of {} in {}\n\n", r.robots.len(), r.world);
+    s += "| robot | start | own F1 | aligned x, y (m), yaw (deg) | score | alignment error | bytes/s |\n";
+    s += "|---|---|---|---|---|---|---|\n";
+    for rb in &r.robots {
+        let al = rb.alignment.map_or("refused / none".to_string(), |a| {
+            format!("{:.3}, {:.3}, {:.2}", a.x_m, a.y_m, a.yaw_rad.to_degrees())
+        });
+        let score = rb
+            .alignment
+            .filter(|a| a.score.is_finite())
+            .map_or("-".to_string(), |a| format!("{:.2}", a.score));
+        let err = match (rb.alignment_error_m, rb.alignment_error_deg) {
+            (Some(m), Some(d)) => format!("{:.3} m, {:.2}°", m, d),
+            _ if rb.known_start => "(configured)".to_string(),
+            _ => "-".to_string(),
+        };
+        s += &format!(
+            "| {} | {} | {:.3} | {} | {} | {} | {:.0} |\n",
+            rb.robot,
+            if rb.known_start { "known" } else { "matched" },
+            rb.scores.f1,
+            al,
+            score,
+            err,
+            rb.bytes_per_s
+        );
+    }
+    s += &format!(
+        "\nmerged map: F1 {:.3} (precision {:.3}, recall {:.3}) against mean single-robot F1 {:.3}: {}\n",
+        r.merged.f1,
+        r.merged.precision,
+        r.merged.recall,
+        r.mean_single_f1,
+        if r.passed { "PASS" } else { "FAIL" }
+    );
+    s += &format!(
+        "base station: {:.1} % of one core ({:.2} s CPU over {:.0} s), {} fusions, refused messages {:?}, snapshot queries {}\n",
+        r.station.station_cpu_percent,
+        r.station.station_cpu_s,
+        r.station.run_s,
+        r.station.fusions,
+        r.station.refused,
+        r.station.snapshot_queries
+    );
+    s
+}

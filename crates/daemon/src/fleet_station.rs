@@ -1,0 +1,311 @@
+//! The base station (`radarmap fleet`): subscribes to every robot over Zenoh, aligns each robot's map into
+//! the building frame, fuses them, serves the fused map over iceoryx2 (the `map` service, as the daemon
+//! does) and saves it as map_saver PGM + YAML.
+//!
+//! The work is [`fleet::transport::StationLoop`] (ingest, snapshot catch-up, align, fuse); this module adds
+//! the outputs, the stop conditions and the report.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use serde::Serialize;
+
+use crate::config::fleet::FleetSection;
+use crate::share::{self, MapHeader, MapMsg, ShareConfig, ShareMsg};
+
+/// How to run the station.
+#[derive(Debug, Clone)]
+pub struct StationOptions {
+    /// `[fleet]` (Zenoh, accepted robots, start poses, alignment).
+    pub fleet: FleetSection,
+    /// The grid the robots map with.
+    pub grid: ogm::GridConfig,
+    /// Serve the fused map over iceoryx2.
+    pub share: Option<ShareConfig>,
+    /// At the stop (and every `save_interval`), write the fused map as STEM.pgm + STEM.yaml.
+    pub save_map: Option<PathBuf>,
+    /// How often to save while running (`None`: only at the stop).
+    pub save_interval: Option<Duration>,
+    /// Stop after this long.
+    pub duration: Option<Duration>,
+    /// Stop when this is set.
+    pub shutdown: Arc<AtomicBool>,
+}
+
+/// Errors of the station.
+#[derive(Debug, thiserror::Error)]
+pub enum StationError {
+    /// Zenoh.
+    #[error("fleet transport: {0}")]
+    Transport(#[from] fleet::transport::TransportError),
+    /// The grid config.
+    #[error("grid: {0}")]
+    Grid(#[from] ogm::ConfigError),
+    /// Writing the map.
+    #[error("writing {path}: {reason}")]
+    Write {
+        /// the file
+        path: PathBuf,
+        /// why
+        reason: String,
+    },
+}
+
+/// One robot in the report.
+#[derive(Debug, Clone, Serialize)]
+pub struct RobotReport {
+    /// id
+    pub robot: String,
+    /// its alignment (robot frame → building frame), if accepted
+    pub alignment: Option<fleet::Alignment>,
+    /// how it was found
+    pub source: Option<fleet::AlignSource>,
+    /// why the last attempt was refused
+    pub last_refusal: Option<String>,
+    /// alignment attempts refused as poor matches
+    pub refused_alignments: u64,
+    /// accepted bytes from it
+    pub bytes: u64,
+    /// accepted messages
+    pub messages: u64,
+    /// bytes per second over the run
+    pub bytes_per_s: f64,
+    /// map updates after a gap
+    pub gaps: u64,
+    /// the newest map update applied
+    pub map_seq: u64,
+    /// observed cells of its map
+    pub known_cells: usize,
+}
+
+/// What the station did.
+#[derive(Debug, Clone, Serialize)]
+pub struct StationReport {
+    /// wall time, s
+    pub run_s: f64,
+    /// CPU time of the station's thread (ingest, align, fuse, outputs), s
+    pub station_cpu_s: f64,
+    /// the same as a share of one core
+    pub station_cpu_percent: f64,
+    /// per robot
+    pub robots: Vec<RobotReport>,
+    /// refused messages by reason
+    pub refused: BTreeMap<String, u64>,
+    /// snapshot queries made / replies received
+    pub snapshot_queries: u64,
+    /// see `snapshot_queries`
+    pub snapshot_replies: u64,
+    /// received messages dropped because the station's queue was full
+    pub queue_drops: u64,
+    /// fused map rebuilds
+    pub fusions: u64,
+    /// observed cells of the fused map
+    pub fused_known_cells: usize,
+    /// maps served over iceoryx2
+    pub shared_maps: u64,
+}
+
+/// The report of a station's state.
+pub fn report(sl: &fleet::transport::StationLoop, run_s: f64, cpu_s: f64, fusions: u64, shared_maps: u64) -> StationReport {
+    let robots = sl
+        .station
+        .robots()
+        .iter()
+        .map(|(id, r)| RobotReport {
+            robot: id.clone(),
+            alignment: r.alignment.map(|(a, _)| a),
+            source: r.alignment.map(|(_, s)| s),
+            last_refusal: r.last_refusal.clone(),
+            refused_alignments: r.refused_alignments,
+            bytes: r.bytes,
+            messages: r.messages,
+            bytes_per_s: r.bytes as f64 / run_s.max(1e-3),
+            gaps: r.gaps,
+            map_seq: r.map.seq(),
+            known_cells: r.map.grid().known_cell_count(),
+        })
+        .collect();
+    StationReport {
+        run_s,
+        station_cpu_s: cpu_s,
+        station_cpu_percent: 100.0 * cpu_s / run_s.max(1e-3),
+        robots,
+        refused: sl.station.refused().iter().map(|(k, v)| ((*k).to_string(), *v)).collect(),
+        snapshot_queries: sl.snapshot_queries,
+        snapshot_replies: sl.snapshot_replies,
+        queue_drops: sl.link.dropped.load(Ordering::Relaxed),
+        fusions,
+        fused_known_cells: sl.station.fused().known_cell_count(),
+        shared_maps,
+    }
+}
+
+/// The station's config for the fleet crate.
+pub fn station_config(fleet_cfg: &FleetSection, grid: &ogm::GridConfig) -> fleet::StationConfig {
+    fleet::StationConfig {
+        grid: grid.clone(),
+        align: fleet_cfg.station.align.clone(),
+        robots: (!fleet_cfg.station.robots.is_empty()).then(|| fleet_cfg.station.robots.clone()),
+        start_poses: fleet_cfg
+            .station
+            .start_poses
+            .iter()
+            .map(|(k, p)| {
+                (
+                    k.clone(),
+                    ogm::Pose2 {
+                        x_m: p.x_m,
+                        y_m: p.y_m,
+                        yaw_rad: p.yaw_deg.to_radians(),
+                    },
+                )
+            })
+            .collect(),
+    }
+}
+
+fn save(grid: &ogm::OccupancyGrid, stem: &std::path::Path) -> Result<(), StationError> {
+    let map = grid.to_occupancy_array(crate::MAP_CELL_VALUES);
+    ogm::save_map(&map, stem, ogm::MapSaverFlavor::Ros1).map_err(|e| StationError::Write {
+        path: stem.into(),
+        reason: e.to_string(),
+    })?;
+    Ok(())
+}
+
+/// Runs the station until the duration or the shutdown flag; returns the report and the final state.
+pub fn run(opts: &StationOptions) -> Result<(StationReport, fleet::transport::StationLoop), StationError> {
+    let link = fleet::transport::StationLink::open(&opts.fleet.zenoh)?;
+    let station = fleet::Station::new(station_config(&opts.fleet, &opts.grid))?;
+    let mut sl = fleet::transport::StationLoop::new(
+        link,
+        station,
+        Duration::from_secs_f64(opts.fleet.station.fuse_interval_s),
+        Duration::from_secs_f64(opts.fleet.station.snapshot_retry_s),
+    );
+    tracing::info!("fleet station: listening on radarmap/**");
+    // iceoryx2 ports are !Send: the publisher lives on its own thread, fed by a channel.
+    let (share_tx, share_thread) = match &opts.share {
+        Some(cfg) => {
+            let (tx, rx) = std::sync::mpsc::sync_channel::<ShareMsg>(4);
+            let cfg = cfg.clone();
+            let t = std::thread::Builder::new()
+                .name("fleet-share".into())
+                .spawn(move || match share::run_publisher(&cfg, rx, |_, _| {}) {
+                    Ok(s) => s.maps,
+                    Err(e) => {
+                        tracing::warn!("fleet station: iceoryx2 outputs off: {e}");
+                        0
+                    }
+                })
+                .ok();
+            (Some(tx), t)
+        }
+        None => (None, None),
+    };
+    let started = Instant::now();
+    let cpu0 = crate::live::metrics::thread_cpu_ns();
+    let mut fusions = 0u64;
+    let mut last_save = Instant::now();
+    let mut last_log = Instant::now();
+    loop {
+        if opts.shutdown.load(Ordering::SeqCst) || opts.duration.is_some_and(|d| started.elapsed() >= d) {
+            break;
+        }
+        if sl.run_for(Duration::from_millis(100)) {
+            fusions += 1;
+            if let Some(tx) = &share_tx {
+                let array = sl.station.fused().to_occupancy_array(crate::MAP_CELL_VALUES);
+                let header = MapHeader {
+                    seq: 0,
+                    stamp_ns: crate::clock::monotonic_ns(),
+                    width: array.width,
+                    height: array.height,
+                    resolution_m: array.resolution_m as f32,
+                    origin_x_m: array.origin_x_m as f32,
+                    origin_y_m: array.origin_y_m as f32,
+                    origin_yaw_rad: 0.0,
+                    frame_id: share::frame_id("building"),
+                };
+                let _ = tx.try_send(ShareMsg::Map(MapMsg {
+                    header,
+                    cells: array.data,
+                }));
+            }
+        }
+        if let (Some(stem), Some(every)) = (&opts.save_map, opts.save_interval)
+            && last_save.elapsed() >= every
+        {
+            save(sl.station.fused(), stem)?;
+            last_save = Instant::now();
+        }
+        if last_log.elapsed() >= Duration::from_secs(10) {
+            last_log = Instant::now();
+            let s = &sl.station;
+            let aligned = s.robots().values().filter(|r| r.alignment.is_some()).count();
+            tracing::info!(
+                robots = s.robots().len(),
+                aligned,
+                refused = s.refused_total(),
+                fused_cells = s.fused().known_cell_count(),
+                "fleet station"
+            );
+            let total: u64 = s.robots().values().map(|r| r.messages).sum();
+            if s.refused_total() > total && s.refused_total() > 10 {
+                tracing::warn!(
+                    "fleet station: most messages refused ({:?}): check robot ids, [fleet.station] robots and \
+                     the grid resolution",
+                    s.refused()
+                );
+            }
+        }
+    }
+    // Last word: align and fuse what arrived.
+    sl.run_for(Duration::from_millis(300));
+    if sl.update_now() {
+        fusions += 1;
+    }
+    let cpu_s = crate::live::metrics::thread_cpu_ns().saturating_sub(cpu0) as f64 / 1e9;
+    let run_s = started.elapsed().as_secs_f64();
+    if let Some(stem) = &opts.save_map {
+        save(sl.station.fused(), stem)?;
+    }
+    drop(share_tx);
+    let shared_maps = share_thread.and_then(|t| t.join().ok()).unwrap_or(0);
+    Ok((report(&sl, run_s, cpu_s, fusions, shared_maps), sl))
+}
+
+/// The report as a table.
+pub fn report_markdown(r: &StationReport) -> String {
+    let mut s = String::from(
+        "| robot | aligned by | x (m) | y (m) | yaw (deg) | score | bytes/s | map seq | gaps |\n|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for rb in &r.robots {
+        let (x, y, yaw, score) = rb.alignment.map_or(("-".into(), "-".into(), "-".into(), "-".into()), |a| {
+            (
+                format!("{:.3}", a.x_m),
+                format!("{:.3}", a.y_m),
+                format!("{:.2}", a.yaw_rad.to_degrees()),
+                if a.score.is_finite() { format!("{:.2}", a.score) } else { "-".into() },
+            )
+        });
+        let by = match rb.source {
+            Some(fleet::AlignSource::Configured) => "start pose".to_string(),
+            Some(fleet::AlignSource::Reference) => "reference".to_string(),
+            Some(fleet::AlignSource::Matched) => "map matching".to_string(),
+            None => format!("refused: {}", rb.last_refusal.as_deref().unwrap_or("-")),
+        };
+        s += &format!(
+            "| {} | {} | {} | {} | {} | {} | {:.0} | {} | {} |\n",
+            rb.robot, by, x, y, yaw, score, rb.bytes_per_s, rb.map_seq, rb.gaps
+        );
+    }
+    s += &format!(
+        "\nrefused messages: {:?}; snapshot queries {} (replies {}); station CPU {:.1} % of a core over {:.0} s\n",
+        r.refused, r.snapshot_queries, r.snapshot_replies, r.station_cpu_percent, r.run_s
+    );
+    s
+}

@@ -1,0 +1,651 @@
+//! Aligning one robot's map (its own frame: its start pose) into the building frame.
+//!
+//! [`align_maps`] searches the whole rigid transform (any heading, any offset) that lays the robot map's
+//! occupied cells on the reference's (the fused map of the robots already aligned), in two steps:
+//!
+//! 1. **Global, coarse:** branch and bound over translations (Cartographer's fast correlative scan matcher,
+//!    as in Hess et al. 2016) on a coarse grid (`coarse_resolution_m`, 20 cm): for every heading (the step is
+//!    the angle that moves the farthest point by one coarse cell), max-pooled copies of the reference give
+//!    upper bounds of the score of every translation in a block, so whole blocks are dropped unseen. The
+//!    score counts the map's coarse occupied cells that land on reference occupied cells (2) or next to one
+//!    (1). Exact: it finds the best coarse pose.
+//! 2. **Local, fine:** around it, a grid search shrinking by halves, on the reference's own resolution,
+//!    maximising the sum of a Gaussian likelihood field (σ = one cell) under the map's occupied cells,
+//!    bilinear, so steps smaller than a cell mean something.
+//!
+//! The result's score is the fraction of the map's occupied cells inside the reference's known area that
+//! land within 1.5 cells of a reference occupied cell. A match with too few such cells, or too low a score,
+//! is refused ([`AlignError::PoorMatch`]): a wrong alignment would write walls across the building map, a
+//! refused one only waits for more overlap.
+//!
+//! [`score_alignment`] scores a given transform (a configured start pose) the same way.
+
+use ogm::{OccupancyGrid, Pose2};
+
+/// Parameters of the alignment.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AlignConfig {
+    /// Cell of the global search, m.
+    pub coarse_resolution_m: f64,
+    /// A cell is occupied (a point to match) at or above this probability (map_saver's 0.65).
+    pub occupied_probability: f64,
+    /// Fewer occupied cells than this in the robot's map: too early to align.
+    pub min_points: usize,
+    /// Fewer matched cells than this: refused.
+    pub min_matched: usize,
+    /// Lower score (matched / occupied cells in the overlap): refused.
+    pub min_score: f64,
+    /// Final translation step of the fine search, m.
+    pub fine_step_m: f64,
+}
+
+impl Default for AlignConfig {
+    fn default() -> Self {
+        Self {
+            coarse_resolution_m: 0.2,
+            occupied_probability: 0.65,
+            min_points: 60,
+            min_matched: 60,
+            min_score: 0.5,
+            fine_step_m: 0.004,
+        }
+    }
+}
+
+/// An accepted (or scored) alignment: the robot's start pose in the building frame.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Alignment {
+    /// robot map frame → building frame: `building = R(yaw) · p + (x, y)`
+    pub x_m: f64,
+    /// see `x_m`
+    pub y_m: f64,
+    /// see `x_m`
+    pub yaw_rad: f64,
+    /// matched / occupied cells in the overlap
+    pub score: f64,
+    /// occupied cells within 1.5 cells of a reference occupied cell
+    pub matched: usize,
+    /// occupied cells of the map inside the reference's known area
+    pub overlap: usize,
+    /// occupied cells of the map
+    pub points: usize,
+}
+
+impl Alignment {
+    /// The transform as a pose.
+    pub fn pose(&self) -> Pose2 {
+        Pose2 {
+            x_m: self.x_m,
+            y_m: self.y_m,
+            yaw_rad: self.yaw_rad,
+        }
+    }
+}
+
+/// Why no alignment.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum AlignError {
+    /// the robot's map has too few occupied cells yet
+    #[error("the map has {points} occupied cells, at least {min} needed")]
+    TooFewPoints {
+        /// occupied cells
+        points: usize,
+        /// needed
+        min: usize,
+    },
+    /// nothing to align to
+    #[error("the reference map is empty")]
+    EmptyReference,
+    /// the best match is not good enough
+    #[error("poor match refused: score {score:.2} (min {min_score:.2}), {matched} cells matched (min {min_matched})")]
+    PoorMatch {
+        /// the best alignment's score
+        score: f64,
+        /// required
+        min_score: f64,
+        /// matched cells
+        matched: usize,
+        /// required
+        min_matched: usize,
+        /// the best pose found
+        best: Alignment,
+    },
+}
+
+/// Applies `t` to a point.
+pub fn transform(t: Pose2, p: [f64; 2]) -> [f64; 2] {
+    let (s, c) = t.yaw_rad.sin_cos();
+    [t.x_m + c * p[0] - s * p[1], t.y_m + s * p[0] + c * p[1]]
+}
+
+/// Occupied cell centres of a grid, m.
+pub fn occupied_points(grid: &OccupancyGrid, probability: f64) -> Vec<[f64; 2]> {
+    let thr = ogm::logodds(probability);
+    let r = grid.resolution_m();
+    grid.known_cells()
+        .filter(|c| c.logodds >= thr)
+        .map(|c| [(f64::from(c.kx) + 0.5) * r, (f64::from(c.ky) + 0.5) * r])
+        .collect()
+}
+
+/// A dense field over a box of cells.
+struct Field {
+    kx0: i32,
+    ky0: i32,
+    w: i32,
+    h: i32,
+    res: f64,
+    v: Vec<f32>,
+}
+
+impl Field {
+    fn new(kx0: i32, ky0: i32, kx1: i32, ky1: i32, res: f64) -> Field {
+        let (w, h) = (kx1 - kx0 + 1, ky1 - ky0 + 1);
+        Field {
+            kx0,
+            ky0,
+            w,
+            h,
+            res,
+            v: vec![0.0; (w.max(0) * h.max(0)) as usize],
+        }
+    }
+    fn at(&self, kx: i32, ky: i32) -> f32 {
+        let (x, y) = (kx - self.kx0, ky - self.ky0);
+        if x < 0 || y < 0 || x >= self.w || y >= self.h {
+            0.0
+        } else {
+            self.v[(y * self.w + x) as usize]
+        }
+    }
+    fn max_at(&mut self, kx: i32, ky: i32, v: f32) {
+        let (x, y) = (kx - self.kx0, ky - self.ky0);
+        if x >= 0 && y >= 0 && x < self.w && y < self.h {
+            let c = &mut self.v[(y * self.w + x) as usize];
+            *c = c.max(v);
+        }
+    }
+    /// Bilinear between cell centres.
+    fn sample(&self, p: [f64; 2]) -> f64 {
+        let fx = p[0] / self.res - 0.5;
+        let fy = p[1] / self.res - 0.5;
+        let (x0, y0) = (fx.floor(), fy.floor());
+        let (ax, ay) = (fx - x0, fy - y0);
+        let (x0, y0) = (x0 as i32, y0 as i32);
+        let v00 = f64::from(self.at(x0, y0));
+        let v10 = f64::from(self.at(x0 + 1, y0));
+        let v01 = f64::from(self.at(x0, y0 + 1));
+        let v11 = f64::from(self.at(x0 + 1, y0 + 1));
+        (v00 * (1.0 - ax) + v10 * ax) * (1.0 - ay) + (v01 * (1.0 - ax) + v11 * ax) * ay
+    }
+}
+
+/// The reference, prepared once for several alignments.
+pub struct Reference {
+    res: f64,
+    likelihood: Field,
+    /// distance-to-occupied ≤ 1.5 cells
+    near: Field,
+    known: Field,
+    coarse: Field,
+    occupied: usize,
+}
+
+impl Reference {
+    /// Prepares `grid` (the building map) for matching.
+    pub fn new(grid: &OccupancyGrid, cfg: &AlignConfig) -> Option<Reference> {
+        let res = grid.resolution_m();
+        let b = grid.known_bounds()?;
+        let pts = occupied_points(grid, cfg.occupied_probability);
+        if pts.is_empty() {
+            return None;
+        }
+        let pad = 4;
+        let mut likelihood = Field::new(b.min_kx - pad, b.min_ky - pad, b.max_kx + pad, b.max_ky + pad, res);
+        let mut near = Field::new(b.min_kx - pad, b.min_ky - pad, b.max_kx + pad, b.max_ky + pad, res);
+        let mut known = Field::new(b.min_kx, b.min_ky, b.max_kx, b.max_ky, res);
+        for c in grid.known_cells() {
+            known.max_at(c.kx, c.ky, 1.0);
+        }
+        let r = 3;
+        for p in &pts {
+            let (kx, ky) = (
+                (p[0] / res).floor() as i32,
+                (p[1] / res).floor() as i32,
+            );
+            for dy in -r..=r {
+                for dx in -r..=r {
+                    let d2 = f64::from(dx * dx + dy * dy);
+                    likelihood.max_at(kx + dx, ky + dy, (-0.5 * d2).exp() as f32);
+                    if d2 <= 2.25 {
+                        near.max_at(kx + dx, ky + dy, 1.0);
+                    }
+                }
+            }
+        }
+        let cr = cfg.coarse_resolution_m.max(res);
+        let ck = |v: f64| (v / cr).floor() as i32;
+        let (x0, y0) = (ck(f64::from(b.min_kx) * res) - 1, ck(f64::from(b.min_ky) * res) - 1);
+        let (x1, y1) = (
+            ck(f64::from(b.max_kx + 1) * res) + 1,
+            ck(f64::from(b.max_ky + 1) * res) + 1,
+        );
+        let mut coarse = Field::new(x0, y0, x1, y1, cr);
+        for p in &pts {
+            let (kx, ky) = (ck(p[0]), ck(p[1]));
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    coarse.max_at(kx + dx, ky + dy, if dx == 0 && dy == 0 { 2.0 } else { 1.0 });
+                }
+            }
+        }
+        Some(Reference {
+            res,
+            likelihood,
+            near,
+            known,
+            coarse,
+            occupied: pts.len(),
+        })
+    }
+
+    /// Occupied cells of the reference.
+    pub fn occupied(&self) -> usize {
+        self.occupied
+    }
+
+    fn likelihood_sum(&self, t: Pose2, pts: &[[f64; 2]]) -> f64 {
+        let (s, c) = t.yaw_rad.sin_cos();
+        pts.iter()
+            .map(|p| {
+                self.likelihood
+                    .sample([t.x_m + c * p[0] - s * p[1], t.y_m + s * p[0] + c * p[1]])
+            })
+            .sum()
+    }
+
+    fn evaluate(&self, t: Pose2, pts: &[[f64; 2]]) -> Alignment {
+        let (mut matched, mut overlap) = (0, 0);
+        for p in pts {
+            let q = transform(t, *p);
+            let (kx, ky) = ((q[0] / self.res).floor() as i32, (q[1] / self.res).floor() as i32);
+            let inside = (-1..=1).any(|dy| (-1..=1).any(|dx| self.known.at(kx + dx, ky + dy) > 0.0));
+            if inside {
+                overlap += 1;
+                if self.near.at(kx, ky) > 0.0 {
+                    matched += 1;
+                }
+            }
+        }
+        Alignment {
+            x_m: t.x_m,
+            y_m: t.y_m,
+            yaw_rad: wrap(t.yaw_rad),
+            score: if overlap > 0 { matched as f64 / overlap as f64 } else { 0.0 },
+            matched,
+            overlap,
+            points: pts.len(),
+        }
+    }
+}
+
+fn wrap(a: f64) -> f64 {
+    let mut a = a % std::f64::consts::TAU;
+    if a > std::f64::consts::PI {
+        a -= std::f64::consts::TAU;
+    } else if a <= -std::f64::consts::PI {
+        a += std::f64::consts::TAU;
+    }
+    a
+}
+
+/// Scores a given transform of `map` onto the reference (no search).
+pub fn score_alignment(reference: &Reference, map: &OccupancyGrid, t: Pose2, cfg: &AlignConfig) -> Alignment {
+    reference.evaluate(t, &occupied_points(map, cfg.occupied_probability))
+}
+
+/// Max-pooled copies of the coarse field: level `h` holds the max over `[x, x + 2^h) x [y, y + 2^h)`,
+/// defined from `x0 - 2^H + 1`.
+struct Pyramid {
+    x0: i32,
+    y0: i32,
+    w: i32,
+    h: i32,
+    levels: Vec<Vec<u8>>,
+}
+
+impl Pyramid {
+    fn new(f: &Field, height: u32) -> Pyramid {
+        let pad = 1 << height;
+        let (x0, y0, w, h) = (f.kx0 - pad, f.ky0 - pad, f.w + pad, f.h + pad);
+        let mut base = vec![0u8; (w * h) as usize];
+        for y in 0..f.h {
+            for x in 0..f.w {
+                base[((y + pad) * w + x + pad) as usize] = f.v[(y * f.w + x) as usize] as u8;
+            }
+        }
+        let mut levels = vec![base];
+        for lvl in 1..=height {
+            let s = 1i32 << (lvl - 1);
+            let prev = &levels[(lvl - 1) as usize];
+            let get = |x: i32, y: i32| -> u8 {
+                if x < w && y < h { prev[(y * w + x) as usize] } else { 0 }
+            };
+            let mut next = vec![0u8; (w * h) as usize];
+            for y in 0..h {
+                for x in 0..w {
+                    next[(y * w + x) as usize] = get(x, y).max(get(x + s, y)).max(get(x, y + s)).max(get(x + s, y + s));
+                }
+            }
+            levels.push(next);
+        }
+        Pyramid { x0, y0, w, h, levels }
+    }
+    #[inline]
+    fn at(&self, level: usize, kx: i32, ky: i32) -> u32 {
+        let (x, y) = (kx - self.x0, ky - self.y0);
+        if x < 0 || y < 0 || x >= self.w || y >= self.h {
+            0
+        } else {
+            u32::from(self.levels[level][(y * self.w + x) as usize])
+        }
+    }
+}
+
+#[derive(Clone, Copy)]
+struct Candidate {
+    rot: usize,
+    tx: i32,
+    ty: i32,
+    score: u32,
+}
+
+/// Aligns `map` (a robot's own frame) onto `reference` (the building frame) without a prior.
+pub fn align_maps(reference: &Reference, map: &OccupancyGrid, cfg: &AlignConfig) -> Result<Alignment, AlignError> {
+    let pts = occupied_points(map, cfg.occupied_probability);
+    if pts.len() < cfg.min_points {
+        return Err(AlignError::TooFewPoints {
+            points: pts.len(),
+            min: cfg.min_points,
+        });
+    }
+    if reference.occupied == 0 {
+        return Err(AlignError::EmptyReference);
+    }
+    let cr = reference.coarse.res;
+    // The map's coarse points (unique coarse cells).
+    let mut coarse_pts: Vec<(i32, i32)> =
+        pts.iter().map(|p| ((p[0] / cr).floor() as i32, (p[1] / cr).floor() as i32)).collect();
+    coarse_pts.sort_unstable();
+    coarse_pts.dedup();
+    let cpts: Vec<[f64; 2]> =
+        coarse_pts.iter().map(|&(x, y)| [(f64::from(x) + 0.5) * cr, (f64::from(y) + 0.5) * cr]).collect();
+    let dmax = cpts.iter().map(|p| p[0].hypot(p[1])).fold(cr, f64::max);
+    let dtheta = (1.0 - cr * cr / (2.0 * dmax * dmax)).clamp(-1.0, 1.0).acos().max(1e-3);
+    let n_rot = (std::f64::consts::TAU / dtheta).ceil() as usize;
+    let dtheta = std::f64::consts::TAU / n_rot as f64;
+
+    let height = 5u32;
+    let pyr = Pyramid::new(&reference.coarse, height);
+    // Rotated points in coarse cells, per heading.
+    let rotated: Vec<Vec<(i32, i32)>> = (0..n_rot)
+        .map(|i| {
+            let (s, c) = (i as f64 * dtheta).sin_cos();
+            cpts.iter()
+                .map(|p| {
+                    (
+                        ((c * p[0] - s * p[1]) / cr).floor() as i32,
+                        ((s * p[0] + c * p[1]) / cr).floor() as i32,
+                    )
+                })
+                .collect()
+        })
+        .collect();
+    let score = |rot: usize, tx: i32, ty: i32, level: usize| -> u32 {
+        rotated[rot].iter().map(|&(x, y)| pyr.at(level, x + tx, y + ty)).sum()
+    };
+    let step = 1i32 << height;
+    let (fx0, fy0) = (reference.coarse.kx0, reference.coarse.ky0);
+    let (fx1, fy1) = (fx0 + reference.coarse.w, fy0 + reference.coarse.h);
+    let mut top = Vec::new();
+    for (rot, rp) in rotated.iter().enumerate() {
+        let (minx, maxx) = rp.iter().fold((i32::MAX, i32::MIN), |a, p| (a.0.min(p.0), a.1.max(p.0)));
+        let (miny, maxy) = rp.iter().fold((i32::MAX, i32::MIN), |a, p| (a.0.min(p.1), a.1.max(p.1)));
+        let mut ty = fy0 - maxy - step;
+        while ty <= fy1 - miny {
+            let mut tx = fx0 - maxx - step;
+            while tx <= fx1 - minx {
+                let s = score(rot, tx, ty, height as usize);
+                if s > 0 {
+                    top.push(Candidate { rot, tx, ty, score: s });
+                }
+                tx += step;
+            }
+            ty += step;
+        }
+    }
+    top.sort_by(|a, b| b.score.cmp(&a.score).then((a.rot, a.tx, a.ty).cmp(&(b.rot, b.tx, b.ty))));
+    let mut best = Candidate {
+        rot: 0,
+        tx: 0,
+        ty: 0,
+        score: (cfg.min_matched as u32 / 2).max(1),
+    };
+    let mut found = false;
+    // Depth-first branch and bound.
+    fn descend(
+        c: Candidate,
+        level: u32,
+        best: &mut Candidate,
+        found: &mut bool,
+        score: &dyn Fn(usize, i32, i32, usize) -> u32,
+    ) {
+        if c.score <= best.score && *found || c.score < best.score {
+            return;
+        }
+        if level == 0 {
+            *best = c;
+            *found = true;
+            return;
+        }
+        let l = level - 1;
+        let s = 1i32 << l;
+        let mut kids: Vec<Candidate> = [(0, 0), (s, 0), (0, s), (s, s)]
+            .iter()
+            .map(|&(dx, dy)| Candidate {
+                rot: c.rot,
+                tx: c.tx + dx,
+                ty: c.ty + dy,
+                score: score(c.rot, c.tx + dx, c.ty + dy, l as usize),
+            })
+            .collect();
+        kids.sort_by(|a, b| b.score.cmp(&a.score));
+        for k in kids {
+            if k.score <= best.score && *found || k.score < best.score {
+                break;
+            }
+            descend(k, l, best, found, score);
+        }
+    }
+    for c in top {
+        if c.score <= best.score && found || c.score < best.score {
+            break;
+        }
+        descend(c, height, &mut best, &mut found, &score);
+    }
+    if !found {
+        return Err(AlignError::PoorMatch {
+            score: 0.0,
+            min_score: cfg.min_score,
+            matched: 0,
+            min_matched: cfg.min_matched,
+            best: reference.evaluate(Pose2::default(), &pts),
+        });
+    }
+    // The coarse pose: cell (x, y) of a rotated point is floor(R p / cr); a translation of t cells moves it t.
+    let mut t = Pose2 {
+        x_m: f64::from(best.tx) * cr,
+        y_m: f64::from(best.ty) * cr,
+        yaw_rad: best.rot as f64 * dtheta,
+    };
+    // Fine: a shrinking grid search on the likelihood field.
+    let (mut sxy, mut syaw) = (cr / 2.0, dtheta / 2.0);
+    let mut cur = reference.likelihood_sum(t, &pts);
+    while sxy >= cfg.fine_step_m {
+        loop {
+            let mut improved = false;
+            for k in -2..=2 {
+                for j in -2..=2 {
+                    for i in -2..=2 {
+                        if i == 0 && j == 0 && k == 0 {
+                            continue;
+                        }
+                        let c = Pose2 {
+                            x_m: t.x_m + f64::from(i) * sxy,
+                            y_m: t.y_m + f64::from(j) * sxy,
+                            yaw_rad: t.yaw_rad + f64::from(k) * syaw,
+                        };
+                        let v = reference.likelihood_sum(c, &pts);
+                        if v > cur + 1e-9 {
+                            cur = v;
+                            t = c;
+                            improved = true;
+                        }
+                    }
+                }
+            }
+            if !improved {
+                break;
+            }
+        }
+        sxy /= 2.0;
+        syaw /= 2.0;
+    }
+    let a = reference.evaluate(t, &pts);
+    if a.score < cfg.min_score || a.matched < cfg.min_matched {
+        return Err(AlignError::PoorMatch {
+            score: a.score,
+            min_score: cfg.min_score,
+            matched: a.matched,
+            min_matched: cfg.min_matched,
+            best: a,
+        });
+    }
+    Ok(a)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ogm::GridConfig;
+
+    /// A room with features, as laser scans from a few poses, in the frame `start` (building → map: the
+    /// map frame's origin is `start`).
+    fn room_map(start: Pose2, views: &[[f64; 2]]) -> OccupancyGrid {
+        let mut g = OccupancyGrid::new(GridConfig::with_resolution(0.05)).unwrap();
+        // Walls of an irregular room (building frame), a pillar and a notch.
+        let walls: Vec<([f64; 2], [f64; 2])> = vec![
+            ([0.0, 0.0], [12.0, 0.0]),
+            ([12.0, 0.0], [12.0, 5.0]),
+            ([12.0, 5.0], [7.0, 5.0]),
+            ([7.0, 5.0], [7.0, 8.0]),
+            ([7.0, 8.0], [0.0, 8.0]),
+            ([0.0, 8.0], [0.0, 0.0]),
+            ([3.0, 3.0], [3.6, 3.0]),
+            ([3.6, 3.0], [3.6, 3.6]),
+            ([9.0, 1.5], [10.5, 2.5]),
+        ];
+        let inv = |p: [f64; 2]| {
+            let (s, c) = start.yaw_rad.sin_cos();
+            let (dx, dy) = (p[0] - start.x_m, p[1] - start.y_m);
+            [c * dx + s * dy, -s * dx + c * dy]
+        };
+        for v in views {
+            let mut pts = Vec::new();
+            for i in 0..720 {
+                let a = i as f64 * std::f64::consts::TAU / 720.0;
+                let d = [a.cos(), a.sin()];
+                let mut best = f64::INFINITY;
+                for (p, q) in &walls {
+                    let e = [q[0] - p[0], q[1] - p[1]];
+                    let den = d[0] * e[1] - d[1] * e[0];
+                    if den.abs() < 1e-12 {
+                        continue;
+                    }
+                    let w = [p[0] - v[0], p[1] - v[1]];
+                    let t = (w[0] * e[1] - w[1] * e[0]) / den;
+                    let u = (w[0] * d[1] - w[1] * d[0]) / den;
+                    if t > 0.0 && (0.0..=1.0).contains(&u) {
+                        best = best.min(t);
+                    }
+                }
+                if best.is_finite() && best < 10.0 {
+                    pts.push(inv([v[0] + d[0] * best, v[1] + d[1] * best]));
+                }
+            }
+            let pts: Vec<[f32; 2]> = pts.iter().map(|p| [p[0] as f32, p[1] as f32]).collect();
+            let o = inv(*v);
+            for _ in 0..3 {
+                g.insert_scan_octomap([o[0] as f32, o[1] as f32], &pts, Some(16.0));
+            }
+        }
+        g
+    }
+
+    #[test]
+    fn finds_an_unknown_start_pose_within_centimetres() {
+        let reference = room_map(Pose2::default(), &[[2.0, 2.0], [5.0, 6.0], [10.0, 3.0]]);
+        let start = Pose2 {
+            x_m: 6.3,
+            y_m: 2.1,
+            yaw_rad: 2.2,
+        };
+        let map = room_map(start, &[[6.3, 2.1], [9.5, 4.0], [4.0, 5.0]]);
+        let cfg = AlignConfig::default();
+        let r = Reference::new(&reference, &cfg).unwrap();
+        let a = align_maps(&r, &map, &cfg).unwrap();
+        let err_m = (a.x_m - start.x_m).hypot(a.y_m - start.y_m);
+        let err_deg = wrap(a.yaw_rad - start.yaw_rad).abs().to_degrees();
+        assert!(err_m < 0.05 && err_deg < 0.5, "{a:?}: {err_m} m, {err_deg} deg");
+        assert!(a.score > 0.8, "{a:?}");
+        // The configured pose scores the same.
+        let s = score_alignment(&r, &map, start, &cfg);
+        assert!(s.score > 0.8, "{s:?}");
+    }
+
+    #[test]
+    fn a_map_of_another_place_is_refused() {
+        let reference = room_map(Pose2::default(), &[[2.0, 2.0], [5.0, 6.0]]);
+        // A long plain corridor that exists nowhere in the reference.
+        let mut other = OccupancyGrid::new(GridConfig::with_resolution(0.05)).unwrap();
+        for k in 0..30 {
+            let x = k as f64 * 0.5;
+            let pts: Vec<[f64; 2]> = (0..20)
+                .flat_map(|i| {
+                    let xi = x - 1.0 + 0.1 * i as f64;
+                    [[xi, 0.9 + 0.3 * (xi * 1.7).sin()], [xi, -0.9 - 0.4 * (xi * 0.9).cos()]]
+                })
+                .collect();
+            let pts: Vec<[f32; 2]> = pts.iter().map(|p| [p[0] as f32, p[1] as f32]).collect();
+            for _ in 0..3 {
+                other.insert_scan_octomap([x as f32, 0.0], &pts, Some(16.0));
+            }
+        }
+        let cfg = AlignConfig::default();
+        let r = Reference::new(&reference, &cfg).unwrap();
+        match align_maps(&r, &other, &cfg) {
+            Err(AlignError::PoorMatch { score, .. }) => assert!(score < cfg.min_score),
+            other => panic!("expected a refusal, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn too_early_to_align() {
+        let reference = room_map(Pose2::default(), &[[2.0, 2.0]]);
+        let empty = OccupancyGrid::new(GridConfig::with_resolution(0.05)).unwrap();
+        let cfg = AlignConfig::default();
+        let r = Reference::new(&reference, &cfg).unwrap();
+        assert!(matches!(align_maps(&r, &empty, &cfg), Err(AlignError::TooFewPoints { .. })));
+    }
+}
