@@ -59,18 +59,6 @@ fn see_wall(g: &mut OccupancyGrid, x_m: f32, y0: f32) {
     g.insert_scan_octomap([0.0, 0.0], &pts, Some(16.0));
 }
 
-/// Runs the station until `done` or the deadline.
-fn run_until(sl: &mut StationLoop, secs: f64, mut done: impl FnMut(&StationLoop) -> bool) -> bool {
-    let end = Instant::now() + Duration::from_secs_f64(secs);
-    while Instant::now() < end {
-        sl.run_for(Duration::from_millis(100));
-        if done(sl) {
-            return true;
-        }
-    }
-    false
-}
-
 fn same_map(a: &OccupancyGrid, b: &OccupancyGrid) -> bool {
     let ca: Vec<_> = a.known_cells().collect();
     let cb: Vec<_> = b.known_cells().collect();
@@ -140,8 +128,9 @@ fn two_robots_a_dropped_link_catches_up_through_the_queryable() {
     let t0 = Instant::now();
     let mut k = 0;
     while t0.elapsed() < Duration::from_secs(10) {
-        see_wall(&mut g1, 4.0 + 0.5 * k as f32, 3.0);
-        see_wall(&mut g2, -3.0 - 0.5 * k as f32, 2.0);
+        // Each new wall in a direction of its own, so no later ray crosses an earlier one.
+        see_wall(&mut g1, 4.0, 3.0 + 2.5 * k as f32);
+        see_wall(&mut g2, -3.0, 2.0 + 2.5 * k as f32);
         r1.publish_map(&g1, 2).unwrap();
         r2.publish_map(&g2, 2).unwrap();
         k += 1;
