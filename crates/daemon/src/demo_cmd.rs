@@ -73,7 +73,9 @@ fn run_fleet(args: &DemoArgs, n: usize) -> Result<(), demo::DemoError> {
         resolution_m: args.resolution_m,
         max_duration: std::time::Duration::from_secs_f64(args.max_s.max(1.0)),
     };
-    eprintln!("radarmap demo --fleet {n}: {n} simulated robots and the base station on loopback (real time)...");
+    eprintln!(
+        "radarmap demo --fleet {n}: {n} simulated robots and the base station on loopback (real time)..."
+    );
     let report = radarmap::fleet_demo::run(&opts)?;
     println!("{}", radarmap::fleet_demo::report_markdown(&report));
     println!(

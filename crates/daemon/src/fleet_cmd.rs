@@ -83,6 +83,7 @@ pub fn run(args: &FleetArgs) -> Result<(), FleetCmdError> {
         save_interval: Some(Duration::from_secs_f64(args.save_interval_s.max(0.5))),
         duration: (args.duration_s > 0.0).then(|| Duration::from_secs_f64(args.duration_s)),
         shutdown,
+        walls: Some(cfg.mapping.walls.clone()),
     };
     let (report, _state) = fleet_station::run(&opts)?;
     println!("{}", fleet_station::report_markdown(&report));

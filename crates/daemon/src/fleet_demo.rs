@@ -80,6 +80,8 @@ pub struct FleetRobotResult {
     pub known_start: bool,
     /// its own map's scores, against what it could observe
     pub scores: sim::score::Scores,
+    /// F1 of its raw grid (no wall fitting)
+    pub raw_f1: f64,
     /// the station's alignment, if accepted
     pub alignment: Option<fleet::Alignment>,
     /// alignment error: distance between the aligned and the true start, m
@@ -105,6 +107,12 @@ pub struct FleetDemoReport {
     pub merged: sim::score::Scores,
     /// mean of the robots' own F1
     pub mean_single_f1: f64,
+    /// the raw fused grid (no wall fitting) against the same truth
+    pub merged_raw: sim::score::Scores,
+    /// the merged map with the wall fitter's mirror-ghost test applied from every robot's trail
+    pub merged_with_ghost_test: sim::score::Scores,
+    /// mean of the robots' raw-grid F1
+    pub mean_single_raw_f1: f64,
     /// merged F1 ≥ mean single F1, and every matched robot aligned within 10 cm and 1°
     pub passed: bool,
     /// the station's report
@@ -133,11 +141,26 @@ pub fn robot_world(world_text: &str, world_file: &str, r: &FleetRobot) -> Result
     plan.insert("steps".into(), toml::Value::Array(r.steps.clone()));
     table.insert("plan".into(), plan.into());
     if let Some(toml::Value::Table(w)) = table.get_mut("world") {
-        let name = w.get("name").and_then(|v| v.as_str()).unwrap_or("fleet").to_string();
+        let name = w
+            .get("name")
+            .and_then(|v| v.as_str())
+            .unwrap_or("fleet")
+            .to_string();
         w.insert("name".into(), format!("{name}/{}", r.id).into());
     }
     let text = toml::to_string(&table).map_err(|e| fleet_err(e.to_string()))?;
     Ok(World::from_toml_str(&text, world_file)?)
+}
+
+/// The world with its origin as the map frame (the building frame).
+fn building_world(w: &World) -> World {
+    let mut b = w.clone();
+    b.start = sim::world::Pose2 {
+        x_m: 0.0,
+        y_m: 0.0,
+        yaw_rad: 0.0,
+    };
+    b
 }
 
 fn free_port() -> Result<u16, DemoError> {
@@ -167,7 +190,8 @@ pub fn run(opts: &FleetDemoOptions) -> Result<FleetDemoReport, DemoError> {
             (t, w, wp.display().to_string())
         }
     };
-    let fleet_file: FleetFile = toml::from_str(&fleet_text).map_err(|e| fleet_err(format!("fleet file: {e}")))?;
+    let fleet_file: FleetFile =
+        toml::from_str(&fleet_text).map_err(|e| fleet_err(format!("fleet file: {e}")))?;
     if opts.robots == 0 || opts.robots > fleet_file.robots.len() {
         return Err(fleet_err(format!(
             "--fleet {}: the fleet file has {} robots",
@@ -190,7 +214,9 @@ pub fn run(opts: &FleetDemoOptions) -> Result<FleetDemoReport, DemoError> {
     for r in robots.iter().filter(|r| r.known_start) {
         station_fleet.station.start_poses.insert(r.id.clone(), r.start);
     }
-    let grid_cfg = demo_config(&worlds[0], Preset::Default, opts.resolution_m).mapping.grid;
+    let mapping = demo_config(&worlds[0], Preset::Default, opts.resolution_m).mapping;
+    let grid_cfg = mapping.grid.clone();
+    let walls = Some(mapping.walls.clone());
     let stop_station = Arc::new(AtomicBool::new(false));
     let station_opts = StationOptions {
         fleet: station_fleet,
@@ -200,6 +226,7 @@ pub fn run(opts: &FleetDemoOptions) -> Result<FleetDemoReport, DemoError> {
         save_interval: None,
         duration: Some(opts.max_duration + Duration::from_secs(30)),
         shutdown: stop_station.clone(),
+        walls: walls.clone(),
     };
     let station = std::thread::Builder::new()
         .name("fleet-station".into())
@@ -218,7 +245,8 @@ pub fn run(opts: &FleetDemoOptions) -> Result<FleetDemoReport, DemoError> {
             ..sim::pty::SimOptions::default()
         };
         let mut cfg = demo_config(world, Preset::Default, opts.resolution_m);
-        cfg.log.enabled = false;
+        cfg.log.enabled = true;
+        cfg.log.dir = dir.join("log");
         cfg.share.enabled = false;
         cfg.fleet.enabled = true;
         cfg.fleet.robot_id = r.id.clone();
@@ -259,7 +287,15 @@ pub fn run(opts: &FleetDemoOptions) -> Result<FleetDemoReport, DemoError> {
                         yaw_rad: p.yaw_rad,
                     })
                     .collect();
-                Ok((run.core.map_array(), truth, est, run_s, run.core.stats().radar_frames))
+                let raw = run.core.grid().to_occupancy_array(crate::MAP_CELL_VALUES);
+                Ok((
+                    run.core.map_array(),
+                    truth,
+                    est,
+                    run_s,
+                    run.core.stats().radar_frames,
+                    raw,
+                ))
             })
             .map_err(|e| fleet_err(e.to_string()))?;
         handles.push(t);
@@ -285,22 +321,19 @@ pub fn run(opts: &FleetDemoOptions) -> Result<FleetDemoReport, DemoError> {
             station_report.shared_maps,
         );
         station_report = r2;
-        ogm::save_map(
-            &state.station.fused().to_occupancy_array(crate::MAP_CELL_VALUES),
-            &opts.out.join("merged"),
-            ogm::MapSaverFlavor::Ros1,
-        )
-        .map_err(|e| fleet_err(e.to_string()))?;
     }
 
     // Scores.
     let score_opts = sim::score::ScoreOptions::default();
     let mut results = Vec::new();
     let mut all_truth = Vec::new();
-    for (k, ((r, world), (map, truth, est, run_s, frames))) in robots.iter().zip(&worlds).zip(&runs).enumerate() {
+    for (k, ((r, world), (map, truth, est, run_s, frames, raw))) in
+        robots.iter().zip(&worlds).zip(&runs).enumerate()
+    {
         let dir = opts.out.join(&r.id);
         write_map(map, &dir.join("map"))?;
         let scores = sim::score::score_run(map, world, truth, Some(est), &score_opts)?;
+        let raw_f1 = sim::score::score_map(raw, world, truth, &score_opts)?.f1;
         let start = world.start;
         all_truth.extend(truth.iter().map(|p| {
             let q = start.apply([p.x_m, p.y_m]);
@@ -324,6 +357,7 @@ pub fn run(opts: &FleetDemoOptions) -> Result<FleetDemoReport, DemoError> {
             robot: r.id.clone(),
             known_start: r.known_start,
             scores,
+            raw_f1,
             alignment,
             alignment_error_m: err_m,
             alignment_error_deg: err_deg,
@@ -333,14 +367,22 @@ pub fn run(opts: &FleetDemoOptions) -> Result<FleetDemoReport, DemoError> {
         });
     }
     // The building frame is the world's: score the merged map against the world with its origin at (0, 0).
-    let mut building = worlds[0].clone();
-    building.start = sim::world::Pose2 {
-        x_m: 0.0,
-        y_m: 0.0,
-        yaw_rad: 0.0,
-    };
-    let merged_map = state.station.fused().to_occupancy_array(crate::MAP_CELL_VALUES);
+    let building = building_world(&worlds[0]);
+    let merged_map = fleet_station::fused_array(&state.station, walls.as_ref(), false);
+    let merged_with_ghost_test = sim::score::score_map(
+        &fleet_station::fused_array(&state.station, walls.as_ref(), true),
+        &building_world(&worlds[0]),
+        &all_truth,
+        &score_opts,
+    )?;
     write_map(&merged_map, &opts.out.join("merged"))?;
+    // The raw fusion (no wall fitting) against the robots' raw grids, for the record.
+    let merged_raw = sim::score::score_map(
+        &state.station.fused().to_occupancy_array(crate::MAP_CELL_VALUES),
+        &building_world(&worlds[0]),
+        &all_truth,
+        &score_opts,
+    )?;
     let truth_map = sim::score::truth_array(&building, &all_truth, opts.resolution_m, &score_opts.visibility);
     write_map(&truth_map, &opts.out.join("truth"))?;
     let merged = sim::score::score_map(&merged_map, &building, &all_truth, &score_opts)?;
@@ -348,17 +390,22 @@ pub fn run(opts: &FleetDemoOptions) -> Result<FleetDemoReport, DemoError> {
     let aligned_ok = results.iter().all(|r| {
         r.known_start || matches!((r.alignment_error_m, r.alignment_error_deg), (Some(m), Some(d)) if m < 0.10 && d < 1.0)
     });
+    let mean_single_raw_f1 = results.iter().map(|r| r.raw_f1).sum::<f64>() / results.len() as f64;
     let report = FleetDemoReport {
         world: worlds[0].name.split('/').next().unwrap_or("fleet").to_string(),
         robots: results,
         merged,
         mean_single_f1,
+        merged_raw,
+        merged_with_ghost_test,
+        mean_single_raw_f1,
         passed: merged.f1 >= mean_single_f1 && aligned_ok,
         station: station_report,
     };
     let json = serde_json::to_string_pretty(&report).map_err(|e| fleet_err(e.to_string()))?;
     std::fs::write(opts.out.join("fleet_scores.json"), json).map_err(|e| fleet_err(e.to_string()))?;
-    std::fs::write(opts.out.join("fleet_scores.md"), report_markdown(&report)).map_err(|e| fleet_err(e.to_string()))?;
+    std::fs::write(opts.out.join("fleet_scores.md"), report_markdown(&report))
+        .map_err(|e| fleet_err(e.to_string()))?;
     Ok(report)
 }
 
@@ -398,6 +445,14 @@ pub fn report_markdown(r: &FleetDemoReport) -> String {
         r.merged.recall,
         r.mean_single_f1,
         if r.passed { "PASS" } else { "FAIL" }
+    );
+    s += &format!(
+        "raw grids (no wall fitting): merged F1 {:.3} against mean single-robot F1 {:.3}\n",
+        r.merged_raw.f1, r.mean_single_raw_f1
+    );
+    s += &format!(
+        "merged with the mirror-ghost test from all robots' trails: F1 {:.3} (not used, see fleet_station::fused_array)\n",
+        r.merged_with_ghost_test.f1
     );
     s += &format!(
         "base station: {:.1} % of one core ({:.2} s CPU over {:.0} s), {} fusions, refused messages {:?}, snapshot queries {}\n",

@@ -33,6 +33,8 @@ pub struct StationOptions {
     pub duration: Option<Duration>,
     /// Stop when this is set.
     pub shutdown: Arc<AtomicBool>,
+    /// Fit straight walls into the saved map, as the daemon does (`[mapping.walls]`).
+    pub walls: Option<ogm::WallConfig>,
 }
 
 /// Errors of the station.
@@ -109,7 +111,13 @@ pub struct StationReport {
 }
 
 /// The report of a station's state.
-pub fn report(sl: &fleet::transport::StationLoop, run_s: f64, cpu_s: f64, fusions: u64, shared_maps: u64) -> StationReport {
+pub fn report(
+    sl: &fleet::transport::StationLoop,
+    run_s: f64,
+    cpu_s: f64,
+    fusions: u64,
+    shared_maps: u64,
+) -> StationReport {
     let robots = sl
         .station
         .robots()
@@ -133,7 +141,12 @@ pub fn report(sl: &fleet::transport::StationLoop, run_s: f64, cpu_s: f64, fusion
         station_cpu_s: cpu_s,
         station_cpu_percent: 100.0 * cpu_s / run_s.max(1e-3),
         robots,
-        refused: sl.station.refused().iter().map(|(k, v)| ((*k).to_string(), *v)).collect(),
+        refused: sl
+            .station
+            .refused()
+            .iter()
+            .map(|(k, v)| ((*k).to_string(), *v))
+            .collect(),
         snapshot_queries: sl.snapshot_queries,
         snapshot_replies: sl.snapshot_replies,
         queue_drops: sl.link.dropped.load(Ordering::Relaxed),
@@ -167,8 +180,30 @@ pub fn station_config(fleet_cfg: &FleetSection, grid: &ogm::GridConfig) -> fleet
     }
 }
 
-fn save(grid: &ogm::OccupancyGrid, stem: &std::path::Path) -> Result<(), StationError> {
-    let map = grid.to_occupancy_array(crate::MAP_CELL_VALUES);
+/// The fused map as it is saved: exported with [`crate::MAP_CELL_VALUES`], straight walls fitted when
+/// configured. The wall fitter's mirror-ghost test is not applied (`observers` false): it compares a wall's
+/// offset with the mean distance of the sensor positions in front of it, and the positions of several robots
+/// in several rooms average into distances no single robot had (in the fleet demo it removed a true
+/// corridor wall: merged F1 0.68-0.72 with it, 0.79 without, see NOTES.md); each robot's own exports keep it. `observers` true
+/// applies it with every robot's aligned trail, for comparison.
+pub fn fused_array(
+    station: &fleet::Station,
+    walls: Option<&ogm::WallConfig>,
+    observers: bool,
+) -> ogm::OccupancyArray {
+    let array = station.fused().to_occupancy_array(crate::MAP_CELL_VALUES);
+    let seen_from = if observers {
+        station.observers()
+    } else {
+        Vec::new()
+    };
+    match walls {
+        Some(w) if w.enabled => ogm::extract_walls_seen_from(&array, w, &seen_from).map,
+        _ => array,
+    }
+}
+
+fn save(map: &ogm::OccupancyArray, stem: &std::path::Path) -> Result<(), StationError> {
     ogm::save_map(&map, stem, ogm::MapSaverFlavor::Ros1).map_err(|e| StationError::Write {
         path: stem.into(),
         reason: e.to_string(),
@@ -239,7 +274,7 @@ pub fn run(opts: &StationOptions) -> Result<(StationReport, fleet::transport::St
         if let (Some(stem), Some(every)) = (&opts.save_map, opts.save_interval)
             && last_save.elapsed() >= every
         {
-            save(sl.station.fused(), stem)?;
+            save(&fused_array(&sl.station, opts.walls.as_ref(), false), stem)?;
             last_save = Instant::now();
         }
         if last_log.elapsed() >= Duration::from_secs(10) {
@@ -271,7 +306,7 @@ pub fn run(opts: &StationOptions) -> Result<(StationReport, fleet::transport::St
     let cpu_s = crate::live::metrics::thread_cpu_ns().saturating_sub(cpu0) as f64 / 1e9;
     let run_s = started.elapsed().as_secs_f64();
     if let Some(stem) = &opts.save_map {
-        save(sl.station.fused(), stem)?;
+        save(&fused_array(&sl.station, opts.walls.as_ref(), false), stem)?;
     }
     drop(share_tx);
     let shared_maps = share_thread.and_then(|t| t.join().ok()).unwrap_or(0);
@@ -284,14 +319,20 @@ pub fn report_markdown(r: &StationReport) -> String {
         "| robot | aligned by | x (m) | y (m) | yaw (deg) | score | bytes/s | map seq | gaps |\n|---|---|---|---|---|---|---|---|---|\n",
     );
     for rb in &r.robots {
-        let (x, y, yaw, score) = rb.alignment.map_or(("-".into(), "-".into(), "-".into(), "-".into()), |a| {
-            (
-                format!("{:.3}", a.x_m),
-                format!("{:.3}", a.y_m),
-                format!("{:.2}", a.yaw_rad.to_degrees()),
-                if a.score.is_finite() { format!("{:.2}", a.score) } else { "-".into() },
-            )
-        });
+        let (x, y, yaw, score) = rb
+            .alignment
+            .map_or(("-".into(), "-".into(), "-".into(), "-".into()), |a| {
+                (
+                    format!("{:.3}", a.x_m),
+                    format!("{:.3}", a.y_m),
+                    format!("{:.2}", a.yaw_rad.to_degrees()),
+                    if a.score.is_finite() {
+                        format!("{:.2}", a.score)
+                    } else {
+                        "-".into()
+                    },
+                )
+            });
         let by = match rb.source {
             Some(fleet::AlignSource::Configured) => "start pose".to_string(),
             Some(fleet::AlignSource::Reference) => "reference".to_string(),

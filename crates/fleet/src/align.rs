@@ -98,7 +98,9 @@ pub enum AlignError {
     #[error("the reference map is empty")]
     EmptyReference,
     /// the best match is not good enough
-    #[error("poor match refused: score {score:.2} (min {min_score:.2}), {matched} cells matched (min {min_matched})")]
+    #[error(
+        "poor match refused: score {score:.2} (min {min_score:.2}), {matched} cells matched (min {min_matched})"
+    )]
     PoorMatch {
         /// the best alignment's score
         score: f64,
@@ -202,18 +204,27 @@ impl Reference {
             return None;
         }
         let pad = 4;
-        let mut likelihood = Field::new(b.min_kx - pad, b.min_ky - pad, b.max_kx + pad, b.max_ky + pad, res);
-        let mut near = Field::new(b.min_kx - pad, b.min_ky - pad, b.max_kx + pad, b.max_ky + pad, res);
+        let mut likelihood = Field::new(
+            b.min_kx - pad,
+            b.min_ky - pad,
+            b.max_kx + pad,
+            b.max_ky + pad,
+            res,
+        );
+        let mut near = Field::new(
+            b.min_kx - pad,
+            b.min_ky - pad,
+            b.max_kx + pad,
+            b.max_ky + pad,
+            res,
+        );
         let mut known = Field::new(b.min_kx, b.min_ky, b.max_kx, b.max_ky, res);
         for c in grid.known_cells() {
             known.max_at(c.kx, c.ky, 1.0);
         }
         let r = 3;
         for p in &pts {
-            let (kx, ky) = (
-                (p[0] / res).floor() as i32,
-                (p[1] / res).floor() as i32,
-            );
+            let (kx, ky) = ((p[0] / res).floor() as i32, (p[1] / res).floor() as i32);
             for dy in -r..=r {
                 for dx in -r..=r {
                     let d2 = f64::from(dx * dx + dy * dy);
@@ -226,7 +237,10 @@ impl Reference {
         }
         let cr = cfg.coarse_resolution_m.max(res);
         let ck = |v: f64| (v / cr).floor() as i32;
-        let (x0, y0) = (ck(f64::from(b.min_kx) * res) - 1, ck(f64::from(b.min_ky) * res) - 1);
+        let (x0, y0) = (
+            ck(f64::from(b.min_kx) * res) - 1,
+            ck(f64::from(b.min_ky) * res) - 1,
+        );
         let (x1, y1) = (
             ck(f64::from(b.max_kx + 1) * res) + 1,
             ck(f64::from(b.max_ky + 1) * res) + 1,
@@ -282,7 +296,11 @@ impl Reference {
             x_m: t.x_m,
             y_m: t.y_m,
             yaw_rad: wrap(t.yaw_rad),
-            score: if overlap > 0 { matched as f64 / overlap as f64 } else { 0.0 },
+            score: if overlap > 0 {
+                matched as f64 / overlap as f64
+            } else {
+                0.0
+            },
             matched,
             overlap,
             points: pts.len(),
@@ -330,12 +348,19 @@ impl Pyramid {
             let s = 1i32 << (lvl - 1);
             let prev = &levels[(lvl - 1) as usize];
             let get = |x: i32, y: i32| -> u8 {
-                if x < w && y < h { prev[(y * w + x) as usize] } else { 0 }
+                if x < w && y < h {
+                    prev[(y * w + x) as usize]
+                } else {
+                    0
+                }
             };
             let mut next = vec![0u8; (w * h) as usize];
             for y in 0..h {
                 for x in 0..w {
-                    next[(y * w + x) as usize] = get(x, y).max(get(x + s, y)).max(get(x, y + s)).max(get(x + s, y + s));
+                    next[(y * w + x) as usize] = get(x, y)
+                        .max(get(x + s, y))
+                        .max(get(x, y + s))
+                        .max(get(x + s, y + s));
                 }
             }
             levels.push(next);
@@ -362,7 +387,11 @@ struct Candidate {
 }
 
 /// Aligns `map` (a robot's own frame) onto `reference` (the building frame) without a prior.
-pub fn align_maps(reference: &Reference, map: &OccupancyGrid, cfg: &AlignConfig) -> Result<Alignment, AlignError> {
+pub fn align_maps(
+    reference: &Reference,
+    map: &OccupancyGrid,
+    cfg: &AlignConfig,
+) -> Result<Alignment, AlignError> {
     let pts = occupied_points(map, cfg.occupied_probability);
     if pts.len() < cfg.min_points {
         return Err(AlignError::TooFewPoints {
@@ -375,14 +404,21 @@ pub fn align_maps(reference: &Reference, map: &OccupancyGrid, cfg: &AlignConfig)
     }
     let cr = reference.coarse.res;
     // The map's coarse points (unique coarse cells).
-    let mut coarse_pts: Vec<(i32, i32)> =
-        pts.iter().map(|p| ((p[0] / cr).floor() as i32, (p[1] / cr).floor() as i32)).collect();
+    let mut coarse_pts: Vec<(i32, i32)> = pts
+        .iter()
+        .map(|p| ((p[0] / cr).floor() as i32, (p[1] / cr).floor() as i32))
+        .collect();
     coarse_pts.sort_unstable();
     coarse_pts.dedup();
-    let cpts: Vec<[f64; 2]> =
-        coarse_pts.iter().map(|&(x, y)| [(f64::from(x) + 0.5) * cr, (f64::from(y) + 0.5) * cr]).collect();
+    let cpts: Vec<[f64; 2]> = coarse_pts
+        .iter()
+        .map(|&(x, y)| [(f64::from(x) + 0.5) * cr, (f64::from(y) + 0.5) * cr])
+        .collect();
     let dmax = cpts.iter().map(|p| p[0].hypot(p[1])).fold(cr, f64::max);
-    let dtheta = (1.0 - cr * cr / (2.0 * dmax * dmax)).clamp(-1.0, 1.0).acos().max(1e-3);
+    let dtheta = (1.0 - cr * cr / (2.0 * dmax * dmax))
+        .clamp(-1.0, 1.0)
+        .acos()
+        .max(1e-3);
     let n_rot = (std::f64::consts::TAU / dtheta).ceil() as usize;
     let dtheta = std::f64::consts::TAU / n_rot as f64;
 
@@ -403,29 +439,45 @@ pub fn align_maps(reference: &Reference, map: &OccupancyGrid, cfg: &AlignConfig)
         })
         .collect();
     let score = |rot: usize, tx: i32, ty: i32, level: usize| -> u32 {
-        rotated[rot].iter().map(|&(x, y)| pyr.at(level, x + tx, y + ty)).sum()
+        rotated[rot]
+            .iter()
+            .map(|&(x, y)| pyr.at(level, x + tx, y + ty))
+            .sum()
     };
     let step = 1i32 << height;
     let (fx0, fy0) = (reference.coarse.kx0, reference.coarse.ky0);
     let (fx1, fy1) = (fx0 + reference.coarse.w, fy0 + reference.coarse.h);
     let mut top = Vec::new();
     for (rot, rp) in rotated.iter().enumerate() {
-        let (minx, maxx) = rp.iter().fold((i32::MAX, i32::MIN), |a, p| (a.0.min(p.0), a.1.max(p.0)));
-        let (miny, maxy) = rp.iter().fold((i32::MAX, i32::MIN), |a, p| (a.0.min(p.1), a.1.max(p.1)));
+        let (minx, maxx) = rp
+            .iter()
+            .fold((i32::MAX, i32::MIN), |a, p| (a.0.min(p.0), a.1.max(p.0)));
+        let (miny, maxy) = rp
+            .iter()
+            .fold((i32::MAX, i32::MIN), |a, p| (a.0.min(p.1), a.1.max(p.1)));
         let mut ty = fy0 - maxy - step;
         while ty <= fy1 - miny {
             let mut tx = fx0 - maxx - step;
             while tx <= fx1 - minx {
                 let s = score(rot, tx, ty, height as usize);
                 if s > 0 {
-                    top.push(Candidate { rot, tx, ty, score: s });
+                    top.push(Candidate {
+                        rot,
+                        tx,
+                        ty,
+                        score: s,
+                    });
                 }
                 tx += step;
             }
             ty += step;
         }
     }
-    top.sort_by(|a, b| b.score.cmp(&a.score).then((a.rot, a.tx, a.ty).cmp(&(b.rot, b.tx, b.ty))));
+    top.sort_by(|a, b| {
+        b.score
+            .cmp(&a.score)
+            .then((a.rot, a.tx, a.ty).cmp(&(b.rot, b.tx, b.ty)))
+    });
     let mut best = Candidate {
         rot: 0,
         tx: 0,
@@ -624,7 +676,10 @@ mod tests {
             let pts: Vec<[f64; 2]> = (0..20)
                 .flat_map(|i| {
                     let xi = x - 1.0 + 0.1 * i as f64;
-                    [[xi, 0.9 + 0.3 * (xi * 1.7).sin()], [xi, -0.9 - 0.4 * (xi * 0.9).cos()]]
+                    [
+                        [xi, 0.9 + 0.3 * (xi * 1.7).sin()],
+                        [xi, -0.9 - 0.4 * (xi * 0.9).cos()],
+                    ]
                 })
                 .collect();
             let pts: Vec<[f32; 2]> = pts.iter().map(|p| [p[0] as f32, p[1] as f32]).collect();
@@ -646,6 +701,9 @@ mod tests {
         let empty = OccupancyGrid::new(GridConfig::with_resolution(0.05)).unwrap();
         let cfg = AlignConfig::default();
         let r = Reference::new(&reference, &cfg).unwrap();
-        assert!(matches!(align_maps(&r, &empty, &cfg), Err(AlignError::TooFewPoints { .. })));
+        assert!(matches!(
+            align_maps(&r, &empty, &cfg),
+            Err(AlignError::TooFewPoints { .. })
+        ));
     }
 }

@@ -9,7 +9,10 @@
 use ogm::{GridConfig, OccupancyGrid, Pose2};
 
 /// Fuses `maps` (each with its transform robot frame → building frame) into one grid of `config`.
-pub fn fuse(config: &GridConfig, maps: &[(&OccupancyGrid, Pose2)]) -> Result<OccupancyGrid, ogm::ConfigError> {
+pub fn fuse(
+    config: &GridConfig,
+    maps: &[(&OccupancyGrid, Pose2)],
+) -> Result<OccupancyGrid, ogm::ConfigError> {
     let mut out = OccupancyGrid::new(config.clone())?;
     let res = config.resolution_m;
     // The output box: every map's known bounds, transformed.

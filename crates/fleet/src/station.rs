@@ -20,6 +20,11 @@ use crate::align::{AlignConfig, AlignError, Alignment, Reference, align_maps, sc
 use crate::tiles::{Applied, RemoteMap};
 use crate::wire::{self, DecodeError, Payload, PoseReport};
 
+/// Spacing of a robot's remembered trail, m.
+const TRAIL_STEP_M: f64 = 0.1;
+/// Most trail points kept per robot (100 km at 10 cm).
+const MAX_TRAIL: usize = 1_000_000;
+
 /// What the station accepts and how it aligns.
 #[derive(Debug, Clone)]
 pub struct StationConfig {
@@ -58,6 +63,8 @@ pub struct RobotState {
     pub refused_alignments: u64,
     /// the last pose it reported (its frame)
     pub pose: Option<PoseReport>,
+    /// where it has been (its frame, a point every 10 cm of its reported poses)
+    pub trail: Vec<[f64; 2]>,
     /// its last diagnostics JSON
     pub diagnostics: Option<String>,
     /// bytes of accepted messages
@@ -212,6 +219,15 @@ impl Station {
         self.fused_version
     }
 
+    /// Where the aligned robots have been, building frame (for wall extraction's ghost test).
+    pub fn observers(&self) -> Vec<[f64; 2]> {
+        self.robots
+            .values()
+            .filter_map(|r| r.alignment.map(|(a, _)| (r, a.pose())))
+            .flat_map(|(r, t)| r.trail.iter().map(move |p| crate::align::transform(t, *p)))
+            .collect()
+    }
+
     /// Robots whose maps had a gap: ask them for a snapshot.
     pub fn needing_snapshot(&self) -> Vec<String> {
         self.robots
@@ -268,10 +284,12 @@ impl Station {
             }
         }
         if !self.robots.contains_key(&m.robot) {
-            let map = RemoteMap::new(self.cfg.grid.clone()).map_err(|e| Refusal::Garbled(DecodeError::Invalid {
-                field: "grid",
-                reason: e.to_string(),
-            }))?;
+            let map = RemoteMap::new(self.cfg.grid.clone()).map_err(|e| {
+                Refusal::Garbled(DecodeError::Invalid {
+                    field: "grid",
+                    reason: e.to_string(),
+                })
+            })?;
             self.robots.insert(
                 m.robot.clone(),
                 RobotState {
@@ -280,6 +298,7 @@ impl Station {
                     last_refusal: None,
                     refused_alignments: 0,
                     pose: None,
+                    trail: Vec::new(),
                     diagnostics: None,
                     bytes: 0,
                     messages: 0,
@@ -320,6 +339,13 @@ impl Station {
                     r.behind = true;
                 }
                 r.pose = Some(p);
+                let moved = r
+                    .trail
+                    .last()
+                    .is_none_or(|q| (q[0] - p.x_m).hypot(q[1] - p.y_m) >= TRAIL_STEP_M);
+                if moved && r.trail.len() < MAX_TRAIL {
+                    r.trail.push([p.x_m, p.y_m]);
+                }
                 Ingested::Pose(m.robot)
             }
             Payload::Diagnostics(d) => {
@@ -352,15 +378,18 @@ impl Station {
                 r.alignment = Some((a, AlignSource::Configured));
                 have_reference = true;
             } else if !any_configured && !have_reference && r.map.grid().known_cell_count() > 0 {
-                r.alignment = Some((Alignment {
-                    x_m: 0.0,
-                    y_m: 0.0,
-                    yaw_rad: 0.0,
-                    score: f64::NAN,
-                    matched: 0,
-                    overlap: 0,
-                    points: 0,
-                }, AlignSource::Reference));
+                r.alignment = Some((
+                    Alignment {
+                        x_m: 0.0,
+                        y_m: 0.0,
+                        yaw_rad: 0.0,
+                        score: f64::NAN,
+                        matched: 0,
+                        overlap: 0,
+                        points: 0,
+                    },
+                    AlignSource::Reference,
+                ));
                 have_reference = true;
             }
         }
@@ -415,7 +444,8 @@ impl Station {
             .filter(|(_, r)| {
                 matches!(r.alignment, Some((_, AlignSource::Matched)))
                     && r.map.grid().known_cell_count() > 0
-                    && crate::align::occupied_points(r.map.grid(), self.cfg.align.occupied_probability).len() * 4
+                    && crate::align::occupied_points(r.map.grid(), self.cfg.align.occupied_probability).len()
+                        * 4
                         > r.aligned_points * 5
             })
             .map(|(k, _)| k.clone())
@@ -513,7 +543,12 @@ impl Station {
         let ids: Vec<String> = self
             .robots
             .iter()
-            .filter(|(_, r)| matches!(r.alignment, Some((_, AlignSource::Configured | AlignSource::Reference))))
+            .filter(|(_, r)| {
+                matches!(
+                    r.alignment,
+                    Some((_, AlignSource::Configured | AlignSource::Reference))
+                )
+            })
             .map(|(k, _)| k.clone())
             .collect();
         for id in ids {

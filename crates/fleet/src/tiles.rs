@@ -50,7 +50,9 @@ impl TileData {
 
 /// Log-odds to the wire's i16 (saturating).
 pub fn quantise(lo: f32) -> i16 {
-    (lo / LOGODDS_QUANTUM).round().clamp(f32::from(i16::MIN), f32::from(i16::MAX)) as i16
+    (lo / LOGODDS_QUANTUM)
+        .round()
+        .clamp(f32::from(i16::MIN), f32::from(i16::MAX)) as i16
 }
 
 /// The wire's i16 back to log-odds.
@@ -261,7 +263,11 @@ mod tests {
         g.insert_scan_octomap([10.0, 9.0], &far, Some(16.0));
         let second = tr.update(&g).unwrap();
         assert_eq!(second.seq, 2);
-        assert!(second.tiles.iter().all(|t| t.tx >= 2 && t.ty >= 2), "{:?}", second.tiles.len());
+        assert!(
+            second.tiles.iter().all(|t| t.tx >= 2 && t.ty >= 2),
+            "{:?}",
+            second.tiles.len()
+        );
 
         let mut remote = RemoteMap::new(GridConfig::with_resolution(0.05)).unwrap();
         assert_eq!(remote.apply(&first), Applied::InOrder);

@@ -84,9 +84,11 @@ impl ZenohSettings {
         set(&mut c, "mode", json(self.mode.as_str()))?;
         set(&mut c, "connect/endpoints", json(&self.connect))?;
         set(&mut c, "listen/endpoints", json(&self.listen))?;
-        set(&mut c, "scouting/multicast/enabled", json(&self.multicast_scouting))?;
-        // Keep the admin space and gossip quiet: only what we configure.
-        set(&mut c, "scouting/gossip/enabled", json(&self.multicast_scouting))?;
+        set(
+            &mut c,
+            "scouting/multicast/enabled",
+            json(&self.multicast_scouting),
+        )?;
         Ok(c)
     }
 }
@@ -130,14 +132,27 @@ pub struct RobotLink {
 
 impl RobotLink {
     /// Opens a session and declares the robot's publishers and snapshot queryable.
-    pub fn open(robot: &str, resolution_m: f64, settings: &ZenohSettings) -> Result<RobotLink, TransportError> {
+    pub fn open(
+        robot: &str,
+        resolution_m: f64,
+        settings: &ZenohSettings,
+    ) -> Result<RobotLink, TransportError> {
         if !wire::valid_robot_id(robot) {
             return Err(TransportError::RobotId(robot.into()));
         }
         let session = zenoh::open(settings.to_zenoh()?).wait().map_err(zerr)?;
-        let map_pub = session.declare_publisher(key(robot, "map")).wait().map_err(zerr)?;
-        let pose_pub = session.declare_publisher(key(robot, "pose")).wait().map_err(zerr)?;
-        let diag_pub = session.declare_publisher(key(robot, "diagnostics")).wait().map_err(zerr)?;
+        let map_pub = session
+            .declare_publisher(key(robot, "map"))
+            .wait()
+            .map_err(zerr)?;
+        let pose_pub = session
+            .declare_publisher(key(robot, "pose"))
+            .wait()
+            .map_err(zerr)?;
+        let diag_pub = session
+            .declare_publisher(key(robot, "diagnostics"))
+            .wait()
+            .map_err(zerr)?;
         let tracker = Arc::new(Mutex::new(TileTracker::new()));
         let counters = Arc::new(WireCounters::default());
         let (t, c, id) = (tracker.clone(), counters.clone(), robot.to_string());
@@ -242,11 +257,19 @@ impl RobotLink {
     /// Raw bytes on one of this robot's keys (tests: garbled messages go through the real wire).
     pub fn publish_raw(&self, topic: &str, bytes: Vec<u8>) -> Result<usize, TransportError> {
         let n = bytes.len();
-        self.session.put(key(&self.robot, topic), bytes).wait().map_err(zerr)?;
+        self.session
+            .put(key(&self.robot, topic), bytes)
+            .wait()
+            .map_err(zerr)?;
         Ok(n)
     }
 
-    fn put(&self, p: &zenoh::pubsub::Publisher<'static>, bytes: Vec<u8>, map: bool) -> Result<usize, TransportError> {
+    fn put(
+        &self,
+        p: &zenoh::pubsub::Publisher<'static>,
+        bytes: Vec<u8>,
+        map: bool,
+    ) -> Result<usize, TransportError> {
         let n = bytes.len();
         p.put(bytes).wait().map_err(zerr)?;
         self.counters.bytes.fetch_add(n as u64, Ordering::Relaxed);
@@ -379,7 +402,12 @@ pub struct StationLoop {
 
 impl StationLoop {
     /// A loop with the given intervals.
-    pub fn new(link: StationLink, station: crate::Station, fuse_interval: Duration, snapshot_retry: Duration) -> Self {
+    pub fn new(
+        link: StationLink,
+        station: crate::Station,
+        fuse_interval: Duration,
+        snapshot_retry: Duration,
+    ) -> Self {
         Self {
             link,
             station,
@@ -423,7 +451,10 @@ impl StationLoop {
                 }
             }
             for robot in self.station.needing_snapshot() {
-                let due = self.last_query.get(&robot).is_none_or(|t| t.elapsed() >= self.snapshot_retry);
+                let due = self
+                    .last_query
+                    .get(&robot)
+                    .is_none_or(|t| t.elapsed() >= self.snapshot_retry);
                 if !due {
                     continue;
                 }

@@ -101,7 +101,11 @@ pub fn crc32(data: &[u8]) -> u32 {
     for &b in data {
         crc ^= u32::from(b);
         for _ in 0..8 {
-            crc = if crc & 1 != 0 { (crc >> 1) ^ 0xEDB8_8320 } else { crc >> 1 };
+            crc = if crc & 1 != 0 {
+                (crc >> 1) ^ 0xEDB8_8320
+            } else {
+                crc >> 1
+            };
         }
     }
     !crc
@@ -320,7 +324,9 @@ pub fn decode(bytes: &[u8]) -> Result<Message, DecodeError> {
 pub fn valid_robot_id(id: &str) -> bool {
     !id.is_empty()
         && id.len() <= MAX_ROBOT_ID_LEN
-        && id.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
+        && id
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
 }
 
 #[cfg(test)]
@@ -339,7 +345,11 @@ mod tests {
                 seq: 7,
                 full: false,
                 resolution_m: 0.05,
-                tiles: vec![TileData { tx: -3, ty: 2, values }],
+                tiles: vec![TileData {
+                    tx: -3,
+                    ty: 2,
+                    values,
+                }],
             }),
         }
     }
@@ -369,7 +379,10 @@ mod tests {
             assert_eq!(decode(&encode(&m)).unwrap(), m);
         }
         // 2 observed cells: header + 8 + 512 + 4.
-        assert_eq!(encode(&sample_map()).len(), 4 + 1 + 1 + 2 + 16 + 1 + 8 + 4 + 8 + 512 + 4 + 4);
+        assert_eq!(
+            encode(&sample_map()).len(),
+            4 + 1 + 1 + 2 + 16 + 1 + 8 + 4 + 8 + 512 + 4 + 4
+        );
     }
 
     #[test]

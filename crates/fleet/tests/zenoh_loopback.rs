@@ -142,7 +142,12 @@ fn two_robots_a_dropped_link_catches_up_through_the_queryable() {
 
     // Restored: a new session on the same endpoint, the same station state.
     let link = StationLink::open(&station_settings(port)).expect("station session again");
-    let mut sl = StationLoop::new(link, station, Duration::from_millis(200), Duration::from_millis(500));
+    let mut sl = StationLoop::new(
+        link,
+        station,
+        Duration::from_millis(200),
+        Duration::from_millis(500),
+    );
     // The robots' maps no longer change: only their poses (which carry the map's sequence number) tell the
     // station it is behind, and the queryable fills the gap.
     let caught_up = {
@@ -162,7 +167,11 @@ fn two_robots_a_dropped_link_catches_up_through_the_queryable() {
         ok
     };
     assert!(caught_up, "the station caught up through the snapshot queryable");
-    assert!(sl.snapshot_replies >= 2, "{} snapshot replies", sl.snapshot_replies);
+    assert!(
+        sl.snapshot_replies >= 2,
+        "{} snapshot replies",
+        sl.snapshot_replies
+    );
     assert!(r1.counters().snapshots.load(std::sync::atomic::Ordering::Relaxed) >= 1);
     sl.update_now();
     assert!(sl.station.fused().is_occupied(4.0, 3.5));
@@ -238,7 +247,12 @@ fn garbled_wrong_id_and_unknown_robots_are_refused_and_counted() {
     assert_eq!(fused_before.len(), fused_after.len());
     assert!(!sl.station.fused().is_occupied(-5.0, 6.0));
     assert!(same_map(sl.station.robots()["robot1"].map.grid(), &g1));
-    assert!(sl.station.robots().get("robot2").is_none_or(|r| r.map.grid().known_cell_count() == 0));
+    assert!(
+        sl.station
+            .robots()
+            .get("robot2")
+            .is_none_or(|r| r.map.grid().known_cell_count() == 0)
+    );
     assert!(!sl.station.robots().contains_key("intruder"));
     rogue.close();
     intruder.close();

@@ -126,8 +126,15 @@ pub fn validate(f: &FleetSection) -> Result<(), (String, String)> {
     }
     for (i, e) in f.zenoh.connect.iter().chain(&f.zenoh.listen).enumerate() {
         if !e.contains('/') {
-            let key = if i < f.zenoh.connect.len() { "fleet.zenoh.connect" } else { "fleet.zenoh.listen" };
-            return Err((key.into(), format!("{e:?} is not a Zenoh endpoint like tcp/127.0.0.1:7447")));
+            let key = if i < f.zenoh.connect.len() {
+                "fleet.zenoh.connect"
+            } else {
+                "fleet.zenoh.listen"
+            };
+            return Err((
+                key.into(),
+                format!("{e:?} is not a Zenoh endpoint like tcp/127.0.0.1:7447"),
+            ));
         }
     }
     for id in f.station.robots.iter().chain(f.station.start_poses.keys()) {
@@ -151,7 +158,10 @@ pub fn validate(f: &FleetSection) -> Result<(), (String, String)> {
         ));
     }
     if !(a.min_score.is_finite() && (0.0..=1.0).contains(&a.min_score)) {
-        return Err(("fleet.station.align.min_score".into(), "must be within 0..=1".into()));
+        return Err((
+            "fleet.station.align.min_score".into(),
+            "must be within 0..=1".into(),
+        ));
     }
     if !(a.occupied_probability > 0.5 && a.occupied_probability < 1.0) {
         return Err((

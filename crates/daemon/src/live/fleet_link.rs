@@ -37,13 +37,18 @@ pub struct FleetTap {
 
 impl std::fmt::Debug for FleetTap {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("FleetTap").field("robot", &self.link.robot()).finish()
+        f.debug_struct("FleetTap")
+            .field("robot", &self.link.robot())
+            .finish()
     }
 }
 
 impl FleetTap {
     /// Opens the robot's Zenoh session; `None` when `[fleet]` is off.
-    pub fn open(cfg: &FleetSection, resolution_m: f64) -> Result<Option<FleetTap>, fleet::transport::TransportError> {
+    pub fn open(
+        cfg: &FleetSection,
+        resolution_m: f64,
+    ) -> Result<Option<FleetTap>, fleet::transport::TransportError> {
         if !cfg.enabled {
             return Ok(None);
         }
