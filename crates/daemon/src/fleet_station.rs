@@ -204,7 +204,7 @@ pub fn fused_array(
 }
 
 fn save(map: &ogm::OccupancyArray, stem: &std::path::Path) -> Result<(), StationError> {
-    ogm::save_map(&map, stem, ogm::MapSaverFlavor::Ros1).map_err(|e| StationError::Write {
+    ogm::save_map(map, stem, ogm::MapSaverFlavor::Ros1).map_err(|e| StationError::Write {
         path: stem.into(),
         reason: e.to_string(),
     })?;

@@ -512,7 +512,7 @@ pub fn align_maps(
                 score: score(c.rot, c.tx + dx, c.ty + dy, l as usize),
             })
             .collect();
-        kids.sort_by(|a, b| b.score.cmp(&a.score));
+        kids.sort_by_key(|k| std::cmp::Reverse(k.score));
         for k in kids {
             if k.score <= best.score && *found || k.score < best.score {
                 break;

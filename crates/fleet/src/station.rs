@@ -259,7 +259,7 @@ impl Station {
             });
         }
         if let Some(list) = &self.cfg.robots
-            && !list.iter().any(|r| *r == m.robot)
+            && !list.contains(&m.robot)
         {
             return Err(Refusal::UnknownRobot(m.robot));
         }

@@ -429,7 +429,15 @@ impl StationLoop {
     fn ingest(&mut self, r: &Received) {
         let now = self.now_ns();
         if let Err(e) = self.station.ingest(&r.key, &r.bytes, now) {
-            tracing::warn!("fleet: refused a message on {}: {e}", r.key);
+            // Counted always; said for the first of each reason and then every 100th.
+            let n = self.station.refused().get(e.reason()).copied().unwrap_or(0);
+            if n == 1 || n % 100 == 0 {
+                tracing::warn!(
+                    "fleet: refused a message on {} ({n} {} so far): {e}",
+                    r.key,
+                    e.reason()
+                );
+            }
         }
     }
 
