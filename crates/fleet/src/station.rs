@@ -576,3 +576,83 @@ impl Station {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tiles::TileTracker;
+    use crate::wire::{Message, encode};
+
+    fn station() -> Station {
+        let mut start_poses = BTreeMap::new();
+        start_poses.insert("a".to_string(), Pose2::default());
+        Station::new(StationConfig {
+            grid: GridConfig::with_resolution(0.05),
+            align: AlignConfig::default(),
+            robots: Some(vec!["a".into(), "b".into()]),
+            start_poses,
+        })
+        .unwrap()
+    }
+
+    fn map_msg(robot: &str, g: &OccupancyGrid, tr: &mut TileTracker) -> Vec<u8> {
+        let u = tr.update(g).unwrap();
+        encode(&Message {
+            robot: robot.into(),
+            seq: u.seq,
+            stamp_ns: 0,
+            payload: Payload::Map(u),
+        })
+    }
+
+    #[test]
+    fn refusals_are_counted_by_reason_and_merge_nothing() {
+        let mut s = station();
+        let mut g = OccupancyGrid::new(GridConfig::with_resolution(0.05)).unwrap();
+        g.insert_scan_octomap([0.0, 0.0], &[[2.0, 0.0]], Some(16.0));
+        let good = map_msg("a", &g, &mut TileTracker::new());
+        assert!(s.ingest("radarmap/a/map", &good, 1).is_ok());
+        let cases: Vec<(&str, Vec<u8>, &str)> = vec![
+            ("radarmap/b/map", good.clone(), "wrong_robot"),
+            ("radarmap/a/pose", good.clone(), "wrong_topic"),
+            ("radarmap/a/map", good[..good.len() - 1].to_vec(), "garbled"),
+            ("radarmap/c/map", map_msg("c", &g, &mut TileTracker::new()), "unknown_robot"),
+            ("other/a/map", good.clone(), "bad_key"),
+        ];
+        for (key, bytes, reason) in &cases {
+            let e = s.ingest(key, bytes, 2).unwrap_err();
+            assert_eq!(e.reason(), *reason, "{key}: {e}");
+        }
+        let mut coarse = OccupancyGrid::new(GridConfig::with_resolution(0.1)).unwrap();
+        coarse.insert_scan_octomap([0.0, 0.0], &[[2.0, 0.0]], Some(16.0));
+        let e = s.ingest("radarmap/b/map", &map_msg("b", &coarse, &mut TileTracker::new()), 3).unwrap_err();
+        assert_eq!(e.reason(), "resolution");
+        assert_eq!(s.refused_total(), 6);
+        assert_eq!(s.robots().len(), 1, "only a was accepted");
+        assert!(s.update());
+        assert!(s.fused().is_occupied(2.0, 0.0));
+    }
+
+    #[test]
+    fn a_pose_newer_than_the_map_asks_for_a_snapshot() {
+        let mut s = station();
+        let mut g = OccupancyGrid::new(GridConfig::with_resolution(0.05)).unwrap();
+        g.insert_scan_octomap([0.0, 0.0], &[[2.0, 0.0]], Some(16.0));
+        let mut tr = TileTracker::new();
+        s.ingest("radarmap/a/map", &map_msg("a", &g, &mut tr), 1).unwrap();
+        assert!(s.needing_snapshot().is_empty());
+        let pose = encode(&Message {
+            robot: "a".into(),
+            seq: 3,
+            stamp_ns: 0,
+            payload: Payload::Pose(PoseReport::default()),
+        });
+        s.ingest("radarmap/a/pose", &pose, 2).unwrap();
+        assert_eq!(s.needing_snapshot(), vec!["a".to_string()]);
+        // A robot that goes silent keeps its map in the fusion.
+        s.update();
+        assert!(s.fused().is_occupied(2.0, 0.0));
+        assert!(!s.update(), "nothing changed: no rebuild");
+        assert!(s.fused().is_occupied(2.0, 0.0));
+    }
+}
