@@ -15,7 +15,8 @@
 //!
 //! The result's score is the fraction of the map's occupied cells inside the reference's known area that
 //! land within 1.5 cells of a reference occupied cell. A match with too few such cells, or too low a score,
-//! is refused ([`AlignError::PoorMatch`]): a wrong alignment would write walls across the building map, a
+//! is refused ([`AlignError::PoorMatch`]), and so is one that another pose (15° or 1 m away) matches
+//! nearly as well ([`AlignError::Ambiguous`]): a wrong alignment would write walls across the building map, a
 //! refused one only waits for more overlap.
 //!
 //! [`score_alignment`] scores a given transform (a configured start pose) the same way.
@@ -38,6 +39,9 @@ pub struct AlignConfig {
     pub min_score: f64,
     /// Final translation step of the fine search, m.
     pub fine_step_m: f64,
+    /// The best match elsewhere (15° or 1 m away) matching this share of the best's cells or more: refused
+    /// as ambiguous.
+    pub max_ambiguity: f64,
 }
 
 impl Default for AlignConfig {
@@ -49,6 +53,7 @@ impl Default for AlignConfig {
             min_matched: 60,
             min_score: 0.5,
             fine_step_m: 0.004,
+            max_ambiguity: 0.85,
         }
     }
 }
@@ -97,6 +102,18 @@ pub enum AlignError {
     /// nothing to align to
     #[error("the reference map is empty")]
     EmptyReference,
+    /// another pose matches almost as well
+    #[error(
+        "ambiguous match refused: {} cells at ({:.2}, {:.2}, {:.1}°), {} at ({:.2}, {:.2}, {:.1}°)",
+        best.matched, best.x_m, best.y_m, best.yaw_rad.to_degrees(),
+        second.matched, second.x_m, second.y_m, second.yaw_rad.to_degrees()
+    )]
+    Ambiguous {
+        /// the best
+        best: Alignment,
+        /// the best elsewhere
+        second: Alignment,
+    },
     /// the best match is not good enough
     #[error(
         "poor match refused: score {score:.2} (min {min_score:.2}), {matched} cells matched (min {min_matched})"
@@ -478,27 +495,25 @@ pub fn align_maps(
             .cmp(&a.score)
             .then((a.rot, a.tx, a.ty).cmp(&(b.rot, b.tx, b.ty)))
     });
-    let mut best = Candidate {
-        rot: 0,
-        tx: 0,
-        ty: 0,
-        score: (cfg.min_matched as u32 / 2).max(1),
-    };
-    let mut found = false;
-    // Depth-first branch and bound.
+    // Depth-first branch and bound; leaves for which `exclude` holds are skipped (their blocks' bounds stay
+    // valid upper bounds).
+    #[allow(clippy::too_many_arguments)]
     fn descend(
         c: Candidate,
         level: u32,
         best: &mut Candidate,
         found: &mut bool,
         score: &dyn Fn(usize, i32, i32, usize) -> u32,
+        exclude: &dyn Fn(&Candidate) -> bool,
     ) {
         if c.score <= best.score && *found || c.score < best.score {
             return;
         }
         if level == 0 {
-            *best = c;
-            *found = true;
+            if !exclude(&c) {
+                *best = c;
+                *found = true;
+            }
             return;
         }
         let l = level - 1;
@@ -517,16 +532,68 @@ pub fn align_maps(
             if k.score <= best.score && *found || k.score < best.score {
                 break;
             }
-            descend(k, l, best, found, score);
+            descend(k, l, best, found, score, exclude);
         }
     }
-    for c in top {
-        if c.score <= best.score && found || c.score < best.score {
-            break;
+    let search = |exclude: &dyn Fn(&Candidate) -> bool| -> Option<Candidate> {
+        let mut best = Candidate {
+            rot: 0,
+            tx: 0,
+            ty: 0,
+            score: (cfg.min_matched as u32 / 2).max(1),
+        };
+        let mut found = false;
+        for c in &top {
+            if c.score <= best.score && found || c.score < best.score {
+                break;
+            }
+            descend(*c, height, &mut best, &mut found, &score, exclude);
         }
-        descend(c, height, &mut best, &mut found, &score);
-    }
-    if !found {
+        found.then_some(best)
+    };
+    // The coarse pose: cell (x, y) of a rotated point is floor(R p / cr); a translation of t cells moves it t.
+    // Fine: a shrinking grid search on the likelihood field.
+    let refine = |best: Candidate| -> Pose2 {
+        let mut t = Pose2 {
+            x_m: f64::from(best.tx) * cr,
+            y_m: f64::from(best.ty) * cr,
+            yaw_rad: best.rot as f64 * dtheta,
+        };
+        let (mut sxy, mut syaw) = (cr / 2.0, dtheta / 2.0);
+        let mut cur = reference.likelihood_sum(t, &pts);
+        while sxy >= cfg.fine_step_m {
+            loop {
+                let mut improved = false;
+                for k in -2..=2 {
+                    for j in -2..=2 {
+                        for i in -2..=2 {
+                            if i == 0 && j == 0 && k == 0 {
+                                continue;
+                            }
+                            let c = Pose2 {
+                                x_m: t.x_m + f64::from(i) * sxy,
+                                y_m: t.y_m + f64::from(j) * sxy,
+                                yaw_rad: t.yaw_rad + f64::from(k) * syaw,
+                            };
+                            let v = reference.likelihood_sum(c, &pts);
+                            if v > cur + 1e-9 {
+                                cur = v;
+                                t = c;
+                                improved = true;
+                            }
+                        }
+                    }
+                }
+                if !improved {
+                    break;
+                }
+            }
+            sxy /= 2.0;
+            syaw /= 2.0;
+        }
+        t
+    };
+    let Some(first) = search(&|_| false) else {
         return Err(AlignError::PoorMatch {
             score: 0.0,
             min_score: cfg.min_score,
@@ -534,46 +601,8 @@ pub fn align_maps(
             min_matched: cfg.min_matched,
             best: reference.evaluate(Pose2::default(), &pts),
         });
-    }
-    // The coarse pose: cell (x, y) of a rotated point is floor(R p / cr); a translation of t cells moves it t.
-    let mut t = Pose2 {
-        x_m: f64::from(best.tx) * cr,
-        y_m: f64::from(best.ty) * cr,
-        yaw_rad: best.rot as f64 * dtheta,
     };
-    // Fine: a shrinking grid search on the likelihood field.
-    let (mut sxy, mut syaw) = (cr / 2.0, dtheta / 2.0);
-    let mut cur = reference.likelihood_sum(t, &pts);
-    while sxy >= cfg.fine_step_m {
-        loop {
-            let mut improved = false;
-            for k in -2..=2 {
-                for j in -2..=2 {
-                    for i in -2..=2 {
-                        if i == 0 && j == 0 && k == 0 {
-                            continue;
-                        }
-                        let c = Pose2 {
-                            x_m: t.x_m + f64::from(i) * sxy,
-                            y_m: t.y_m + f64::from(j) * sxy,
-                            yaw_rad: t.yaw_rad + f64::from(k) * syaw,
-                        };
-                        let v = reference.likelihood_sum(c, &pts);
-                        if v > cur + 1e-9 {
-                            cur = v;
-                            t = c;
-                            improved = true;
-                        }
-                    }
-                }
-            }
-            if !improved {
-                break;
-            }
-        }
-        sxy /= 2.0;
-        syaw /= 2.0;
-    }
+    let t = refine(first);
     let a = reference.evaluate(t, &pts);
     if a.score < cfg.min_score || a.matched < cfg.min_matched {
         return Err(AlignError::PoorMatch {
@@ -583,6 +612,21 @@ pub fn align_maps(
             min_matched: cfg.min_matched,
             best: a,
         });
+    }
+    // Ambiguity: the best match elsewhere (another heading by 15° or more, or 1 m or more away) must be
+    // clearly worse, or the match is refused (a corridor seen from both ends matches itself turned round).
+    let n_excl = ((15f64.to_radians() / dtheta).ceil() as usize).max(1);
+    let r_excl = (1.0 / cr).ceil() as i32;
+    let near_first = |c: &Candidate| {
+        let dr = c.rot.abs_diff(first.rot);
+        let dr = dr.min(n_rot - dr);
+        dr < n_excl && (c.tx - first.tx).abs() < r_excl && (c.ty - first.ty).abs() < r_excl
+    };
+    if let Some(second) = search(&near_first) {
+        let b = reference.evaluate(refine(second), &pts);
+        if b.matched as f64 >= cfg.max_ambiguity * a.matched as f64 {
+            return Err(AlignError::Ambiguous { best: a, second: b });
+        }
     }
     Ok(a)
 }

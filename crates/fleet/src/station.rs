@@ -429,7 +429,7 @@ impl Station {
                     rebuilt = true;
                 }
                 Err(e) => {
-                    if matches!(e, AlignError::PoorMatch { .. }) {
+                    if matches!(e, AlignError::PoorMatch { .. } | AlignError::Ambiguous { .. }) {
                         r.refused_alignments += 1;
                     }
                     r.last_refusal = Some(e.to_string());
@@ -616,7 +616,11 @@ mod tests {
             ("radarmap/b/map", good.clone(), "wrong_robot"),
             ("radarmap/a/pose", good.clone(), "wrong_topic"),
             ("radarmap/a/map", good[..good.len() - 1].to_vec(), "garbled"),
-            ("radarmap/c/map", map_msg("c", &g, &mut TileTracker::new()), "unknown_robot"),
+            (
+                "radarmap/c/map",
+                map_msg("c", &g, &mut TileTracker::new()),
+                "unknown_robot",
+            ),
             ("other/a/map", good.clone(), "bad_key"),
         ];
         for (key, bytes, reason) in &cases {
@@ -625,7 +629,13 @@ mod tests {
         }
         let mut coarse = OccupancyGrid::new(GridConfig::with_resolution(0.1)).unwrap();
         coarse.insert_scan_octomap([0.0, 0.0], &[[2.0, 0.0]], Some(16.0));
-        let e = s.ingest("radarmap/b/map", &map_msg("b", &coarse, &mut TileTracker::new()), 3).unwrap_err();
+        let e = s
+            .ingest(
+                "radarmap/b/map",
+                &map_msg("b", &coarse, &mut TileTracker::new()),
+                3,
+            )
+            .unwrap_err();
         assert_eq!(e.reason(), "resolution");
         assert_eq!(s.refused_total(), 6);
         assert_eq!(s.robots().len(), 1, "only a was accepted");

@@ -169,6 +169,12 @@ pub fn validate(f: &FleetSection) -> Result<(), (String, String)> {
             "must be within (0.5, 1)".into(),
         ));
     }
+    if !(a.max_ambiguity.is_finite() && a.max_ambiguity > 0.0 && a.max_ambiguity <= 1.0) {
+        return Err((
+            "fleet.station.align.max_ambiguity".into(),
+            "must be within (0, 1]".into(),
+        ));
+    }
     if !(a.fine_step_m.is_finite() && a.fine_step_m > 0.0) {
         return Err(("fleet.station.align.fine_step_m".into(), "must be > 0".into()));
     }
