@@ -39,6 +39,8 @@ pub struct AlignConfig {
     pub min_score: f64,
     /// Final translation step of the fine search, m.
     pub fine_step_m: f64,
+    /// Match the maps with their walls fitted ([`matching_grid`]) rather than the raw grids.
+    pub fit_walls: bool,
     /// The best match elsewhere (15° or 1 m away) matching this share of the best's cells or more: refused
     /// as ambiguous.
     pub max_ambiguity: f64,
@@ -49,10 +51,11 @@ impl Default for AlignConfig {
         Self {
             coarse_resolution_m: 0.2,
             occupied_probability: 0.65,
-            min_points: 60,
-            min_matched: 60,
+            min_points: 150,
+            min_matched: 100,
             min_score: 0.5,
             fine_step_m: 0.004,
+            fit_walls: true,
             max_ambiguity: 0.85,
         }
     }
@@ -138,6 +141,33 @@ pub fn transform(t: Pose2, p: [f64; 2]) -> [f64; 2] {
     [t.x_m + c * p[0] - s * p[1], t.y_m + s * p[0] + c * p[1]]
 }
 
+/// The grid the matcher sees: with `fit_walls`, the grid's straight walls fitted and drawn thin (ogm's wall
+/// extraction, default parameters, as the daemon's saved maps), read back as log-odds; `None`: the grid as
+/// it is. A radar grid's walls are dashed blobs and its ghosts are walls too; the fitted walls are what
+/// the building looks like, so two robots' maps of it agree far better.
+pub fn matching_grid(grid: &OccupancyGrid, cfg: &AlignConfig) -> Option<OccupancyGrid> {
+    if !cfg.fit_walls {
+        return None;
+    }
+    let array = grid.to_occupancy_array(ogm::CellValues::Probability);
+    let fitted = ogm::extract_walls(&array, &ogm::WallConfig::default()).map;
+    let mut out = OccupancyGrid::new(grid.config().clone()).ok()?;
+    let (kx0, ky0) = (
+        (fitted.origin_x_m / fitted.resolution_m).round() as i32,
+        (fitted.origin_y_m / fitted.resolution_m).round() as i32,
+    );
+    for row in 0..fitted.height as usize {
+        for col in 0..fitted.width as usize {
+            let v = fitted.data[row * fitted.width as usize + col];
+            if v >= 0 {
+                let p = (f64::from(v) / 100.0).clamp(0.02, 0.98);
+                out.set_logodds_at_key(kx0 + col as i32, ky0 + row as i32, Some(ogm::logodds(p)));
+            }
+        }
+    }
+    Some(out)
+}
+
 /// Occupied cell centres of a grid, m.
 pub fn occupied_points(grid: &OccupancyGrid, probability: f64) -> Vec<[f64; 2]> {
     let thr = ogm::logodds(probability);
@@ -214,6 +244,8 @@ pub struct Reference {
 impl Reference {
     /// Prepares `grid` (the building map) for matching.
     pub fn new(grid: &OccupancyGrid, cfg: &AlignConfig) -> Option<Reference> {
+        let fitted = matching_grid(grid, cfg);
+        let grid = fitted.as_ref().unwrap_or(grid);
         let res = grid.resolution_m();
         let b = grid.known_bounds()?;
         let pts = occupied_points(grid, cfg.occupied_probability);
@@ -337,7 +369,11 @@ fn wrap(a: f64) -> f64 {
 
 /// Scores a given transform of `map` onto the reference (no search).
 pub fn score_alignment(reference: &Reference, map: &OccupancyGrid, t: Pose2, cfg: &AlignConfig) -> Alignment {
-    reference.evaluate(t, &occupied_points(map, cfg.occupied_probability))
+    let fitted = matching_grid(map, cfg);
+    reference.evaluate(
+        t,
+        &occupied_points(fitted.as_ref().unwrap_or(map), cfg.occupied_probability),
+    )
 }
 
 /// Max-pooled copies of the coarse field: level `h` holds the max over `[x, x + 2^h) x [y, y + 2^h)`,
@@ -409,7 +445,8 @@ pub fn align_maps(
     map: &OccupancyGrid,
     cfg: &AlignConfig,
 ) -> Result<Alignment, AlignError> {
-    let pts = occupied_points(map, cfg.occupied_probability);
+    let fitted = matching_grid(map, cfg);
+    let pts = occupied_points(fitted.as_ref().unwrap_or(map), cfg.occupied_probability);
     if pts.len() < cfg.min_points {
         return Err(AlignError::TooFewPoints {
             points: pts.len(),
