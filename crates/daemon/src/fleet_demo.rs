@@ -24,6 +24,9 @@ use crate::demo::{DemoError, demo_config, loaded_from, write_map};
 use crate::fleet_station::{self, StationOptions, StationReport};
 use crate::live::{self, RunOptions};
 
+/// How far off the rough starts the demo gives the station for the matched robots are: x m, y m, yaw deg.
+pub const HINT_ERROR: (f64, f64, f64) = (0.3, -0.2, 5.0);
+
 /// The built-in fleet.
 pub const FLEET_FLOOR: &str = include_str!("../../../config/worlds/fleet_floor.fleet.toml");
 /// Its world.
@@ -211,8 +214,23 @@ pub fn run(opts: &FleetDemoOptions) -> Result<FleetDemoReport, DemoError> {
     let mut station_fleet = FleetSection::default();
     station_fleet.zenoh.listen = vec![format!("tcp/127.0.0.1:{port}")];
     station_fleet.station.robots = robots.iter().map(|r| r.id.clone()).collect();
-    for r in robots.iter().filter(|r| r.known_start) {
-        station_fleet.station.start_poses.insert(r.id.clone(), r.start);
+    for r in &robots {
+        if r.known_start {
+            station_fleet.station.start_poses.insert(r.id.clone(), r.start);
+        } else {
+            // The others: where a user who put the robot down would say it started, roughly (30 cm and 5°
+            // off); matching searches within 1 m and 20° of that.
+            station_fleet.station.start_hints.insert(
+                r.id.clone(),
+                crate::config::fleet::StartHintSection {
+                    x_m: r.start.x_m + HINT_ERROR.0,
+                    y_m: r.start.y_m + HINT_ERROR.1,
+                    yaw_deg: r.start.yaw_deg + HINT_ERROR.2,
+                    window_m: 1.0,
+                    window_deg: 20.0,
+                },
+            );
+        }
     }
     let mapping = demo_config(&worlds[0], Preset::Default, opts.resolution_m).mapping;
     let grid_cfg = mapping.grid.clone();

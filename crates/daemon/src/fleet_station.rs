@@ -177,6 +177,25 @@ pub fn station_config(fleet_cfg: &FleetSection, grid: &ogm::GridConfig) -> fleet
                 )
             })
             .collect(),
+        start_hints: fleet_cfg
+            .station
+            .start_hints
+            .iter()
+            .map(|(k, h)| {
+                (
+                    k.clone(),
+                    fleet::StartHint {
+                        pose: ogm::Pose2 {
+                            x_m: h.x_m,
+                            y_m: h.y_m,
+                            yaw_rad: h.yaw_deg.to_radians(),
+                        },
+                        window_m: h.window_m,
+                        window_rad: h.window_deg.to_radians(),
+                    },
+                )
+            })
+            .collect(),
     }
 }
 

@@ -125,6 +125,7 @@ fn main() {
                 )
             })
             .collect(),
+        start_hints: Default::default(),
     })
     .unwrap();
     let mut sl = StationLoop::new(link, station, Duration::from_secs(1), Duration::from_secs(2));

@@ -39,7 +39,8 @@ pub struct AlignConfig {
     pub min_score: f64,
     /// Final translation step of the fine search, m.
     pub fine_step_m: f64,
-    /// Match the maps with their walls fitted ([`matching_grid`]) rather than the raw grids.
+    /// Match the maps with their walls fitted ([`matching_grid`]) rather than the raw grids. Default false:
+    /// fitted corridor walls are straight lines, and lose what places a map along the corridor.
     pub fit_walls: bool,
     /// The best match elsewhere (15° or 1 m away) matching this share of the best's cells or more: refused
     /// as ambiguous.
@@ -55,7 +56,7 @@ impl Default for AlignConfig {
             min_matched: 100,
             min_score: 0.5,
             fine_step_m: 0.004,
-            fit_walls: true,
+            fit_walls: false,
             max_ambiguity: 0.85,
         }
     }
@@ -89,6 +90,17 @@ impl Alignment {
             yaw_rad: self.yaw_rad,
         }
     }
+}
+
+/// Where a robot started, roughly: the search stays within `window_m` and `window_rad` of it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StartHint {
+    /// the rough start, building frame
+    pub pose: Pose2,
+    /// half-width of the translation window, m
+    pub window_m: f64,
+    /// half-width of the heading window, rad
+    pub window_rad: f64,
 }
 
 /// Why no alignment.
@@ -445,6 +457,16 @@ pub fn align_maps(
     map: &OccupancyGrid,
     cfg: &AlignConfig,
 ) -> Result<Alignment, AlignError> {
+    align_maps_near(reference, map, cfg, None)
+}
+
+/// [`align_maps`], searching only near a rough start when one is given.
+pub fn align_maps_near(
+    reference: &Reference,
+    map: &OccupancyGrid,
+    cfg: &AlignConfig,
+    hint: Option<StartHint>,
+) -> Result<Alignment, AlignError> {
     let fitted = matching_grid(map, cfg);
     let pts = occupied_points(fitted.as_ref().unwrap_or(map), cfg.occupied_probability);
     if pts.len() < cfg.min_points {
@@ -501,8 +523,25 @@ pub fn align_maps(
     let step = 1i32 << height;
     let (fx0, fy0) = (reference.coarse.kx0, reference.coarse.ky0);
     let (fx1, fy1) = (fx0 + reference.coarse.w, fy0 + reference.coarse.h);
+    let in_window_rot = |rot: usize| {
+        hint.is_none_or(|h| wrap(rot as f64 * dtheta - h.pose.yaw_rad).abs() <= h.window_rad + dtheta)
+    };
+    // A leaf (or a block of `size` cells) is inside the window.
+    let in_window = move |tx: i32, ty: i32, size: i32| {
+        hint.is_none_or(|h| {
+            let (x0, x1) = (f64::from(tx) * cr, f64::from(tx + size) * cr);
+            let (y0, y1) = (f64::from(ty) * cr, f64::from(ty + size) * cr);
+            x1 >= h.pose.x_m - h.window_m
+                && x0 <= h.pose.x_m + h.window_m
+                && y1 >= h.pose.y_m - h.window_m
+                && y0 <= h.pose.y_m + h.window_m
+        })
+    };
     let mut top = Vec::new();
     for (rot, rp) in rotated.iter().enumerate() {
+        if !in_window_rot(rot) {
+            continue;
+        }
         let (minx, maxx) = rp
             .iter()
             .fold((i32::MAX, i32::MIN), |a, p| (a.0.min(p.0), a.1.max(p.0)));
@@ -514,7 +553,7 @@ pub fn align_maps(
             let mut tx = fx0 - maxx - step;
             while tx <= fx1 - minx {
                 let s = score(rot, tx, ty, height as usize);
-                if s > 0 {
+                if s > 0 && in_window(tx, ty, step) {
                     top.push(Candidate {
                         rot,
                         tx,
@@ -630,7 +669,8 @@ pub fn align_maps(
         }
         t
     };
-    let Some(first) = search(&|_| false) else {
+    let outside = |c: &Candidate| !in_window(c.tx, c.ty, 1);
+    let Some(first) = search(&outside) else {
         return Err(AlignError::PoorMatch {
             score: 0.0,
             min_score: cfg.min_score,
@@ -657,7 +697,7 @@ pub fn align_maps(
     let near_first = |c: &Candidate| {
         let dr = c.rot.abs_diff(first.rot);
         let dr = dr.min(n_rot - dr);
-        dr < n_excl && (c.tx - first.tx).abs() < r_excl && (c.ty - first.ty).abs() < r_excl
+        outside(c) || (dr < n_excl && (c.tx - first.tx).abs() < r_excl && (c.ty - first.ty).abs() < r_excl)
     };
     if let Some(second) = search(&near_first) {
         let b = reference.evaluate(refine(second), &pts);

@@ -35,6 +35,7 @@
 //!     align: Default::default(),
 //!     robots: None,
 //!     start_poses: Default::default(),
+//!     start_hints: Default::default(),
 //! }).unwrap();
 //! station.ingest("radarmap/r1/map", &bytes, 0).unwrap();
 //! station.update();
@@ -50,6 +51,8 @@ pub mod tiles;
 pub mod transport;
 pub mod wire;
 
-pub use align::{AlignConfig, AlignError, Alignment, Reference, align_maps, score_alignment};
+pub use align::{
+    AlignConfig, AlignError, Alignment, Reference, StartHint, align_maps, align_maps_near, score_alignment,
+};
 pub use station::{AlignSource, Ingested, Refusal, RobotState, Station, StationConfig};
 pub use tiles::{Applied, MapUpdate, RemoteMap, TileData, TileTracker};

@@ -16,7 +16,7 @@ use std::collections::BTreeMap;
 
 use ogm::{GridConfig, OccupancyGrid, Pose2};
 
-use crate::align::{AlignConfig, AlignError, Alignment, Reference, align_maps, score_alignment};
+use crate::align::{AlignConfig, AlignError, Alignment, Reference, score_alignment};
 use crate::tiles::{Applied, RemoteMap};
 use crate::wire::{self, DecodeError, Payload, PoseReport};
 
@@ -36,6 +36,8 @@ pub struct StationConfig {
     pub robots: Option<Vec<String>>,
     /// known start poses in the building frame
     pub start_poses: BTreeMap<String, Pose2>,
+    /// rough starts: matching searches only near them
+    pub start_hints: BTreeMap<String, crate::align::StartHint>,
 }
 
 /// How a robot's alignment was found.
@@ -415,7 +417,12 @@ impl Station {
             let Some(r) = self.robots.get_mut(&id) else {
                 continue;
             };
-            match align_maps(&reference, r.map.grid(), &self.cfg.align) {
+            match crate::align::align_maps_near(
+                &reference,
+                r.map.grid(),
+                &self.cfg.align,
+                self.cfg.start_hints.get(&id[..]).copied(),
+            ) {
                 Ok(a) => {
                     tracing::info!(
                         robot = %id,
@@ -505,7 +512,12 @@ impl Station {
             return false;
         };
         let points = crate::align::occupied_points(r.map.grid(), self.cfg.align.occupied_probability).len();
-        match align_maps(&reference, r.map.grid(), &self.cfg.align) {
+        match crate::align::align_maps_near(
+            &reference,
+            r.map.grid(),
+            &self.cfg.align,
+            self.cfg.start_hints.get(&id[..]).copied(),
+        ) {
             Ok(a) => {
                 r.aligned_points = points;
                 r.alignment = Some((a, AlignSource::Matched));
@@ -591,6 +603,7 @@ mod tests {
             align: AlignConfig::default(),
             robots: Some(vec!["a".into(), "b".into()]),
             start_poses,
+            start_hints: BTreeMap::new(),
         })
         .unwrap()
     }

@@ -46,6 +46,7 @@ fn station_cfg(robots: Option<Vec<String>>) -> StationConfig {
         align: Default::default(),
         robots,
         start_poses,
+        start_hints: Default::default(),
     }
 }
 

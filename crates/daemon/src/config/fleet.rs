@@ -83,8 +83,37 @@ pub struct StationSection {
     pub snapshot_retry_s: f64,
     /// Start poses the user knows (robot id → pose); the others are aligned by map matching.
     pub start_poses: BTreeMap<String, StartPose>,
+    /// Rough starts (robot id → pose and window): map matching searches only within the window.
+    pub start_hints: BTreeMap<String, StartHintSection>,
     /// Map matching.
     pub align: fleet::AlignConfig,
+}
+
+/// A rough start: matching searches within `window_m` and `window_deg` of it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StartHintSection {
+    /// x, m
+    pub x_m: f64,
+    /// y, m
+    pub y_m: f64,
+    /// heading, degrees
+    #[serde(default)]
+    pub yaw_deg: f64,
+    /// translation window, m (default 1)
+    #[serde(default = "default_window_m")]
+    pub window_m: f64,
+    /// heading window, degrees (default 20)
+    #[serde(default = "default_window_deg")]
+    pub window_deg: f64,
+}
+
+fn default_window_m() -> f64 {
+    1.0
+}
+
+fn default_window_deg() -> f64 {
+    20.0
 }
 
 impl Default for StationSection {
@@ -94,6 +123,7 @@ impl Default for StationSection {
             fuse_interval_s: 1.0,
             snapshot_retry_s: 2.0,
             start_poses: BTreeMap::new(),
+            start_hints: BTreeMap::new(),
             align: fleet::AlignConfig::default(),
         }
     }
@@ -148,6 +178,17 @@ pub fn validate(f: &FleetSection) -> Result<(), (String, String)> {
     for (id, p) in &f.station.start_poses {
         if ![p.x_m, p.y_m, p.yaw_deg].iter().all(|v| v.is_finite()) {
             return Err((format!("fleet.station.start_poses.{id}"), "must be finite".into()));
+        }
+    }
+    for (id, h) in &f.station.start_hints {
+        if ![h.x_m, h.y_m, h.yaw_deg].iter().all(|v| v.is_finite())
+            || !(h.window_m.is_finite() && h.window_m > 0.0)
+            || !(h.window_deg.is_finite() && h.window_deg > 0.0)
+        {
+            return Err((
+                format!("fleet.station.start_hints.{id}"),
+                "must be finite, with windows > 0".into(),
+            ));
         }
     }
     let a = &f.station.align;
