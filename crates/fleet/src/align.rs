@@ -681,7 +681,13 @@ pub fn align_maps_near(
     };
     let t = refine(first);
     let a = reference.evaluate(t, &pts);
-    if a.score < cfg.min_score || a.matched < cfg.min_matched {
+    // The fine search may walk out of a hint's window: then the window holds no match.
+    let outside_hint = hint.is_some_and(|h| {
+        (a.x_m - h.pose.x_m).abs() > h.window_m + cr
+            || (a.y_m - h.pose.y_m).abs() > h.window_m + cr
+            || wrap(a.yaw_rad - h.pose.yaw_rad).abs() > h.window_rad + dtheta
+    });
+    if outside_hint || a.score < cfg.min_score || a.matched < cfg.min_matched {
         return Err(AlignError::PoorMatch {
             score: a.score,
             min_score: cfg.min_score,
@@ -701,7 +707,10 @@ pub fn align_maps_near(
     };
     if let Some(second) = search(&near_first) {
         let b = reference.evaluate(refine(second), &pts);
-        if b.matched as f64 >= cfg.max_ambiguity * a.matched as f64 {
+        // A second start that refines back onto the best is the same match.
+        let elsewhere = (b.x_m - a.x_m).hypot(b.y_m - a.y_m) >= 0.5
+            || wrap(b.yaw_rad - a.yaw_rad).abs() >= 7.5f64.to_radians();
+        if elsewhere && b.matched as f64 >= cfg.max_ambiguity * a.matched as f64 {
             return Err(AlignError::Ambiguous { best: a, second: b });
         }
     }
@@ -785,6 +794,46 @@ mod tests {
         // The configured pose scores the same.
         let s = score_alignment(&r, &map, start, &cfg);
         assert!(s.score > 0.8, "{s:?}");
+    }
+
+    #[test]
+    fn a_start_hint_bounds_the_search() {
+        let reference = room_map(Pose2::default(), &[[2.0, 2.0], [5.0, 6.0], [10.0, 3.0]]);
+        let start = Pose2 {
+            x_m: 6.3,
+            y_m: 2.1,
+            yaw_rad: 2.2,
+        };
+        let map = room_map(start, &[[6.3, 2.1], [9.5, 4.0], [4.0, 5.0]]);
+        let cfg = AlignConfig::default();
+        let r = Reference::new(&reference, &cfg).unwrap();
+        let near = StartHint {
+            pose: Pose2 {
+                x_m: 6.6,
+                y_m: 1.9,
+                yaw_rad: 2.3,
+            },
+            window_m: 1.0,
+            window_rad: 20f64.to_radians(),
+        };
+        let a = align_maps_near(&r, &map, &cfg, Some(near)).unwrap();
+        assert!((a.x_m - start.x_m).hypot(a.y_m - start.y_m) < 0.05, "{a:?}");
+        // A window that does not hold the true start finds nothing good there.
+        let wrong = StartHint {
+            pose: Pose2 {
+                x_m: 2.0,
+                y_m: 6.0,
+                yaw_rad: -0.5,
+            },
+            ..near
+        };
+        match align_maps_near(&r, &map, &cfg, Some(wrong)) {
+            Ok(a) => panic!("accepted {a:?} from a window away from the start"),
+            Err(e) => assert!(
+                matches!(e, AlignError::PoorMatch { .. } | AlignError::Ambiguous { .. }),
+                "{e}"
+            ),
+        }
     }
 
     #[test]
