@@ -516,7 +516,7 @@ impl Station {
             &reference,
             r.map.grid(),
             &self.cfg.align,
-            self.cfg.start_hints.get(&id[..]).copied(),
+            self.cfg.start_hints.get(id).copied(),
         ) {
             Ok(a) => {
                 r.aligned_points = points;

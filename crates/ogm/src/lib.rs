@@ -74,7 +74,8 @@ pub use export::{
 };
 pub use footprint::SweptArea;
 pub use grid::{
-    CellBounds, CellState, InsertStats, KnownCell, LogOddsParams, MAX_ABS_COORD_M, OccupancyGrid, TILE_SIDE_CELLS,
+    CellBounds, CellState, InsertStats, KnownCell, LogOddsParams, MAX_ABS_COORD_M, OccupancyGrid,
+    TILE_SIDE_CELLS,
 };
 pub use matching::{ScanMatch, ScanMatchConfig, ScanMatchConfigError};
 pub use radar::{Pose2, RadarHit};

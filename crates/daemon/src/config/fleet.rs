@@ -181,10 +181,10 @@ pub fn validate(f: &FleetSection) -> Result<(), (String, String)> {
         }
     }
     for (id, h) in &f.station.start_hints {
-        if ![h.x_m, h.y_m, h.yaw_deg].iter().all(|v| v.is_finite())
-            || !(h.window_m.is_finite() && h.window_m > 0.0)
-            || !(h.window_deg.is_finite() && h.window_deg > 0.0)
-        {
+        let finite = [h.x_m, h.y_m, h.yaw_deg].iter().all(|v| v.is_finite());
+        let windows =
+            h.window_m.is_finite() && h.window_m > 0.0 && h.window_deg.is_finite() && h.window_deg > 0.0;
+        if !(finite && windows) {
             return Err((
                 format!("fleet.station.start_hints.{id}"),
                 "must be finite, with windows > 0".into(),
