@@ -437,12 +437,13 @@ fn run_ensemble(opts: &EvalOptions) -> Result<EvalReport, EvalError> {
         for (im, member) in members.iter().enumerate() {
             let varied = member.world(&world);
             for seed in 1..=seeds {
-                let run = sim::offline::generate(&varied, &member.offline_options(seed, cfg_text))
-                    .map_err(|source| EvalError::Generate {
+                let run = sim::offline::generate(&varied, &member.offline_options(seed, cfg_text)).map_err(
+                    |source| EvalError::Generate {
                         world: world.name.clone(),
                         seed,
                         source,
-                    })?;
+                    },
+                )?;
                 frame_period_ms = run.radar.frame_period_s * 1e3;
                 for (ip, &preset) in opts.presets.iter().enumerate() {
                     for (ir, &res) in opts.resolutions_m.iter().enumerate() {

@@ -13,6 +13,8 @@ pub mod config;
 pub mod core;
 pub mod demo;
 pub mod eval;
+pub mod fleet_demo;
+pub mod fleet_station;
 pub mod foxglove_live;
 pub mod live;
 pub mod record;
