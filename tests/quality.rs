@@ -166,8 +166,10 @@ fn nothing_is_mapped_where_the_robot_drove() {
     let (with, without) = (on_path(0.1), on_path(0.0));
     eprintln!("occupied cells on the path: {with} with the footprint, {without} without");
     assert_eq!(with, 0);
+    // 11 cells when the rule was written; 4 after the firmware-exact simulator (no point on the outermost
+    // angle bin, SNR capped) and the mirror-image test removed some of that clutter by other means.
     assert!(
-        without > 5,
-        "the case the rule is for: {without} (11 when written)"
+        without >= 3,
+        "the case the rule is for: {without} (11 when written, 4 since issues 18 and 19)"
     );
 }
