@@ -548,15 +548,25 @@ fn run_ensemble(opts: &EvalOptions) -> Result<EvalReport, EvalError> {
         members,
     };
     if let Some(out) = &opts.out {
-        let path = out.join("ensemble.json");
-        let json = serde_json::to_string_pretty(&report).map_err(|e| write_err(&path)(e.to_string()))?;
-        std::fs::write(&path, json).map_err(|e| write_err(&path)(e.to_string()))?;
-        let path = out.join("ensemble.md");
-        std::fs::write(&path, ensemble_markdown(&report)).map_err(|e| write_err(&path)(e.to_string()))?;
+        write_json_and_markdown(out, "ensemble", &report, &ensemble_markdown(&report))?;
         let path = out.join("ensemble.png");
         write_ensemble_chart(&report, &path)?;
     }
     Ok(report)
+}
+
+/// Writes `STEM.json` (the report) and `STEM.md` (its table) into `out`.
+fn write_json_and_markdown(
+    out: &Path,
+    stem: &str,
+    report: &EvalReport,
+    markdown: &str,
+) -> Result<(), EvalError> {
+    let path = out.join(format!("{stem}.json"));
+    let json = serde_json::to_string_pretty(report).map_err(|e| write_err(&path)(e.to_string()))?;
+    std::fs::write(&path, json).map_err(|e| write_err(&path)(e.to_string()))?;
+    let path = out.join(format!("{stem}.md"));
+    std::fs::write(&path, markdown).map_err(|e| write_err(&path)(e.to_string()))
 }
 
 /// The ensemble table (markdown): per (world, preset, cell) the mean, worst and spread (σ over members).
@@ -744,11 +754,7 @@ pub fn run(opts: &EvalOptions) -> Result<EvalReport, EvalError> {
         members: Vec::new(),
     };
     if let Some(out) = &opts.out {
-        let path = out.join("eval.json");
-        let json = serde_json::to_string_pretty(&report).map_err(|e| write_err(&path)(e.to_string()))?;
-        std::fs::write(&path, json).map_err(|e| write_err(&path)(e.to_string()))?;
-        let path = out.join("eval.md");
-        std::fs::write(&path, table_markdown(&report)).map_err(|e| write_err(&path)(e.to_string()))?;
+        write_json_and_markdown(out, "eval", &report, &table_markdown(&report))?;
     }
     Ok(report)
 }
