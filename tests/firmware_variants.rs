@@ -10,16 +10,7 @@ use radarmap::eval;
 const RADAR_3TX_CFG: &str = include_str!("../config/radar_3tx.cfg");
 
 fn set_line(text: &str, command: &str, line: &str) -> String {
-    text.lines()
-        .map(|l| {
-            if l.split_whitespace().next() == Some(command) {
-                line.to_string()
-            } else {
-                l.to_string()
-            }
-        })
-        .collect::<Vec<_>>()
-        .join("\n")
+    awr1843::cfg::replace_command(text, command, line).expect("the shipped .cfg has the command")
 }
 
 fn range_bias_cfg() -> String {

@@ -727,6 +727,24 @@ pub struct ConfigLine {
     pub command: Command,
 }
 
+/// `cfg_text` with every line of `command` replaced by `line` (comments and other lines kept), or `None`
+/// when the text has no such command: a variant of a board's `.cfg` that differs in one command
+/// (`extendedMaxVelocity -1 1`, a calibrated `compRangeBiasAndRxChanPhase`, a narrower `aoaFovCfg`).
+pub fn replace_command(cfg_text: &str, command: &str, line: &str) -> Option<String> {
+    let mut found = false;
+    let mut out = String::with_capacity(cfg_text.len() + line.len());
+    for l in cfg_text.lines() {
+        if l.split_whitespace().next() == Some(command) {
+            found = true;
+            out.push_str(line);
+        } else {
+            out.push_str(l);
+        }
+        out.push('\n');
+    }
+    found.then_some(out)
+}
+
 /// Parses a whole `.cfg` text. Stops at the first bad line.
 pub fn parse(text: &str) -> Result<Config, CfgError> {
     let mut lines = Vec::new();
@@ -1045,6 +1063,20 @@ impl fmt::Display for RadarParams {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn replace_command_swaps_one_command_and_keeps_the_rest() {
+        let text = "% a comment\nchannelCfg 15 5 0\nextendedMaxVelocity 0 0\nsensorStart\n";
+        let out = replace_command(text, "extendedMaxVelocity", "extendedMaxVelocity -1 1").unwrap();
+        assert_eq!(
+            out,
+            "% a comment\nchannelCfg 15 5 0\nextendedMaxVelocity -1 1\nsensorStart\n"
+        );
+        assert_eq!(
+            replace_command(text, "aoaFovCfg", "aoaFovCfg -1 -90 90 -10 10"),
+            None
+        );
+    }
 
     fn params(profile: &str, chirps: &[&str], frame: &str, channel: &str) -> RadarParams {
         let mut text = format!("channelCfg {channel}\nprofileCfg {profile}\n");

@@ -379,16 +379,7 @@ fn three_tx(s: String) -> String {
 }
 
 fn set_line(s: String, command: &str, line: &str) -> String {
-    s.lines()
-        .map(|l| {
-            if l.split_whitespace().next() == Some(command) {
-                line.to_string()
-            } else {
-                l.to_string()
-            }
-        })
-        .collect::<Vec<_>>()
-        .join("\n")
+    awr1843::cfg::replace_command(&s, command, line).expect("the .cfg has the command")
 }
 
 #[test]

@@ -273,17 +273,7 @@ pub fn run(opts: &StationOptions) -> Result<(StationReport, fleet::transport::St
             fusions += 1;
             if let Some(tx) = &share_tx {
                 let array = sl.station.fused().to_occupancy_array(crate::MAP_CELL_VALUES);
-                let header = MapHeader {
-                    seq: 0,
-                    stamp_ns: crate::clock::monotonic_ns(),
-                    width: array.width,
-                    height: array.height,
-                    resolution_m: array.resolution_m as f32,
-                    origin_x_m: array.origin_x_m as f32,
-                    origin_y_m: array.origin_y_m as f32,
-                    origin_yaw_rad: 0.0,
-                    frame_id: share::frame_id("building"),
-                };
+                let header = MapHeader::for_array(&array, crate::clock::monotonic_ns(), "building");
                 let _ = tx.try_send(ShareMsg::Map(MapMsg {
                     header,
                     cells: array.data,

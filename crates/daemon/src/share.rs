@@ -104,6 +104,24 @@ pub struct MapHeader {
     pub frame_id: FrameId,
 }
 
+impl MapHeader {
+    /// The header of `array` in `frame` (`map`, or `building` for the fleet's fused map), stamped with the
+    /// newest input in it; `seq` is set by the publisher.
+    pub fn for_array(array: &ogm::OccupancyArray, stamp_ns: u64, frame: &str) -> MapHeader {
+        MapHeader {
+            seq: 0,
+            stamp_ns,
+            width: array.width,
+            height: array.height,
+            resolution_m: array.resolution_m as f32,
+            origin_x_m: array.origin_x_m as f32,
+            origin_y_m: array.origin_y_m as f32,
+            origin_yaw_rad: 0.0,
+            frame_id: frame_id(frame),
+        }
+    }
+}
+
 /// A `radarmap/pose` sample: the EKF pose of the robot in the map frame.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]

@@ -65,25 +65,8 @@ fn cfg_text(src: &CfgSource) -> Result<String, String> {
     };
     match src {
         CfgSource::File(name) => read(name),
-        CfgSource::Edit(command, line) => {
-            let base = read("radar.cfg")?;
-            let mut found = false;
-            let mut out = String::new();
-            for l in base.lines() {
-                if l.split_whitespace().next() == Some(command) {
-                    found = true;
-                    out.push_str(line);
-                } else {
-                    out.push_str(l);
-                }
-                out.push('\n');
-            }
-            if found {
-                Ok(out)
-            } else {
-                Err(format!("config/radar.cfg has no {command} line to replace"))
-            }
-        }
+        CfgSource::Edit(command, line) => awr1843::cfg::replace_command(&read("radar.cfg")?, command, line)
+            .ok_or_else(|| format!("config/radar.cfg has no {command} line to replace")),
     }
 }
 /// Frames per `.dat` capture (10 s at the shipped 15 Hz).

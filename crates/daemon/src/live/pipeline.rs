@@ -261,17 +261,7 @@ pub fn run(
                 shared.live_map(newest_radar_stamp, &array);
             }
             if want_pub && let Some(tx) = &share_tx {
-                let header = MapHeader {
-                    seq: 0,
-                    stamp_ns: newest_radar_stamp,
-                    width: array.width,
-                    height: array.height,
-                    resolution_m: array.resolution_m as f32,
-                    origin_x_m: array.origin_x_m as f32,
-                    origin_y_m: array.origin_y_m as f32,
-                    origin_yaw_rad: 0.0,
-                    frame_id: share::frame_id("map"),
-                };
+                let header = MapHeader::for_array(&array, newest_radar_stamp, "map");
                 let msg = ShareMsg::Map(MapMsg {
                     header,
                     cells: array.data.clone(),
