@@ -393,7 +393,7 @@ fn remap_thesis(
 }
 
 /// Estimated poses (host monotonic stamps) on the simulation's clock (seconds since it started).
-fn on_sim_clock(poses: &[crate::record::PoseRecord], t_sim_ns: u64) -> Vec<sim::truth::TimedPose> {
+pub(crate) fn on_sim_clock(poses: &[crate::record::PoseRecord], t_sim_ns: u64) -> Vec<sim::truth::TimedPose> {
     poses
         .iter()
         .map(|p| sim::truth::TimedPose {

@@ -294,17 +294,7 @@ pub fn run(opts: &FleetDemoOptions) -> Result<FleetDemoReport, DemoError> {
                 handle.stop();
                 let run = run?;
                 let run_s = crate::clock::monotonic_ns().saturating_sub(t0) as f64 / 1e9;
-                let est: Vec<sim::truth::TimedPose> = run
-                    .pipeline
-                    .trajectory
-                    .iter()
-                    .map(|p| sim::truth::TimedPose {
-                        t_s: (p.stamp_ns as f64 - t_sim_ns as f64) / 1e9,
-                        x_m: p.x_m,
-                        y_m: p.y_m,
-                        yaw_rad: p.yaw_rad,
-                    })
-                    .collect();
+                let est = crate::demo::on_sim_clock(&run.pipeline.trajectory, t_sim_ns);
                 let raw = run.core.grid().to_occupancy_array(crate::MAP_CELL_VALUES);
                 Ok((
                     run.core.map_array(),

@@ -54,7 +54,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::offline::OfflineOptions;
-use crate::radar::RadarModel;
+use crate::radar::{RadarModel, mix64};
 use crate::robot::ImuErrors;
 use crate::world::World;
 
@@ -148,13 +148,6 @@ impl SensorModel {
 pub struct SensorFamily {
     /// Family seed.
     pub seed: u64,
-}
-
-fn mix64(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
 }
 
 /// The materials the family varies (the built-in table).

@@ -629,7 +629,8 @@ pub struct RadarSim {
     pub seed: u64,
 }
 
-fn mix64(mut z: u64) -> u64 {
+/// The splitmix64 finaliser: a well-mixed hash of `z` (deterministic per-position draws, member seeds).
+pub(crate) fn mix64(mut z: u64) -> u64 {
     z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
