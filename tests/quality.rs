@@ -173,3 +173,53 @@ fn nothing_is_mapped_where_the_robot_drove() {
         "the case the rule is for: {without} (11 when written, 4 since issues 18 and 19)"
     );
 }
+
+/// A radar turned 1.5° from what the config says (a board mounted by hand, or an uncalibrated array: the sim
+/// adds the bias to every target's azimuth before the angle FFT): the online boresight estimate finds the turn
+/// from the Doppler velocity and the no-slip constraint, and the map of the long corridor driven out and back
+/// is better for it than with the estimate off. The detections show less than the whole bias (the angle FFT's
+/// 64 bins quantise it; measured +1.21° here, and 0.00° with no bias), hence the 0.5° tolerance.
+#[test]
+fn a_radar_turned_from_its_configured_yaw_is_found_and_corrected() {
+    let world = sim::world::World::builtin("long_corridor").unwrap();
+    let bias_deg = 1.5;
+    let opts = sim::offline::OfflineOptions {
+        seed: 1,
+        cfg_text: radarmap::demo::DEMO_RADAR_CFG.to_string(),
+        model: sim::radar::RadarModel {
+            azimuth_bias_deg: bias_deg,
+            ..sim::radar::RadarModel::default()
+        },
+        ..sim::offline::OfflineOptions::default()
+    };
+    let run = sim::offline::generate(&world, &opts).unwrap();
+    let score_opts = sim::score::ScoreOptions::default();
+    let map = |enabled: bool| {
+        let mut config = radarmap::demo::demo_config(&world, Preset::Default, 0.05);
+        config.boresight.enabled = enabled;
+        let m = eval::map_run_with(&run, config, radarmap::demo::DEMO_RADAR_CFG).unwrap();
+        let s = sim::score::score_run(&m.map, &world, &run.truth, Some(&m.estimate), &score_opts).unwrap();
+        (m.boresight_correction_rad.to_degrees(), s)
+    };
+    let (correction_deg, on) = map(true);
+    let (off_correction_deg, off) = map(false);
+    eprintln!("correction {correction_deg:+.3}°; on {on:?}\noff {off:?}");
+    assert_eq!(off_correction_deg, 0.0);
+    assert!(
+        (correction_deg - bias_deg).abs() < 0.5,
+        "boresight correction {correction_deg:.3}° for a {bias_deg}° turn"
+    );
+    assert!(
+        on.f1 > off.f1,
+        "F1 with the estimate {:.3} not above without {:.3}",
+        on.f1,
+        off.f1
+    );
+    let ate = |s: &sim::score::Scores| s.ate_rmse_m.unwrap_or(f64::MAX);
+    assert!(
+        ate(&on) < ate(&off),
+        "ATE on {:.3} m, off {:.3} m",
+        ate(&on),
+        ate(&off)
+    );
+}

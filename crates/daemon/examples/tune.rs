@@ -76,12 +76,21 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let (mut f1, mut p, mut r, mut g, mut fw, mut ate, mut dist) =
                 (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
             let mut per_member: std::collections::BTreeMap<u64, (f64, f64)> = Default::default();
+            // Boresight: the estimate's error against the member's azimuth bias (the sim adds the bias to the
+            // TI azimuth, clockwise, so the right correction is +bias), rad.
+            let mut bore_err_sq = 0.0;
             for (run, k) in runs.iter().zip(&run_member) {
                 let mut v = serde_json::to_value(demo_config(&world, preset, res))?;
                 merge(&mut v, &over);
                 let config: Config = serde_json::from_value(v)?;
                 let m = map_run_with(run, config, &cfg_text)?;
                 let sc = sim::score::score_run(&m.map, &world, &run.truth, Some(&m.estimate), &opts)?;
+                let bias_rad = if *k == 0 {
+                    0.0
+                } else {
+                    family.member(*k).radar.azimuth_bias_deg.to_radians()
+                };
+                bore_err_sq += (m.boresight_correction_rad - bias_rad).powi(2);
                 f1 += sc.f1;
                 let e = per_member.entry(*k).or_default();
                 e.0 += sc.f1;
@@ -104,7 +113,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 .map(|(k, (s, c))| format!("{k}:{:.3}", s / c))
                 .collect();
             println!(
-                "{world_name:15} F1 {:.3} worst {:.3} (m{}) P {:.3} R {:.3} ghost {:.3} freewall {:.3} ATE {:.3} m ({:.2} %)  {ov}  [{}]",
+                "{world_name:15} F1 {:.3} worst {:.3} (m{}) P {:.3} R {:.3} ghost {:.3} freewall {:.3} ATE {:.3} m ({:.2} %) boresight err rms {:.2}°  {ov}  [{}]",
                 f1 / n,
                 worst.1,
                 worst.0,
@@ -114,6 +123,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 fw / n,
                 ate / n,
                 100.0 * ate / dist.max(1e-9),
+                (bore_err_sq / n).sqrt().to_degrees(),
                 members.join(" ")
             );
         }

@@ -135,6 +135,8 @@ pub struct CoreConfig {
     pub max_packet_len: usize,
     /// Radar ego-velocity.
     pub ego_velocity: EgoVelocityConfig,
+    /// The online estimate of the radar's boresight yaw (added to `mount.yaw_rad`).
+    pub boresight: ekf::BoresightConfig,
     /// The 2D EKF.
     pub ekf: EkfConfig,
     /// IMU fusion.
@@ -157,6 +159,7 @@ impl Default for CoreConfig {
             radar_latency_ns: 40_000_000,
             max_packet_len: awr1843::DecoderConfig::default().max_packet_len,
             ego_velocity: EgoVelocityConfig::default(),
+            boresight: ekf::BoresightConfig::default(),
             ekf: EkfConfig::default(),
             imu: ImuFusionConfig::default(),
             mapping: MappingConfig::default(),
@@ -229,6 +232,8 @@ pub enum CoreError {
     EgoVelocity(#[from] ekf::EgoVelocityError),
     #[error("ekf: {0}")]
     Ekf(#[from] ekf::EkfError),
+    #[error("boresight: {0}")]
+    Boresight(#[from] ekf::BoresightError),
     #[error("mapping.grid: {0}")]
     Grid(#[from] ogm::ConfigError),
     #[error("mapping.grid: {0}")]
@@ -446,7 +451,12 @@ pub struct CoreStats {
 /// The core: estimator, filter and grid.
 pub struct Core {
     cfg: CoreConfig,
+    /// The mount in use: the configured one with the boresight correction added to its yaw.
     mount: Mount,
+    /// The configured mount.
+    configured_mount: Mount,
+    /// The online boresight-yaw estimate.
+    boresight: ekf::BoresightEstimator,
     ego: EgoVelocityEstimator,
     ekf: Ekf,
     grid: OccupancyGrid,
@@ -497,6 +507,7 @@ impl Core {
     /// Builds the core; validates every parameter.
     pub fn new(cfg: CoreConfig) -> Result<Self, CoreError> {
         let ego = EgoVelocityEstimator::new(cfg.ego_velocity.clone())?;
+        let boresight = ekf::BoresightEstimator::new(cfg.boresight.clone())?;
         let ekf = Ekf::new(cfg.ekf.clone())?;
         let grid = OccupancyGrid::new(cfg.mapping.grid.clone())?;
         let centroids = ogm::HitCentroids::new(grid.resolution_m())?;
@@ -505,6 +516,8 @@ impl Core {
             awr1843::integrity::HeaderContinuity::new(cfg.quantisation.map_or(0.0, |q| q.frame_period_s));
         Ok(Self {
             mount: cfg.mount.to_mount(),
+            configured_mount: cfg.mount.to_mount(),
+            boresight,
             cfg,
             ego,
             ekf,
@@ -564,6 +577,36 @@ impl Core {
     /// Counters.
     pub fn stats(&self) -> CoreStats {
         self.stats
+    }
+
+    /// The online boresight-yaw estimate (its correction is in use in [`Self::mount`]).
+    pub fn boresight(&self) -> &ekf::BoresightEstimator {
+        &self.boresight
+    }
+
+    /// The radar mount in use: the configured one with the boresight correction added to its yaw.
+    pub fn mount(&self) -> Mount {
+        self.mount
+    }
+
+    /// One line on the boresight estimate, for summaries: the correction, its σ and the frames it used, or
+    /// why there is none.
+    pub fn boresight_summary(&self) -> String {
+        let b = &self.boresight;
+        if !b.config().enabled {
+            return "boresight estimate off".into();
+        }
+        let s = b.stats();
+        format!(
+            "boresight correction {:+.2}° (σ {:.2}°) from {} frames driving ({} too slow, {} turning, {} out of \
+             range)",
+            b.correction_rad().to_degrees(),
+            b.sigma_rad().to_degrees(),
+            s.used,
+            s.too_slow,
+            s.turning,
+            s.out_of_range + s.invalid
+        )
     }
 
     /// The rejection warnings issued so far (each was also logged at WARN), oldest first, at most 64.
@@ -792,6 +835,16 @@ impl Core {
         let have_velocity = match &ego {
             Ok(v) => {
                 let yaw_rate = self.ekf.state().yaw_rate_rps;
+                if !v.zero_velocity && v.method == ekf::EgoVelocityMethod::Ransac {
+                    self.boresight.observe(
+                        v.velocity_radar_mps,
+                        v.covariance_radar_m2ps2,
+                        yaw_rate,
+                        &self.configured_mount,
+                    );
+                    self.mount.yaw_rad =
+                        ekf::wrap_angle_rad(self.configured_mount.yaw_rad + self.boresight.correction_rad());
+                }
                 let body = v.to_body(yaw_rate, &self.mount);
                 let outcome = self
                     .ekf

@@ -231,6 +231,8 @@ pub struct MapRun {
     pub radar_rejected: u64,
     /// Total thread CPU time of the radar steps, ns.
     pub radar_cpu_ns: u64,
+    /// The boresight-yaw correction the core ended with, rad (0 when its estimate is off).
+    pub boresight_correction_rad: f64,
 }
 
 /// Replays an offline run into a fresh core built for `world`, `preset` and `resolution_m`.
@@ -299,6 +301,7 @@ pub fn map_run_with(
         radar_frames,
         radar_rejected: core.stats().radar_rejected,
         radar_cpu_ns,
+        boresight_correction_rad: core.boresight().correction_rad(),
     })
 }
 

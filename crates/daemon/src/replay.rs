@@ -134,5 +134,6 @@ pub fn run(args: &ReplayArgs) -> Result<(), ReplayError> {
             .collect::<Vec<_>>()
             .join(", ")
     );
+    println!("replay: {}", core.boresight_summary());
     Ok(())
 }

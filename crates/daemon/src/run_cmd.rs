@@ -121,6 +121,7 @@ pub fn run(args: &RunArgs) -> Result<(), RunCmdError> {
         imu_samples = s.imu_samples,
         known_cells = summary.core.grid().known_cell_count(),
         recording = summary.recording.as_deref().unwrap_or("off"),
+        boresight = %summary.core.boresight_summary(),
         "radarmap stopped"
     );
     tracing::info!(

@@ -15,6 +15,9 @@
 //! 3. **Map pose** ([`Ekf::update_pose`]): an `[x, y, yaw]` with its covariance, e.g. from matching a radar
 //!    scan against the map built so far (`ogm::OccupancyGrid::match_scan`); it keeps the odometry's drift from
 //!    growing where the radar sees the same landmarks for metres.
+//! 4. **Boresight yaw** ([`BoresightEstimator`]): the radar's mount yaw (a mount turned by hand, an array's
+//!    uncalibrated channel phases) estimated online from the direction of its Doppler velocity while the
+//!    robot drives, by the no-slip constraint; the caller adds the correction to the mount's yaw.
 //!
 //! The crate is pure and deterministic: no clocks, no I/O, no global RNG. RANSAC draws from a SplitMix64
 //! seeded by the caller (the daemon passes the radar frame number), so live and replayed runs agree bit for bit.
@@ -68,11 +71,13 @@
 //! assert!((ekf.state().v_forward_mps - 0.3).abs() < 0.05);
 //! ```
 
+mod boresight;
 mod ego;
 mod filter;
 mod frames;
 mod rng;
 
+pub use boresight::{BoresightConfig, BoresightError, BoresightEstimator, BoresightOutcome, BoresightStats};
 pub use ego::{
     EgoVelocity, EgoVelocityConfig, EgoVelocityError, EgoVelocityEstimator, EgoVelocityMethod, PointClass,
     THESIS_LATERAL_VARIANCE_M2PS2, estimate_ego_velocity,

@@ -307,6 +307,8 @@ pub struct Config {
     pub fusion: ImuFusionConfig,
     /// Radar ego-velocity.
     pub ego_velocity: ekf::EgoVelocityConfig,
+    /// The radar's boresight yaw, estimated online from its Doppler velocity.
+    pub boresight: ekf::BoresightConfig,
     /// The 2D EKF.
     pub ekf: ekf::EkfConfig,
     /// The occupancy grid and sensor model.
@@ -344,6 +346,7 @@ impl Config {
             imu: ImuSection::default(),
             fusion: ImuFusionConfig::default(),
             ego_velocity: ekf::EgoVelocityConfig::default(),
+            boresight: ekf::BoresightConfig::default(),
             ekf: ekf::EkfConfig::default(),
             mapping: MappingConfig::default(),
             control: servo_pid::ControllerConfig::default(),
@@ -361,6 +364,7 @@ impl Config {
         if preset == Preset::Thesis {
             // Spec mapping.md §6: what the thesis code did.
             c.ego_velocity = ekf::EgoVelocityConfig::thesis();
+            c.boresight = ekf::BoresightConfig::thesis();
             c.ekf = ekf::EkfConfig::thesis();
             // bno_python/simpletest.py published orientation variance 2 rad² and gyro variance 1 (rad/s)².
             c.fusion.yaw_var_rad2 = 2.0;
@@ -388,6 +392,7 @@ impl Config {
             radar_latency_ns: (self.radar.latency_ms.max(0.0) * 1e6) as u64,
             max_packet_len: self.radar.max_packet_len,
             ego_velocity: self.ego_velocity.clone(),
+            boresight: self.boresight.clone(),
             ekf: self.ekf.clone(),
             imu: self.fusion.clone(),
             mapping: self.mapping.clone(),
@@ -750,6 +755,9 @@ fn validate(c: &Config) -> Result<(), (String, String)> {
     c.ego_velocity
         .validate()
         .map_err(|e| prefixed("ego_velocity", &e.to_string()))?;
+    c.boresight
+        .validate()
+        .map_err(|e| prefixed("boresight", &e.to_string()))?;
     c.ekf.validate().map_err(|e| prefixed("ekf", &e.to_string()))?;
     c.mapping
         .grid

@@ -1,0 +1,417 @@
+//! The radar's boresight yaw, estimated online from its own Doppler velocity while the robot drives.
+//!
+//! A differential drive does not slide sideways, so over ground its body velocity is `(v, 0)` plus the lever
+//! arm's `ω × r`. The radar's Doppler ego-velocity fit measures the velocity in the radar's own frame, and the
+//! angles of its detections carry the boresight's error: a mount turned by δ, or an array whose
+//! channel-phase calibration is off (`compRangeBiasAndRxChanPhase` left at unity, as the out-of-box `.cfg`
+//! ships), turns every detection and, through them, the fitted velocity by the same δ. The Doppler itself is
+//! measured by the Doppler FFT, independently of the angle, so the direction of the fitted velocity against
+//! the no-slip direction measures δ directly:
+//!
+//! ```text
+//! Rz(yaw_mount) · v_radar = (v - ω·y_m, ω·x_m)      (body velocity (v, 0) plus the lever arm)
+//! yaw_mount = angle(v - ω·y_m, ω·x_m) - angle(v_radar)
+//! ```
+//!
+//! Left uncorrected, δ = 1° puts 0.26 m of sideways drift into 15 m of straight corridor (the velocity is
+//! turned by δ) and draws every wall turned by δ about the radar, so a corridor driven out and back is drawn
+//! twice. [`BoresightEstimator`] takes the frames where the robot drives (speed above
+//! [`BoresightConfig::min_speed_mps`], yaw rate below [`BoresightConfig::max_yaw_rate_rps`]), weighs each
+//! frame's yaw by the inverse variance of the fitted velocity's direction, and keeps a weighted mean shrunk
+//! towards the configured mount yaw by a prior ([`BoresightConfig::prior_sigma_rad`]). Frames whose yaw is
+//! farther than [`BoresightConfig::max_correction_rad`] from the configured one (a fit taken by a moving
+//! target, a wheel slipping) are counted and left out.
+//!
+//! Pure and deterministic, like the rest of the crate.
+//!
+//! ```
+//! use ekf::{BoresightConfig, BoresightEstimator, Mount};
+//!
+//! let mount = Mount { x_m: 0.1, y_m: 0.0, yaw_rad: 0.0 };
+//! let mut est = BoresightEstimator::new(BoresightConfig::default()).unwrap();
+//! // Driving straight at 0.3 m/s with the radar turned 1° to the left of where the config says: it sees
+//! // its velocity 1° to its right.
+//! let delta = 1f64.to_radians();
+//! for _ in 0..300 {
+//!     let v = [0.3 * (-delta).cos(), 0.3 * (-delta).sin()];
+//!     est.observe(v, [[1e-4, 0.0], [0.0, 1e-4]], 0.0, &mount);
+//! }
+//! // The mount's yaw is corrected by +1° (the 300 frames outweigh the 1° prior 75 to 1).
+//! assert!((est.correction_rad() - delta).abs() < 0.05f64.to_radians());
+//! ```
+
+use serde::{Deserialize, Serialize};
+
+use crate::frames::{Mount, wrap_angle_rad};
+
+/// Parameters of [`BoresightEstimator`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BoresightConfig {
+    /// Estimate the boresight yaw and correct the detections and the velocity by it. Default true (the
+    /// thesis preset: false).
+    pub enabled: bool,
+    /// Frames slower than this are left out (the direction of a small velocity is noise), m/s. Default 0.1.
+    pub min_speed_mps: f64,
+    /// Frames turning faster than this are left out (wheel scrub, the lever arm's share), rad/s. Default 0.1.
+    pub max_yaw_rate_rps: f64,
+    /// A frame's yaw farther than this from the configured mount yaw is left out, and the estimate never goes
+    /// farther either, rad. Default 0.0873 (5°: a board mounted by hand is within 2°, an uncalibrated array
+    /// within 1-2°).
+    pub max_correction_rad: f64,
+    /// Standard deviation of the prior on the correction (zero mean), rad: how far the configured mount yaw
+    /// is trusted. Default 0.0175 (1°).
+    pub prior_sigma_rad: f64,
+    /// The direction of one frame's velocity is never trusted more than this, rad (its fit's covariance is
+    /// optimistic: the per-target angle errors are not in it). Default 0.0349 (2°).
+    pub min_frame_sigma_rad: f64,
+}
+
+impl Default for BoresightConfig {
+    fn default() -> Self {
+        BoresightConfig {
+            enabled: true,
+            min_speed_mps: 0.1,
+            max_yaw_rate_rps: 0.1,
+            // 5°, 1° and 2°, rounded as config/radarmap.toml writes them.
+            max_correction_rad: 0.0873,
+            prior_sigma_rad: 0.0175,
+            min_frame_sigma_rad: 0.0349,
+        }
+    }
+}
+
+impl BoresightConfig {
+    /// The thesis preset: no estimate (the thesis fused no lateral velocity).
+    pub fn thesis() -> Self {
+        BoresightConfig {
+            enabled: false,
+            ..BoresightConfig::default()
+        }
+    }
+
+    /// Checks every field.
+    pub fn validate(&self) -> Result<(), BoresightError> {
+        for (field, v) in [
+            ("min_speed_mps", self.min_speed_mps),
+            ("max_yaw_rate_rps", self.max_yaw_rate_rps),
+            ("max_correction_rad", self.max_correction_rad),
+            ("prior_sigma_rad", self.prior_sigma_rad),
+            ("min_frame_sigma_rad", self.min_frame_sigma_rad),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(BoresightError::InvalidConfig {
+                    field,
+                    reason: "must be finite and > 0",
+                });
+            }
+        }
+        if self.max_correction_rad > std::f64::consts::FRAC_PI_4 {
+            return Err(BoresightError::InvalidConfig {
+                field: "max_correction_rad",
+                reason: "must be at most π/4 (45°): a larger error is a wrong mount yaw, set it",
+            });
+        }
+        Ok(())
+    }
+}
+
+/// A configuration error.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum BoresightError {
+    /// A field is out of range.
+    #[error("boresight config: `{field}` {reason}")]
+    InvalidConfig {
+        /// The field.
+        field: &'static str,
+        /// What is wrong with it.
+        reason: &'static str,
+    },
+}
+
+/// What became of one frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum BoresightOutcome {
+    /// Estimation is off.
+    Disabled,
+    /// Slower than `min_speed_mps`.
+    TooSlow,
+    /// Turning faster than `max_yaw_rate_rps`.
+    Turning,
+    /// The frame's yaw was farther than `max_correction_rad` from the configured one.
+    OutOfRange {
+        /// The frame's yaw correction, rad.
+        correction_rad: f64,
+    },
+    /// Not finite (a degenerate covariance).
+    Invalid,
+    /// Averaged in.
+    Used {
+        /// The frame's yaw correction, rad.
+        correction_rad: f64,
+        /// Its standard deviation, rad.
+        sigma_rad: f64,
+    },
+}
+
+/// Counts of [`BoresightOutcome`]s.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct BoresightStats {
+    /// Frames averaged in.
+    pub used: u64,
+    /// Frames too slow.
+    pub too_slow: u64,
+    /// Frames turning.
+    pub turning: u64,
+    /// Frames out of range.
+    pub out_of_range: u64,
+    /// Frames with a non-finite velocity or covariance.
+    pub invalid: u64,
+}
+
+/// The online estimate of the radar's boresight yaw (see the module docs).
+#[derive(Debug, Clone)]
+pub struct BoresightEstimator {
+    cfg: BoresightConfig,
+    /// Σ w·c over the frames used (c: the frame's correction), with the prior's weight in `weight`.
+    weighted_sum_rad: f64,
+    /// Σ w, plus the prior's 1/σ².
+    weight: f64,
+    stats: BoresightStats,
+}
+
+impl BoresightEstimator {
+    /// An estimator with no frames yet (correction 0); validates the config.
+    pub fn new(cfg: BoresightConfig) -> Result<Self, BoresightError> {
+        cfg.validate()?;
+        let weight = 1.0 / (cfg.prior_sigma_rad * cfg.prior_sigma_rad);
+        Ok(BoresightEstimator {
+            cfg,
+            weighted_sum_rad: 0.0,
+            weight,
+            stats: BoresightStats::default(),
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &BoresightConfig {
+        &self.cfg
+    }
+
+    /// The correction to add to the configured mount yaw, rad (0 when disabled or before any frame).
+    pub fn correction_rad(&self) -> f64 {
+        if !self.cfg.enabled {
+            return 0.0;
+        }
+        (self.weighted_sum_rad / self.weight).clamp(-self.cfg.max_correction_rad, self.cfg.max_correction_rad)
+    }
+
+    /// Standard deviation of [`Self::correction_rad`], rad (the prior's before any frame).
+    pub fn sigma_rad(&self) -> f64 {
+        self.weight.recip().sqrt()
+    }
+
+    /// What became of the frames so far.
+    pub fn stats(&self) -> BoresightStats {
+        self.stats
+    }
+
+    /// One frame: the radar's velocity over ground in the radar frame (`EgoVelocity::velocity_radar_mps`,
+    /// fitted from the uncorrected detections) with its covariance, the body's yaw rate (rad/s, CCW) and the
+    /// configured mount (its yaw is the reference the correction is relative to).
+    pub fn observe(
+        &mut self,
+        velocity_radar_mps: [f64; 2],
+        covariance_radar_m2ps2: [[f64; 2]; 2],
+        yaw_rate_rps: f64,
+        mount: &Mount,
+    ) -> BoresightOutcome {
+        let outcome = self.judge(velocity_radar_mps, covariance_radar_m2ps2, yaw_rate_rps, mount);
+        match outcome {
+            BoresightOutcome::Used {
+                correction_rad,
+                sigma_rad,
+            } => {
+                let w = 1.0 / (sigma_rad * sigma_rad);
+                self.weighted_sum_rad += w * correction_rad;
+                self.weight += w;
+                self.stats.used += 1;
+            }
+            BoresightOutcome::TooSlow => self.stats.too_slow += 1,
+            BoresightOutcome::Turning => self.stats.turning += 1,
+            BoresightOutcome::OutOfRange { .. } => self.stats.out_of_range += 1,
+            BoresightOutcome::Invalid => self.stats.invalid += 1,
+            BoresightOutcome::Disabled => {}
+        }
+        outcome
+    }
+
+    fn judge(&self, v: [f64; 2], p: [[f64; 2]; 2], yaw_rate_rps: f64, mount: &Mount) -> BoresightOutcome {
+        if !self.cfg.enabled {
+            return BoresightOutcome::Disabled;
+        }
+        if !(v.iter().chain(p.iter().flatten()).all(|x| x.is_finite()) && yaw_rate_rps.is_finite()) {
+            return BoresightOutcome::Invalid;
+        }
+        let speed = v[0].hypot(v[1]);
+        if speed < self.cfg.min_speed_mps {
+            return BoresightOutcome::TooSlow;
+        }
+        if yaw_rate_rps.abs() > self.cfg.max_yaw_rate_rps {
+            return BoresightOutcome::Turning;
+        }
+        // The body velocity of a robot that does not slide: (u, 0) + ω × r, with |.| = the radar's speed.
+        let lateral = yaw_rate_rps * mount.x_m;
+        let forward_sq = speed * speed - lateral * lateral;
+        if forward_sq <= 0.0 {
+            return BoresightOutcome::Turning;
+        }
+        // The radar's forward speed over ground, `v - ω·y_m`, forward or reverse: the one nearer the measured
+        // direction through the configured mount.
+        let measured_body = mount.radar_to_body_vector(v);
+        let expected = [forward_sq.sqrt().copysign(measured_body[0]), lateral];
+        let mount_yaw = wrap_angle_rad(expected[1].atan2(expected[0]) - v[1].atan2(v[0]));
+        let correction_rad = wrap_angle_rad(mount_yaw - mount.yaw_rad);
+        if correction_rad.abs() > self.cfg.max_correction_rad {
+            return BoresightOutcome::OutOfRange { correction_rad };
+        }
+        // Variance of the direction: the covariance across the velocity, over the speed squared.
+        let n = [-v[1] / speed, v[0] / speed];
+        let across = n[0] * (p[0][0] * n[0] + p[0][1] * n[1]) + n[1] * (p[1][0] * n[0] + p[1][1] * n[1]);
+        if !(across.is_finite() && across >= 0.0) {
+            return BoresightOutcome::Invalid;
+        }
+        let sigma_rad = (across.sqrt() / speed).max(self.cfg.min_frame_sigma_rad);
+        BoresightOutcome::Used {
+            correction_rad,
+            sigma_rad,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const COV: [[f64; 2]; 2] = [[1e-4, 0.0], [0.0, 1e-4]];
+
+    fn turned(v: [f64; 2], by_rad: f64) -> [f64; 2] {
+        let (s, c) = by_rad.sin_cos();
+        [c * v[0] - s * v[1], s * v[0] + c * v[1]]
+    }
+
+    /// The radar's velocity of a body velocity (u, 0) and yaw rate ω through a mount whose true yaw is
+    /// `true_yaw`: Rz(-true_yaw)·((u, 0) + ω × r).
+    fn radar_velocity(u: f64, w: f64, mount: &Mount, true_yaw: f64) -> [f64; 2] {
+        let body = [u - w * mount.y_m, w * mount.x_m];
+        turned(body, -true_yaw)
+    }
+
+    #[test]
+    fn a_turned_mount_is_found_driving_forward_and_in_reverse_and_in_arcs() {
+        let mount = Mount {
+            x_m: 0.15,
+            y_m: -0.05,
+            yaw_rad: 0.3,
+        };
+        for (u, w) in [(0.3, 0.0), (-0.25, 0.0), (0.3, 0.08), (0.2, -0.09)] {
+            let mut est = BoresightEstimator::new(BoresightConfig::default()).unwrap();
+            let truth = 0.3 + 1.5f64.to_radians();
+            for _ in 0..2000 {
+                let out = est.observe(radar_velocity(u, w, &mount, truth), COV, w, &mount);
+                assert!(matches!(out, BoresightOutcome::Used { .. }), "{u} {w}: {out:?}");
+            }
+            let err = est.correction_rad() - 1.5f64.to_radians();
+            assert!(err.abs() < 0.02f64.to_radians(), "u {u} w {w}: error {err}");
+        }
+    }
+
+    #[test]
+    fn standing_turning_and_wild_frames_are_left_out_and_counted() {
+        let mount = Mount::default();
+        let mut est = BoresightEstimator::new(BoresightConfig::default()).unwrap();
+        assert_eq!(
+            est.observe([0.05, 0.0], COV, 0.0, &mount),
+            BoresightOutcome::TooSlow
+        );
+        assert_eq!(
+            est.observe([0.3, 0.0], COV, 0.5, &mount),
+            BoresightOutcome::Turning
+        );
+        // A fit taken by a person walking across: 30° off.
+        let wild = est.observe(turned([0.3, 0.0], 0.5), COV, 0.0, &mount);
+        assert!(matches!(wild, BoresightOutcome::OutOfRange { .. }), "{wild:?}");
+        assert_eq!(
+            est.observe([f64::NAN, 0.0], COV, 0.0, &mount),
+            BoresightOutcome::Invalid
+        );
+        let s = est.stats();
+        assert_eq!(
+            (s.used, s.too_slow, s.turning, s.out_of_range, s.invalid),
+            (0, 1, 1, 1, 1)
+        );
+        assert_eq!(est.correction_rad(), 0.0);
+    }
+
+    #[test]
+    fn the_prior_holds_the_estimate_until_frames_outweigh_it() {
+        let mount = Mount::default();
+        let mut est = BoresightEstimator::new(BoresightConfig::default()).unwrap();
+        // One frame of 2° sigma against a 1° prior: a fifth of the way (the defaults are rounded).
+        let cfg = est.config().clone();
+        let w_frame = cfg.min_frame_sigma_rad.powi(-2);
+        let expected = 2f64.to_radians() * w_frame / (w_frame + cfg.prior_sigma_rad.powi(-2));
+        est.observe(turned([0.3, 0.0], -2f64.to_radians()), COV, 0.0, &mount);
+        let c = est.correction_rad();
+        assert!((c - expected).abs() < 1e-9, "{}", c.to_degrees());
+        assert!(
+            (c - 0.4f64.to_radians()).abs() < 0.01f64.to_radians(),
+            "{}",
+            c.to_degrees()
+        );
+        assert!(est.sigma_rad() < 1f64.to_radians());
+    }
+
+    #[test]
+    fn noisy_frames_average_to_the_bias() {
+        // Each frame's velocity direction scattered by ±4° (uniform, a deterministic sequence).
+        let mount = Mount::default();
+        let mut est = BoresightEstimator::new(BoresightConfig::default()).unwrap();
+        let bias = -0.7f64.to_radians();
+        let mut state = 12345u64;
+        for _ in 0..1500 {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let r = ((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 8f64.to_radians();
+            est.observe(
+                turned([0.3, 0.0], bias + r),
+                [[4e-4, 0.0], [0.0, 4e-4]],
+                0.0,
+                &mount,
+            );
+        }
+        // The velocity seen turned by `bias` (its detections are too): the mount is corrected by -bias.
+        let err = est.correction_rad() + bias;
+        assert!(err.abs() < 0.2f64.to_radians(), "error {}°", err.to_degrees());
+    }
+
+    #[test]
+    fn disabled_corrects_nothing_and_bad_config_is_named() {
+        let mut est = BoresightEstimator::new(BoresightConfig::thesis()).unwrap();
+        let out = est.observe(turned([0.3, 0.0], 0.03), COV, 0.0, &Mount::default());
+        assert_eq!(out, BoresightOutcome::Disabled);
+        assert_eq!(est.correction_rad(), 0.0);
+        let bad = BoresightConfig {
+            prior_sigma_rad: 0.0,
+            ..BoresightConfig::default()
+        };
+        assert_eq!(
+            BoresightEstimator::new(bad).unwrap_err(),
+            BoresightError::InvalidConfig {
+                field: "prior_sigma_rad",
+                reason: "must be finite and > 0"
+            }
+        );
+    }
+}
