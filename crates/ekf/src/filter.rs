@@ -11,6 +11,7 @@
 //! | 4 | v_lateral (body y) | m/s |
 //! | 5 | yaw_rate | rad/s |
 //! | 6 | gyro_bias (gyro reads yaw_rate + gyro_bias) | rad/s |
+//! | 7 | imu_yaw_drift (the IMU's absolute yaw reads map yaw + frame offset + this) | rad |
 //!
 //! **Motion model**: constant body velocity and yaw rate over a step, integrated exactly along the arc:
 //! with ψm = ψ + ω·dt/2 and k = sinc(ω·dt/2), `x += k·(v_f cos ψm - v_l sin ψm)·dt`,
@@ -19,7 +20,15 @@
 //! `max_predict_step_s` are split.
 //!
 //! **Updates**: body velocity (2D, from the radar), absolute yaw (the first one defines the map frame, see
-//! [`Ekf::update_yaw`]), gyro yaw rate (measures yaw_rate + gyro_bias). Each is gated on its Mahalanobis
+//! [`Ekf::update_yaw`]; later ones measure yaw + imu_yaw_drift), gyro yaw rate (measures yaw_rate +
+//! gyro_bias), map pose (measures x, y, yaw).
+//!
+//! **The IMU's heading drifts** (a BNO055's fused heading moves by up to 2°/min indoors, and its gyro's scale
+//! error adds up to 1 % of every turn), and fused at 100 Hz as white noise it outweighs everything else that
+//! knows the heading. The drift state is a random walk (`imu_yaw_drift_noise_rad2ps`): over a second the
+//! IMU's heading still carries the yaw (turns in place, where nothing else sees it), over a minute the map-pose
+//! updates (the scan match) take the drift out. With the noise and the initial variance at 0 the state stays
+//! 0 and the filter is the 7-state one, bit for bit. Each is gated on its Mahalanobis
 //! distance against a chi-square threshold (on by default; rejections are counted); a source rejected without a
 //! break for `gate_lockout_s` is force-accepted once, with the covariance of the states it measures inflated
 //! until its innovation sits on the gate, so a filter that has drifted cannot lock itself out.
@@ -41,7 +50,7 @@ use serde::{Deserialize, Serialize};
 use crate::frames::{Pose2, wrap_angle_rad};
 
 /// Number of states.
-pub const STATE_DIM: usize = 7;
+pub const STATE_DIM: usize = 8;
 /// Index of x in the state vector.
 pub const IX: usize = 0;
 /// Index of y.
@@ -56,9 +65,11 @@ pub const IVL: usize = 4;
 pub const IWZ: usize = 5;
 /// Index of the gyro bias.
 pub const IBG: usize = 6;
+/// Index of the IMU heading's drift.
+pub const IYD: usize = 7;
 
-type Vec7 = SVector<f64, STATE_DIM>;
-type Mat7 = SMatrix<f64, STATE_DIM, STATE_DIM>;
+type VecS = SVector<f64, STATE_DIM>;
+type MatS = SMatrix<f64, STATE_DIM, STATE_DIM>;
 
 /// All parameters of the filter. Units are in the names; variances of densities are per second.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -78,6 +89,10 @@ pub struct EkfConfig {
     /// Process noise density on the gyro bias (bias random walk), (rad/s)²/s. Default 1e-8. Set it and
     /// `initial_gyro_bias_var_rad2ps2` to 0 to switch the bias state off.
     pub gyro_bias_noise_rad2ps3: f64,
+    /// Process noise density on the IMU heading's drift (a random walk), rad²/s. Default 1e-6 (σ 0.45° after
+    /// a minute, 1° after five; chosen on the sensor ensemble over 1e-5 and 1e-4, crates/daemon/NOTES.md). 0, with `initial_imu_yaw_drift_var_rad2` 0,
+    /// switches the drift state off: the IMU's heading is then taken as drift-free (the thesis preset).
+    pub imu_yaw_drift_noise_rad2ps: f64,
     /// Initial variance of x and y, m². Default 1e-6 (the map origin is the start position by definition).
     pub initial_position_var_m2: f64,
     /// Initial variance of yaw, rad². Default 1e-4 (replaced by the first absolute yaw's variance).
@@ -89,6 +104,9 @@ pub struct EkfConfig {
     pub initial_yaw_rate_var_rad2ps2: f64,
     /// Initial variance of the gyro bias, (rad/s)². Default 1e-4 (σ 0.01 rad/s ≈ 0.6 °/s).
     pub initial_gyro_bias_var_rad2ps2: f64,
+    /// Initial variance of the IMU heading's drift, rad². Default 0 (the first yaws define the map frame, so
+    /// the drift is zero there).
+    pub initial_imu_yaw_drift_var_rad2: f64,
     /// Mahalanobis (chi-square) gating of every update. Default true.
     pub gating: bool,
     /// Chi-square gate (2 DOF) of body-velocity updates. Default 13.82 (99.9 %).
@@ -146,11 +164,13 @@ impl Default for EkfConfig {
             lateral_velocity_noise_m2ps3: 0.01,
             yaw_rate_noise_rad2ps3: 0.5,
             gyro_bias_noise_rad2ps3: 1e-8,
+            imu_yaw_drift_noise_rad2ps: 1e-6,
             initial_position_var_m2: 1e-6,
             initial_yaw_var_rad2: 1e-4,
             initial_velocity_var_m2ps2: 0.25,
             initial_yaw_rate_var_rad2ps2: 1.0,
             initial_gyro_bias_var_rad2ps2: 1e-4,
+            initial_imu_yaw_drift_var_rad2: 0.0,
             gating: true,
             body_velocity_gate_chi2: 13.82,
             yaw_gate_chi2: 10.83,
@@ -186,11 +206,13 @@ impl EkfConfig {
             lateral_velocity_noise_m2ps3: 0.025,
             yaw_rate_noise_rad2ps3: 0.02,
             gyro_bias_noise_rad2ps3: 0.0,
+            imu_yaw_drift_noise_rad2ps: 0.0,
             initial_position_var_m2: 1e-9,
             initial_yaw_var_rad2: 1e-9,
             initial_velocity_var_m2ps2: 1e-9,
             initial_yaw_rate_var_rad2ps2: 1e-9,
             initial_gyro_bias_var_rad2ps2: 0.0,
+            initial_imu_yaw_drift_var_rad2: 0.0,
             gating: false,
             body_velocity_gate_chi2: 13.82,
             yaw_gate_chi2: 10.83,
@@ -217,6 +239,7 @@ impl EkfConfig {
             ("lateral_velocity_noise_m2ps3", self.lateral_velocity_noise_m2ps3),
             ("yaw_rate_noise_rad2ps3", self.yaw_rate_noise_rad2ps3),
             ("gyro_bias_noise_rad2ps3", self.gyro_bias_noise_rad2ps3),
+            ("imu_yaw_drift_noise_rad2ps", self.imu_yaw_drift_noise_rad2ps),
             ("initial_position_var_m2", self.initial_position_var_m2),
             ("initial_yaw_var_rad2", self.initial_yaw_var_rad2),
             ("initial_velocity_var_m2ps2", self.initial_velocity_var_m2ps2),
@@ -224,6 +247,10 @@ impl EkfConfig {
             (
                 "initial_gyro_bias_var_rad2ps2",
                 self.initial_gyro_bias_var_rad2ps2,
+            ),
+            (
+                "initial_imu_yaw_drift_var_rad2",
+                self.initial_imu_yaw_drift_var_rad2,
             ),
         ];
         for (field, v) in non_negative
@@ -299,6 +326,7 @@ impl EkfConfig {
             self.lateral_velocity_noise_m2ps3,
             self.yaw_rate_noise_rad2ps3,
             self.gyro_bias_noise_rad2ps3,
+            self.imu_yaw_drift_noise_rad2ps,
         ]
     }
 }
@@ -426,6 +454,8 @@ pub struct EkfState {
     pub yaw_rate_rps: f64,
     /// Gyro bias, rad/s (gyro reading = yaw rate + bias).
     pub gyro_bias_rps: f64,
+    /// The IMU heading's drift since the map frame was defined, rad (IMU yaw = map yaw + offset + this).
+    pub imu_yaw_drift_rad: f64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -450,8 +480,8 @@ struct Counters {
 /// Everything a re-run must restore.
 #[derive(Debug, Clone, Copy)]
 struct Snapshot {
-    x: Vec7,
-    p: Mat7,
+    x: VecS,
+    p: MatS,
     time_ns: Option<u64>,
     yaw_offset_rad: Option<f64>,
     frame: FrameWindow,
@@ -506,7 +536,7 @@ impl Ekf {
     /// call's stamp.
     pub fn new(cfg: EkfConfig) -> Result<Self, EkfError> {
         cfg.validate()?;
-        let p = Mat7::from_diagonal(&Vec7::from([
+        let p = MatS::from_diagonal(&VecS::from([
             cfg.initial_position_var_m2,
             cfg.initial_position_var_m2,
             cfg.initial_yaw_var_rad2,
@@ -514,13 +544,14 @@ impl Ekf {
             cfg.initial_velocity_var_m2ps2,
             cfg.initial_yaw_rate_var_rad2ps2,
             cfg.initial_gyro_bias_var_rad2ps2,
+            cfg.initial_imu_yaw_drift_var_rad2,
         ]));
         let history = VecDeque::with_capacity(cfg.history_capacity.min(4096));
         Ok(Self {
             q: cfg.process_noise(),
             cfg,
             s: Snapshot {
-                x: Vec7::zeros(),
+                x: VecS::zeros(),
                 p,
                 time_ns: None,
                 yaw_offset_rad: None,
@@ -571,6 +602,7 @@ impl Ekf {
             v_lateral_mps: x[IVL],
             yaw_rate_rps: x[IWZ],
             gyro_bias_rps: x[IBG],
+            imu_yaw_drift_rad: x[IYD],
         }
     }
 
@@ -930,7 +962,8 @@ impl Ekf {
                 let z_map = wrap_angle_rad(yaw_rad - offset);
                 let mut h = SMatrix::<f64, 1, STATE_DIM>::zeros();
                 h[(0, IYAW)] = 1.0;
-                let y = SVector::<f64, 1>::new(wrap_angle_rad(z_map - self.s.x[IYAW]));
+                h[(0, IYD)] = 1.0;
+                let y = SVector::<f64, 1>::new(wrap_angle_rad(z_map - self.s.x[IYAW] - self.s.x[IYD]));
                 let r = SMatrix::<f64, 1, 1>::new(var);
                 self.gated_update(SRC_YAW, stamp_ns, &h, &y, &r, self.cfg.yaw_gate_chi2)
             }
@@ -1057,7 +1090,7 @@ impl Ekf {
         x[IY] += dy;
         x[IYAW] = wrap_angle_rad(yaw + wz * dt);
 
-        let mut f = Mat7::identity();
+        let mut f = MatS::identity();
         // d/dyaw
         f[(IX, IYAW)] = -dy;
         f[(IY, IYAW)] = dx;
@@ -1110,13 +1143,13 @@ impl Ekf {
             // tight. Inflate P in their rows and columns (P' = D P D, which stays PSD) by the factor that brings
             // the innovation back to the gate, so this update actually moves the state.
             let f = (d2 / gate_chi2).sqrt();
-            let mut d = Vec7::repeat(1.0);
+            let mut d = VecS::repeat(1.0);
             for j in 0..STATE_DIM {
                 if h.column(j).iter().any(|v| *v != 0.0) {
                     d[j] = f;
                 }
             }
-            let dm = Mat7::from_diagonal(&d);
+            let dm = MatS::from_diagonal(&d);
             p = dm * p * dm;
             ph_t = p * h.transpose();
             match (h * ph_t + r).try_inverse() {
@@ -1127,7 +1160,7 @@ impl Ekf {
         let k = ph_t * s_inv;
         self.s.x += k * y;
         self.s.x[IYAW] = wrap_angle_rad(self.s.x[IYAW]);
-        let i_kh = Mat7::identity() - k * h;
+        let i_kh = MatS::identity() - k * h;
         let p_new = i_kh * p * i_kh.transpose() + k * r * k.transpose();
         self.s.p = 0.5 * (p_new + p_new.transpose());
         let stats = self.source_stats(source);

@@ -142,8 +142,10 @@ fn arc_is_integrated_exactly_by_the_motion_model() {
 #[test]
 fn gyro_bias_is_learnt_from_the_absolute_yaw() {
     // The first yaw defines the frame: an averaging window would integrate this large bias uncorrected.
+    // With the IMU heading taken as drift-free: a heading that may drift says less of the gyro's bias.
     let mut ekf = Ekf::new(EkfConfig {
         yaw_frame_window_s: 0.0,
+        imu_yaw_drift_noise_rad2ps: 0.0,
         ..EkfConfig::default()
     })
     .unwrap();
@@ -468,7 +470,7 @@ fn nees_run(cfg: EkfConfig) {
     let samples = (seconds * rate_hz / sample_every) as usize;
     let mut nees_sum = vec![0.0; samples];
     let mut nees_pose_sum = vec![0.0; samples];
-    let mut per_state = [0.0; 7];
+    let mut per_state = [0.0; STATE_DIM];
     let q = [
         cfg.position_noise_m2ps,
         cfg.position_noise_m2ps,
@@ -477,6 +479,7 @@ fn nees_run(cfg: EkfConfig) {
         cfg.lateral_velocity_noise_m2ps3,
         cfg.yaw_rate_noise_rad2ps3,
         cfg.gyro_bias_noise_rad2ps3,
+        cfg.imu_yaw_drift_noise_rad2ps,
     ];
     let p0 = [
         cfg.initial_position_var_m2,
@@ -486,11 +489,12 @@ fn nees_run(cfg: EkfConfig) {
         cfg.initial_velocity_var_m2ps2,
         cfg.initial_yaw_rate_var_rad2ps2,
         cfg.initial_gyro_bias_var_rad2ps2,
+        cfg.initial_imu_yaw_drift_var_rad2,
     ];
     for run in 0..runs {
         let mut rng = ChaCha8Rng::seed_from_u64(1000 + run);
         // Truth in the IMU's absolute frame; body velocities; start heading 2.5 rad so yaw wraps.
-        let mut x: [f64; 7] = std::array::from_fn(|i| p0[i].sqrt() * n.sample(&mut rng));
+        let mut x: [f64; STATE_DIM] = std::array::from_fn(|i| p0[i].sqrt() * n.sample(&mut rng));
         x[2] = 2.5;
         let mut ekf = Ekf::new(cfg.clone()).unwrap();
         ekf.update_yaw(
@@ -509,7 +513,7 @@ fn nees_run(cfg: EkfConfig) {
             x[0] += sinc * (x[3] * c - x[4] * s) * dt;
             x[1] += sinc * (x[3] * s + x[4] * c) * dt;
             x[2] += x[5] * dt;
-            for i in 0..7 {
+            for i in 0..STATE_DIM {
                 x[i] += (q[i] * dt).sqrt() * n.sample(&mut rng);
             }
             let t = k * imu_dt_ns;
@@ -520,9 +524,10 @@ fn nees_run(cfg: EkfConfig) {
                 sigma_rate.powi(2),
             )
             .unwrap();
+            // The IMU's heading carries its drift.
             ekf.update_yaw(
                 t,
-                wrap_angle_rad(x[2] + sigma_yaw * n.sample(&mut rng)),
+                wrap_angle_rad(x[2] + x[7] + sigma_yaw * n.sample(&mut rng)),
                 sigma_yaw.powi(2),
             )
             .unwrap();
@@ -545,12 +550,13 @@ fn nees_run(cfg: EkfConfig) {
                     x[4],
                     x[5],
                     x[6],
+                    x[7],
                 ];
                 let est = ekf.state_vector();
-                let mut e = SVector::<f64, 7>::from_fn(|i, _| est[i] - truth[i]);
+                let mut e = SVector::<f64, STATE_DIM>::from_fn(|i, _| est[i] - truth[i]);
                 e[2] = wrap_angle_rad(e[2]);
                 let c = ekf.covariance();
-                let p = SMatrix::<f64, 7, 7>::from_fn(|i, j| c[i][j]);
+                let p = SMatrix::<f64, STATE_DIM, STATE_DIM>::from_fn(|i, j| c[i][j]);
                 let nees = (e.transpose() * p.try_inverse().unwrap() * e)[(0, 0)];
                 let ep = e.fixed_rows::<3>(0).into_owned();
                 let pp = p.fixed_view::<3, 3>(0, 0).into_owned();
@@ -586,7 +592,7 @@ fn nees_run(cfg: EkfConfig) {
         cfg.gating,
         per_state.map(|v| v / runs as f64)
     );
-    let inside_full = report("7-state", &nees_sum, 7.0);
+    let inside_full = report("full-state", &nees_sum, STATE_DIM as f64);
     let inside_pose = report("pose x,y,yaw", &nees_pose_sum, 3.0);
     assert!(
         inside_full >= 0.9,
@@ -846,4 +852,78 @@ fn a_map_pose_inside_the_frame_window_does_not_move_the_frame() {
     // Against the state's yaw, the 31 samples after the shift would put the offset 0.006 rad off.
     assert!((offset - 1.0).abs() < 1e-3, "offset {offset}");
     assert!(ekf.state().yaw_rad.abs() < 1e-3, "{:?}", ekf.state());
+}
+
+/// The IMU's heading drifts by 2°/min while a map-pose source (a scan match, σ 0.5°, 2 Hz) sees the true
+/// heading: after two minutes the filter's yaw follows the map pose and the drift state holds the IMU's
+/// drift; with the drift state off the yaw is pulled along by the IMU. A 90° turn in place over 3 s with no
+/// map pose is still carried by the IMU (drift on).
+#[test]
+fn the_imu_heading_drift_is_taken_out_by_map_poses_and_turns_stay_with_the_imu() {
+    let drift_rps = (2.0f64 / 60.0).to_radians();
+    let run = |cfg: EkfConfig| {
+        let mut ekf = Ekf::new(EkfConfig {
+            yaw_frame_window_s: 0.0,
+            ..cfg
+        })
+        .unwrap();
+        ekf.update_yaw(0, 0.0, 3e-4).unwrap();
+        for k in 1..=12_000u64 {
+            let t = k * IMU_DT_NS;
+            let t_s = t as f64 * 1e-9;
+            ekf.predict_to(t);
+            ekf.update_yaw_rate(t, drift_rps, 1e-4).unwrap();
+            ekf.update_yaw(t, drift_rps * t_s, 3e-4).unwrap();
+            if k % 50 == 0 {
+                let p = ekf.pose();
+                let var = 0.5f64.to_radians().powi(2);
+                ekf.update_pose(
+                    t,
+                    [p.x_m, p.y_m, 0.0],
+                    [[1e-4, 0.0, 0.0], [0.0, 1e-4, 0.0], [0.0, 0.0, var]],
+                )
+                .unwrap();
+            }
+        }
+        ekf
+    };
+    let with = run(EkfConfig::default());
+    let without = run(EkfConfig {
+        imu_yaw_drift_noise_rad2ps: 0.0,
+        ..EkfConfig::default()
+    });
+    let imu_drift_rad = drift_rps * 120.0; // 4°
+    let (yaw_with, yaw_without) = (with.state().yaw_rad, without.state().yaw_rad);
+    assert!(
+        yaw_with.abs() < 0.25 * imu_drift_rad,
+        "with the drift state the yaw is {:.2}° off the map's",
+        yaw_with.to_degrees()
+    );
+    assert!(
+        yaw_without.abs() > 0.5 * imu_drift_rad,
+        "without it the IMU pulls the yaw: {:.2}°",
+        yaw_without.to_degrees()
+    );
+    assert!(
+        (with.state().imu_yaw_drift_rad - imu_drift_rad).abs() < 0.25 * imu_drift_rad,
+        "{:?}",
+        with.state()
+    );
+    // The turn in place: 90° in 3 s, IMU only.
+    let mut ekf = with;
+    let t0 = 12_000 * IMU_DT_NS;
+    let rate = std::f64::consts::FRAC_PI_2 / 3.0;
+    for k in 1..=300u64 {
+        let t = t0 + k * IMU_DT_NS;
+        let turned = rate * (k as f64 * IMU_DT_NS as f64 * 1e-9);
+        ekf.predict_to(t);
+        ekf.update_yaw_rate(t, rate + drift_rps, 1e-4).unwrap();
+        ekf.update_yaw(t, imu_drift_rad + turned, 3e-4).unwrap();
+    }
+    let err = wrap_angle_rad(ekf.state().yaw_rad - std::f64::consts::FRAC_PI_2);
+    assert!(
+        err.abs() < 0.5f64.to_radians(),
+        "after the turn: {:.2}°",
+        err.to_degrees()
+    );
 }
