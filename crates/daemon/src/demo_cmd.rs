@@ -36,7 +36,7 @@ pub struct DemoArgs {
     /// Override iceoryx2's shared-memory prefix (then `listen --iceoryx2-prefix` must say the same).
     #[arg(long)]
     pub iceoryx2_prefix: Option<String>,
-    /// Serve the Foxglove live view (WebSocket, `ws://127.0.0.1:8765`).
+    /// Serve the Foxglove live view (WebSocket, `ws://127.0.0.1:8765`); with --fleet, the base station's.
     #[arg(long)]
     pub live: bool,
     /// Address the live view binds.
@@ -126,6 +126,14 @@ fn run_fleet(args: &DemoArgs, n: usize) -> Result<(), demo::DemoError> {
         seed: args.seed,
         resolution_m: args.resolution_m,
         max_duration: std::time::Duration::from_secs_f64(args.max_s.max(1.0)),
+        live: args.live.then(|| {
+            radarmap::foxglove_live::LiveConfig::from_section(&radarmap::config::LiveSection {
+                enabled: true,
+                bind: args.live_bind.clone(),
+                port: args.live_port,
+                ..Default::default()
+            })
+        }),
     };
     eprintln!(
         "radarmap demo --fleet {n}: {n} simulated robots and the base station on loopback (real time)..."

@@ -37,6 +37,16 @@ pub struct FleetArgs {
     /// Write the final report (per robot: alignment, score, bytes/s; refusals; CPU) as JSON here.
     #[arg(long)]
     pub report: Option<PathBuf>,
+    /// Serve the Foxglove live view (the daemon's `[live]`, which turns it on too): the fused map on `/map`,
+    /// each robot's aligned pose on `/tf` (`map`→`<robot>`), the alignments and refusals on `/fleet/status`.
+    #[arg(long)]
+    pub live: bool,
+    /// Address the live view binds (default: `[live] bind`).
+    #[arg(long)]
+    pub live_bind: Option<String>,
+    /// Port of the live view (0 = any free one; the log says which; default: `[live] port`).
+    #[arg(long)]
+    pub live_port: Option<u16>,
 }
 
 /// Errors of `radarmap fleet`.
@@ -75,6 +85,14 @@ pub fn run(args: &FleetArgs) -> Result<(), FleetCmdError> {
         root_path: cfg.share.root_path.clone(),
         prefix: cfg.share.prefix.clone(),
     });
+    let mut live = cfg.live.clone();
+    live.enabled |= args.live;
+    if let Some(b) = &args.live_bind {
+        live.bind = b.clone();
+    }
+    if let Some(p) = args.live_port {
+        live.port = p;
+    }
     let opts = StationOptions {
         fleet: cfg.fleet.clone(),
         grid: cfg.mapping.grid.clone(),
@@ -84,6 +102,9 @@ pub fn run(args: &FleetArgs) -> Result<(), FleetCmdError> {
         duration: (args.duration_s > 0.0).then(|| Duration::from_secs_f64(args.duration_s)),
         shutdown,
         walls: Some(cfg.mapping.walls.clone()),
+        live: live
+            .enabled
+            .then(|| radarmap::foxglove_live::LiveConfig::from_section(&live)),
     };
     let (report, _state) = fleet_station::run(&opts)?;
     println!("{}", fleet_station::report_markdown(&report));

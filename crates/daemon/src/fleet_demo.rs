@@ -72,6 +72,8 @@ pub struct FleetDemoOptions {
     pub resolution_m: f64,
     /// give up after this long
     pub max_duration: Duration,
+    /// the station serves the Foxglove live view (`radarmap demo --fleet N --live`)
+    pub live: Option<crate::foxglove_live::LiveConfig>,
 }
 
 /// One robot's results.
@@ -91,6 +93,19 @@ pub struct FleetRobotResult {
     pub alignment_error_m: Option<f64>,
     /// alignment error: heading, degrees
     pub alignment_error_deg: Option<f64>,
+    /// its true start, building frame: x m, y m, yaw deg
+    pub true_start: [f64; 3],
+    /// the best rigid fit of its own map frame to the truth ([`best_rigid_fit`]): x m, y m, yaw deg. Its own
+    /// map is bent by its pose errors; no rigid alignment can be nearer the truth than this on average.
+    pub best_fit_start: Option<[f64; 3]>,
+    /// RMS distance left after the best rigid fit, m (how bent its own map is)
+    pub best_fit_residual_m: Option<f64>,
+    /// the alignment against the best rigid fit: distance, m
+    pub alignment_error_to_fit_m: Option<f64>,
+    /// the alignment against the best rigid fit: heading, degrees
+    pub alignment_error_to_fit_deg: Option<f64>,
+    /// its own heading error (estimate − truth) at the end of its run, degrees
+    pub final_heading_error_deg: Option<f64>,
     /// bytes per second on the wire (accepted at the station) over the robot's run
     pub bytes_per_s: f64,
     /// the robot's live run, s
@@ -177,6 +192,103 @@ fn wrap(a: f64) -> f64 {
     sim::world::wrap_angle(a)
 }
 
+/// Points in the body frame standing for where the radar sees walls from a pose (ahead, within its fan):
+/// the best rigid fit lays these, carried by the estimated poses, on the same points carried by the true
+/// poses, so that heading errors weigh as they displace the map.
+const FIT_BODY_POINTS: [[f64; 2]; 6] = [[0.0, 0.0], [1.5, 1.0], [1.5, -1.0], [3.0, 0.0], [3.0, 2.0], [3.0, -2.0]];
+
+/// `truth` (sorted by time) at `t_s`, linearly interpolated; `None` outside its span.
+fn truth_at(truth: &[sim::truth::TimedPose], t_s: f64) -> Option<sim::truth::TimedPose> {
+    let i = truth.partition_point(|p| p.t_s <= t_s);
+    let (a, b) = (truth.get(i.checked_sub(1)?)?, truth.get(i)?);
+    let f = if b.t_s > a.t_s {
+        (t_s - a.t_s) / (b.t_s - a.t_s)
+    } else {
+        0.0
+    };
+    Some(sim::truth::TimedPose {
+        t_s,
+        x_m: a.x_m + f * (b.x_m - a.x_m),
+        y_m: a.y_m + f * (b.y_m - a.y_m),
+        yaw_rad: wrap(a.yaw_rad + f * wrap(b.yaw_rad - a.yaw_rad)),
+    })
+}
+
+/// The best rigid fit of a robot's own map frame to the building: the transform (least squares, closed form)
+/// that lays [`FIT_BODY_POINTS`] seen from its estimated poses (its map frame) on the same points seen from
+/// its true poses (`truth_building`, building frame), and the RMS distance left, m. `None` with fewer than
+/// two poses in common.
+pub fn best_rigid_fit(
+    estimate: &[sim::truth::TimedPose],
+    truth_building: &[sim::truth::TimedPose],
+) -> Option<(sim::world::Pose2, f64)> {
+    let mut pairs = Vec::new();
+    for e in estimate {
+        let Some(g) = truth_at(truth_building, e.t_s) else {
+            continue;
+        };
+        let (pe, pg) = (
+            sim::world::Pose2 {
+                x_m: e.x_m,
+                y_m: e.y_m,
+                yaw_rad: e.yaw_rad,
+            },
+            sim::world::Pose2 {
+                x_m: g.x_m,
+                y_m: g.y_m,
+                yaw_rad: g.yaw_rad,
+            },
+        );
+        for b in FIT_BODY_POINTS {
+            pairs.push((pe.apply(b), pg.apply(b)));
+        }
+    }
+    if pairs.len() < 2 * FIT_BODY_POINTS.len() {
+        return None;
+    }
+    let n = pairs.len() as f64;
+    let (mut ce, mut cg) = ([0.0; 2], [0.0; 2]);
+    for (e, g) in &pairs {
+        ce = [ce[0] + e[0] / n, ce[1] + e[1] / n];
+        cg = [cg[0] + g[0] / n, cg[1] + g[1] / n];
+    }
+    let (mut sxx, mut sxy) = (0.0, 0.0);
+    for (e, g) in &pairs {
+        let (ex, ey, gx, gy) = (e[0] - ce[0], e[1] - ce[1], g[0] - cg[0], g[1] - cg[1]);
+        sxx += ex * gx + ey * gy;
+        sxy += ex * gy - ey * gx;
+    }
+    let yaw = sxy.atan2(sxx);
+    let (s, c) = yaw.sin_cos();
+    let t = sim::world::Pose2 {
+        x_m: cg[0] - (c * ce[0] - s * ce[1]),
+        y_m: cg[1] - (s * ce[0] + c * ce[1]),
+        yaw_rad: yaw,
+    };
+    let se: f64 = pairs
+        .iter()
+        .map(|(e, g)| {
+            let q = t.apply(*e);
+            (q[0] - g[0]).powi(2) + (q[1] - g[1]).powi(2)
+        })
+        .sum();
+    Some((t, (se / n).sqrt()))
+}
+
+/// One robot's map as the station holds it, as one wire message (a full snapshot), for replaying the
+/// alignment offline (`cargo run -p fleet --example align_replay`).
+fn map_snapshot_bytes(robot: &str, grid: &ogm::OccupancyGrid) -> Option<Vec<u8>> {
+    let mut tracker = fleet::TileTracker::new();
+    tracker.update(grid)?;
+    let u = tracker.snapshot(grid.resolution_m());
+    Some(fleet::wire::encode(&fleet::wire::Message {
+        robot: robot.into(),
+        seq: u.seq,
+        stamp_ns: 0,
+        payload: fleet::wire::Payload::Map(u),
+    }))
+}
+
 /// Runs the fleet demo.
 pub fn run(opts: &FleetDemoOptions) -> Result<FleetDemoReport, DemoError> {
     let (fleet_text, world_text, world_file) = match &opts.fleet_file {
@@ -245,6 +357,7 @@ pub fn run(opts: &FleetDemoOptions) -> Result<FleetDemoReport, DemoError> {
         duration: Some(opts.max_duration + Duration::from_secs(30)),
         shutdown: stop_station.clone(),
         walls: walls.clone(),
+        live: opts.live.clone(),
     };
     let station = std::thread::Builder::new()
         .name("fleet-station".into())
@@ -343,14 +456,22 @@ pub fn run(opts: &FleetDemoOptions) -> Result<FleetDemoReport, DemoError> {
         let scores = sim::score::score_run(map, world, truth, Some(est), &score_opts)?;
         let raw_f1 = sim::score::score_map(raw, world, truth, &score_opts)?.f1;
         let start = world.start;
-        all_truth.extend(truth.iter().map(|p| {
-            let q = start.apply([p.x_m, p.y_m]);
-            sim::truth::TimedPose {
-                t_s: p.t_s + 1000.0 * k as f64,
-                x_m: q[0],
-                y_m: q[1],
-                yaw_rad: wrap(p.yaw_rad + start.yaw_rad),
-            }
+        // Its true poses in the building frame (on its own clock; all_truth puts the robots apart in time).
+        let truth_building: Vec<sim::truth::TimedPose> = truth
+            .iter()
+            .map(|p| {
+                let q = start.apply([p.x_m, p.y_m]);
+                sim::truth::TimedPose {
+                    t_s: p.t_s,
+                    x_m: q[0],
+                    y_m: q[1],
+                    yaw_rad: wrap(p.yaw_rad + start.yaw_rad),
+                }
+            })
+            .collect();
+        all_truth.extend(truth_building.iter().map(|p| sim::truth::TimedPose {
+            t_s: p.t_s + 1000.0 * k as f64,
+            ..*p
         }));
         let st = station_report.robots.iter().find(|s| s.robot == r.id);
         let alignment = st.and_then(|s| s.alignment);
@@ -361,6 +482,25 @@ pub fn run(opts: &FleetDemoOptions) -> Result<FleetDemoReport, DemoError> {
             ),
             _ => (None, None),
         };
+        let fit = best_rigid_fit(est, &truth_building);
+        let (fit_err_m, fit_err_deg) = match (alignment, fit) {
+            (Some(a), Some((f, _))) if !r.known_start => (
+                Some((a.x_m - f.x_m).hypot(a.y_m - f.y_m)),
+                Some(wrap(a.yaw_rad - f.yaw_rad).abs().to_degrees()),
+            ),
+            _ => (None, None),
+        };
+        let final_heading_error_deg = est
+            .last()
+            .and_then(|e| truth_at(truth, e.t_s).map(|t| wrap(e.yaw_rad - t.yaw_rad).to_degrees()));
+        if let Some(bytes) = state
+            .station
+            .robots()
+            .get(&r.id)
+            .and_then(|s| map_snapshot_bytes(&r.id, s.map.grid()))
+        {
+            std::fs::write(dir.join("station_map.bin"), bytes).map_err(|e| fleet_err(e.to_string()))?;
+        }
         results.push(FleetRobotResult {
             robot: r.id.clone(),
             known_start: r.known_start,
@@ -369,6 +509,12 @@ pub fn run(opts: &FleetDemoOptions) -> Result<FleetDemoReport, DemoError> {
             alignment,
             alignment_error_m: err_m,
             alignment_error_deg: err_deg,
+            true_start: [start.x_m, start.y_m, start.yaw_rad.to_degrees()],
+            best_fit_start: fit.map(|(f, _)| [f.x_m, f.y_m, f.yaw_rad.to_degrees()]),
+            best_fit_residual_m: fit.map(|(_, r)| r),
+            alignment_error_to_fit_m: fit_err_m,
+            alignment_error_to_fit_deg: fit_err_deg,
+            final_heading_error_deg,
             bytes_per_s: st.map_or(0.0, |s| s.bytes as f64 / run_s.max(1e-3)),
             run_s: *run_s,
             radar_frames: *frames,
@@ -420,8 +566,8 @@ pub fn run(opts: &FleetDemoOptions) -> Result<FleetDemoReport, DemoError> {
 /// The fleet demo's results as a table.
 pub fn report_markdown(r: &FleetDemoReport) -> String {
     let mut s = format!("# fleet of {} in {}\n\n", r.robots.len(), r.world);
-    s += "| robot | start | own F1 | aligned x, y (m), yaw (deg) | score | alignment error | bytes/s |\n";
-    s += "|---|---|---|---|---|---|---|\n";
+    s += "| robot | start | own F1 | aligned x, y (m), yaw (deg) | score | alignment error | vs best rigid fit | own map bent (fit RMS, final heading error) | bytes/s |\n";
+    s += "|---|---|---|---|---|---|---|---|---|\n";
     for rb in &r.robots {
         let al = rb.alignment.map_or("refused / none".to_string(), |a| {
             format!("{:.3}, {:.3}, {:.2}", a.x_m, a.y_m, a.yaw_rad.to_degrees())
@@ -435,14 +581,24 @@ pub fn report_markdown(r: &FleetDemoReport) -> String {
             _ if rb.known_start => "(configured)".to_string(),
             _ => "-".to_string(),
         };
+        let err_fit = match (rb.alignment_error_to_fit_m, rb.alignment_error_to_fit_deg) {
+            (Some(m), Some(d)) => format!("{:.3} m, {:.2}°", m, d),
+            _ => "-".to_string(),
+        };
+        let bent = match (rb.best_fit_residual_m, rb.final_heading_error_deg) {
+            (Some(m), Some(d)) => format!("{:.3} m, {:.2}°", m, d),
+            _ => "-".to_string(),
+        };
         s += &format!(
-            "| {} | {} | {:.3} | {} | {} | {} | {:.0} |\n",
+            "| {} | {} | {:.3} | {} | {} | {} | {} | {} | {:.0} |\n",
             rb.robot,
             if rb.known_start { "known" } else { "matched" },
             rb.scores.f1,
             al,
             score,
             err,
+            err_fit,
+            bent,
             rb.bytes_per_s
         );
     }

@@ -4,6 +4,13 @@
 //!
 //! The work is [`fleet::transport::StationLoop`] (ingest, snapshot catch-up, align, fuse); this module adds
 //! the outputs, the stop conditions and the report.
+//!
+//! With a live view (`[live]`, `radarmap fleet --live`) the station serves the daemon's Foxglove WebSocket
+//! server ([`crate::foxglove_live::LiveServer`], same topics and schemas): the fused map on `/map` (frame
+//! `map` = the building frame), every aligned robot's pose as a `/tf` transform `map`→`<robot id>`, its
+//! status on [`TOPIC_FLEET_STATUS`] (per robot: how it was aligned, the transform, score, the last refusal;
+//! refused messages by reason; snapshot queries), and a `/log` line whenever a robot is aligned or its match
+//! is refused.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -35,6 +42,203 @@ pub struct StationOptions {
     pub shutdown: Arc<AtomicBool>,
     /// Fit straight walls into the saved map, as the daemon does (`[mapping.walls]`).
     pub walls: Option<ogm::WallConfig>,
+    /// Serve the Foxglove live view (`[live]`).
+    pub live: Option<crate::foxglove_live::LiveConfig>,
+}
+
+/// Topic of the station's status in the live view (JSON, schema `radarmap.FleetStatus`).
+pub const TOPIC_FLEET_STATUS: &str = "/fleet/status";
+
+/// How often the live view gets the robots' poses and the status.
+const LIVE_POSE_PERIOD: Duration = Duration::from_millis(200);
+/// See [`LIVE_POSE_PERIOD`].
+const LIVE_STATUS_PERIOD: Duration = Duration::from_secs(1);
+
+/// The status channel's schema.
+fn fleet_status_schema() -> crate::record::channels::SchemaDef {
+    let doc = serde_json::json!({
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "radarmap.FleetStatus",
+        "type": "object",
+        "properties": {
+            "stamp_ns": {"type": "integer"},
+            "robots": {"type": "array", "items": {"type": "object", "properties": {
+                "robot": {"type": "string"}, "aligned_by": {"type": ["string", "null"]},
+                "x_m": {"type": ["number", "null"]}, "y_m": {"type": ["number", "null"]},
+                "yaw_deg": {"type": ["number", "null"]}, "score": {"type": ["number", "null"]},
+                "matched": {"type": "integer"}, "overlap": {"type": "integer"},
+                "refused_alignments": {"type": "integer"}, "last_refusal": {"type": ["string", "null"]},
+                "map_seq": {"type": "integer"}, "known_cells": {"type": "integer"},
+                "messages": {"type": "integer"}, "gaps": {"type": "integer"},
+                "silent_s": {"type": "number"}}}},
+            "refused": {"type": "object"},
+            "refused_total": {"type": "integer"},
+            "snapshot_queries": {"type": "integer"},
+            "snapshot_replies": {"type": "integer"},
+            "fused_known_cells": {"type": "integer"},
+        },
+    });
+    crate::record::channels::SchemaDef {
+        name: "radarmap.FleetStatus".into(),
+        encoding: "jsonschema".into(),
+        data: doc.to_string().into_bytes(),
+        message_encoding: "json".into(),
+    }
+}
+
+/// The station's state as the status message.
+pub fn fleet_status_json(sl: &fleet::transport::StationLoop, stamp_ns: u64) -> serde_json::Value {
+    let now_ns = sl.station.robots().values().map(|r| r.last_heard_ns).max().unwrap_or(0);
+    let robots: Vec<serde_json::Value> = sl
+        .station
+        .robots()
+        .iter()
+        .map(|(id, r)| {
+            let a = r.alignment.map(|(a, _)| a);
+            serde_json::json!({
+                "robot": id,
+                "aligned_by": r.alignment.map(|(_, s)| match s {
+                    fleet::AlignSource::Configured => "start_pose",
+                    fleet::AlignSource::Reference => "reference",
+                    fleet::AlignSource::Matched => "map_matching",
+                }),
+                "x_m": a.map(|a| a.x_m),
+                "y_m": a.map(|a| a.y_m),
+                "yaw_deg": a.map(|a| a.yaw_rad.to_degrees()),
+                "score": a.and_then(|a| a.score.is_finite().then_some(a.score)),
+                "matched": a.map_or(0, |a| a.matched),
+                "overlap": a.map_or(0, |a| a.overlap),
+                "refused_alignments": r.refused_alignments,
+                "last_refusal": r.last_refusal,
+                "map_seq": r.map.seq(),
+                "known_cells": r.map.grid().known_cell_count(),
+                "messages": r.messages,
+                "gaps": r.gaps,
+                "silent_s": now_ns.saturating_sub(r.last_heard_ns) as f64 / 1e9,
+            })
+        })
+        .collect();
+    serde_json::json!({
+        "stamp_ns": stamp_ns,
+        "robots": robots,
+        "refused": sl.station.refused(),
+        "refused_total": sl.station.refused_total(),
+        "snapshot_queries": sl.snapshot_queries,
+        "snapshot_replies": sl.snapshot_replies,
+        "fused_known_cells": sl.station.fused().known_cell_count(),
+    })
+}
+
+/// The station's live view: the daemon's server, fed from the station's loop.
+struct StationLive {
+    server: crate::foxglove_live::LiveServer,
+    last_pose: Option<Instant>,
+    last_status: Option<Instant>,
+    /// per robot: the alignment and refusal last told on `/log`
+    told: BTreeMap<String, (Option<fleet::Alignment>, Option<String>)>,
+}
+
+impl StationLive {
+    fn start(cfg: &crate::foxglove_live::LiveConfig) -> Result<StationLive, StationError> {
+        let server = crate::foxglove_live::LiveServer::start_with(
+            cfg,
+            &[crate::foxglove_live::ExtraChannel {
+                topic: TOPIC_FLEET_STATUS.into(),
+                schema: fleet_status_schema(),
+            }],
+        )
+        .map_err(|e| StationError::Live(e.to_string()))?;
+        tracing::info!(
+            target: "radarmap",
+            "live view: Foxglove WebSocket server on ws://{}:{} (Foxglove: Open connection)",
+            cfg.bind,
+            server.port()
+        );
+        Ok(StationLive {
+            server,
+            last_pose: None,
+            last_status: None,
+            told: BTreeMap::new(),
+        })
+    }
+
+    /// The fused map, when it was rebuilt.
+    fn map(&self, sl: &fleet::transport::StationLoop) {
+        let array = sl.station.fused().to_occupancy_array(crate::MAP_CELL_VALUES);
+        self.server.publish_map_owned(crate::clock::monotonic_ns(), array);
+    }
+
+    /// Poses, status and news, at their rates.
+    fn tick(&mut self, sl: &fleet::transport::StationLoop) {
+        self.server.tick();
+        let now_ns = crate::clock::monotonic_ns();
+        if self.last_pose.is_none_or(|t| t.elapsed() >= LIVE_POSE_PERIOD) {
+            self.last_pose = Some(Instant::now());
+            for (id, r) in sl.station.robots() {
+                let (Some((a, _)), Some(p)) = (r.alignment, r.pose) else {
+                    continue;
+                };
+                let q = fleet::align::transform(a.pose(), [p.x_m, p.y_m]);
+                let rec = crate::record::PoseRecord {
+                    stamp_ns: now_ns,
+                    x_m: q[0],
+                    y_m: q[1],
+                    yaw_rad: a.yaw_rad + p.yaw_rad,
+                    v_forward_mps: 0.0,
+                    v_lateral_mps: 0.0,
+                    yaw_rate_rps: 0.0,
+                    covariance: [0.0; 9],
+                };
+                let mut t = crate::record::channels::pose_transform(&rec);
+                t.child_frame_id = id.clone();
+                self.server.publish_transform(now_ns, &t);
+            }
+        }
+        if self.last_status.is_none_or(|t| t.elapsed() >= LIVE_STATUS_PERIOD) {
+            self.last_status = Some(Instant::now());
+            let json = fleet_status_json(sl, now_ns).to_string();
+            self.server.publish_raw(TOPIC_FLEET_STATUS, now_ns, json.as_bytes());
+        }
+        for (id, r) in sl.station.robots() {
+            let now = (r.alignment.map(|(a, _)| a), r.last_refusal.clone());
+            let told = self.told.get(id);
+            let (aligned_changed, refusal_changed) = match told {
+                None => (now.0.is_some(), now.1.is_some()),
+                Some(t) => (
+                    now.0.map(|a| (a.x_m, a.y_m, a.yaw_rad)) != t.0.map(|a| (a.x_m, a.y_m, a.yaw_rad)),
+                    now.1.is_some() && now.1 != t.1,
+                ),
+            };
+            let mut say = |level: crate::record::LogLevel, message: String| {
+                self.server.publish_event(&crate::record::RecordEvent::Log {
+                    stamp_ns: now_ns,
+                    level,
+                    target: "radarmap::fleet".into(),
+                    message,
+                });
+            };
+            if aligned_changed && let Some(a) = now.0 {
+                let score = if a.score.is_finite() {
+                    format!("score {:.2}", a.score)
+                } else {
+                    "no score yet".into()
+                };
+                say(
+                    crate::record::LogLevel::Info,
+                    format!(
+                        "{id} aligned at ({:.3}, {:.3}, {:.2}°), {score}",
+                        a.x_m,
+                        a.y_m,
+                        a.yaw_rad.to_degrees()
+                    ),
+                );
+            }
+            if refusal_changed && let Some(why) = &now.1 {
+                say(crate::record::LogLevel::Warning, format!("{id}: {why}"));
+            }
+            self.told.insert(id.clone(), now);
+        }
+    }
 }
 
 /// Errors of the station.
@@ -46,6 +250,9 @@ pub enum StationError {
     /// The grid config.
     #[error("grid: {0}")]
     Grid(#[from] ogm::ConfigError),
+    /// The live view did not start.
+    #[error("live view: {0}")]
+    Live(String),
     /// Writing the map.
     #[error("writing {path}: {reason}")]
     Write {
@@ -260,6 +467,7 @@ pub fn run(opts: &StationOptions) -> Result<(StationReport, fleet::transport::St
         }
         None => (None, None),
     };
+    let mut live = opts.live.as_ref().map(StationLive::start).transpose()?;
     let started = Instant::now();
     let cpu0 = crate::live::metrics::thread_cpu_ns();
     let mut fusions = 0u64;
@@ -271,6 +479,9 @@ pub fn run(opts: &StationOptions) -> Result<(StationReport, fleet::transport::St
         }
         if sl.run_for(Duration::from_millis(100)) {
             fusions += 1;
+            if let Some(l) = &live {
+                l.map(&sl);
+            }
             if let Some(tx) = &share_tx {
                 let array = sl.station.fused().to_occupancy_array(crate::MAP_CELL_VALUES);
                 let header = MapHeader::for_array(&array, crate::clock::monotonic_ns(), "building");
@@ -279,6 +490,9 @@ pub fn run(opts: &StationOptions) -> Result<(StationReport, fleet::transport::St
                     cells: array.data,
                 }));
             }
+        }
+        if let Some(l) = &mut live {
+            l.tick(&sl);
         }
         if let (Some(stem), Some(every)) = (&opts.save_map, opts.save_interval)
             && last_save.elapsed() >= every
@@ -311,6 +525,13 @@ pub fn run(opts: &StationOptions) -> Result<(StationReport, fleet::transport::St
     sl.run_for(Duration::from_millis(300));
     if sl.update_now() {
         fusions += 1;
+        if let Some(l) = &live {
+            l.map(&sl);
+        }
+    }
+    if let Some(mut l) = live {
+        l.tick(&sl);
+        l.server.stop();
     }
     let cpu_s = crate::live::metrics::thread_cpu_ns().saturating_sub(cpu0) as f64 / 1e9;
     let run_s = started.elapsed().as_secs_f64();

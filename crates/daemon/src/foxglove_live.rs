@@ -148,6 +148,8 @@ pub struct LiveServer {
     runtime: Option<tokio::runtime::Runtime>,
     _context: Arc<Context>,
     channels: HashMap<Ch, Arc<RawChannel>>,
+    /// channels beside [`LIVE_CHANNELS`], by topic ([`LiveServer::start_with`])
+    extra: HashMap<String, Arc<RawChannel>>,
     subs: Arc<Subscriptions>,
     map: Mutex<MapState>,
     map_period: Duration,
@@ -158,9 +160,23 @@ pub struct LiveServer {
     encode_errors: AtomicU64,
 }
 
+/// A channel of a process's own beside [`LIVE_CHANNELS`] (the fleet station's `/fleet/status`).
+#[derive(Debug, Clone)]
+pub struct ExtraChannel {
+    /// its topic
+    pub topic: String,
+    /// its schema and message encoding
+    pub schema: channels::SchemaDef,
+}
+
 impl LiveServer {
     /// Creates the channels and starts the server.
     pub fn start(cfg: &LiveConfig) -> Result<Self, LiveError> {
+        Self::start_with(cfg, &[])
+    }
+
+    /// [`LiveServer::start`] with more channels; [`LiveServer::publish_raw`] sends on them.
+    pub fn start_with(cfg: &LiveConfig, extra_channels: &[ExtraChannel]) -> Result<Self, LiveError> {
         let runtime = tokio::runtime::Builder::new_multi_thread()
             .worker_threads(1)
             .thread_name("live-view")
@@ -182,6 +198,21 @@ impl LiveServer {
                     reason: e.to_string(),
                 })?;
             chans.insert(ch, raw);
+        }
+        let mut extra = HashMap::new();
+        for x in extra_channels {
+            let def = &x.schema;
+            let schema = Schema::new(def.name.clone(), def.encoding.clone(), def.data.clone());
+            let raw = context
+                .channel_builder(x.topic.as_str())
+                .schema(schema)
+                .message_encoding(def.message_encoding.clone())
+                .build_raw()
+                .map_err(|e| LiveError::Channel {
+                    topic: "extra",
+                    reason: format!("{}: {e}", x.topic),
+                })?;
+            extra.insert(x.topic.clone(), raw);
         }
         let subs = Arc::new(Subscriptions::default());
         let start_err = |reason: String| LiveError::Start {
@@ -205,6 +236,7 @@ impl LiveServer {
             runtime: Some(runtime),
             _context: context,
             channels: chans,
+            extra,
             subs,
             map: Mutex::new(MapState {
                 newest: None,
@@ -323,6 +355,36 @@ impl LiveServer {
             Ok(()) => self.log(Ch::Tf, p.stamp_ns, &buf),
             Err(e) => self.encode_failed(&e),
         }
+    }
+
+    /// Sends a transform on `/tf` (any parent and child frames: the fleet station's `map`→`<robot>`).
+    pub fn publish_transform(&self, stamp_ns: u64, t: &foxglove::messages::FrameTransform) {
+        if self.client_count() == 0 {
+            return;
+        }
+        let mut buf = Vec::with_capacity(128);
+        match channels::encode_transform(t, &mut buf) {
+            Ok(()) => self.log(Ch::Tf, stamp_ns, &buf),
+            Err(e) => self.encode_failed(&e),
+        }
+    }
+
+    /// Sends already encoded bytes on a channel given to [`LiveServer::start_with`]; `false` if there is no
+    /// such channel.
+    pub fn publish_raw(&self, topic: &str, stamp_ns: u64, bytes: &[u8]) -> bool {
+        let Some(c) = self.extra.get(topic) else {
+            return false;
+        };
+        if self.client_count() > 0 {
+            c.log_with_meta(
+                bytes,
+                PartialMetadata {
+                    log_time: Some(stamp_ns),
+                },
+            );
+            self.messages.fetch_add(1, Ordering::Relaxed);
+        }
+        true
     }
 
     /// Sends the `base_link`→`radar` transform.

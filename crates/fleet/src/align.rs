@@ -45,6 +45,10 @@ pub struct AlignConfig {
     /// The best match elsewhere (15° or 1 m away) matching this share of the best's cells or more: refused
     /// as ambiguous.
     pub max_ambiguity: f64,
+    /// σ of the smooth field the final refinement climbs, cells (0: no final refinement). The fine
+    /// search's field saturates on a radar wall's thick blob, so any offset within the blob scores the
+    /// same; this one sums the blob's cells and peaks on its centre line.
+    pub polish_sigma_cells: f64,
 }
 
 impl Default for AlignConfig {
@@ -58,6 +62,7 @@ impl Default for AlignConfig {
             fine_step_m: 0.004,
             fit_walls: false,
             max_ambiguity: 0.85,
+            polish_sigma_cells: 1.5,
         }
     }
 }
@@ -240,6 +245,74 @@ impl Field {
         let v11 = f64::from(self.at(x0 + 1, y0 + 1));
         (v00 * (1.0 - ax) + v10 * ax) * (1.0 - ay) + (v01 * (1.0 - ax) + v11 * ax) * ay
     }
+    /// Bilinear value and its gradient (per metre).
+    fn sample_grad(&self, p: [f64; 2]) -> (f64, [f64; 2]) {
+        let fx = p[0] / self.res - 0.5;
+        let fy = p[1] / self.res - 0.5;
+        let (x0, y0) = (fx.floor(), fy.floor());
+        let (ax, ay) = (fx - x0, fy - y0);
+        let (x0, y0) = (x0 as i32, y0 as i32);
+        let v00 = f64::from(self.at(x0, y0));
+        let v10 = f64::from(self.at(x0 + 1, y0));
+        let v01 = f64::from(self.at(x0, y0 + 1));
+        let v11 = f64::from(self.at(x0 + 1, y0 + 1));
+        let v = (v00 * (1.0 - ax) + v10 * ax) * (1.0 - ay) + (v01 * (1.0 - ax) + v11 * ax) * ay;
+        let gx = ((v10 - v00) * (1.0 - ay) + (v11 - v01) * ay) / self.res;
+        let gy = ((v01 - v00) * (1.0 - ax) + (v11 - v10) * ax) / self.res;
+        (v, [gx, gy])
+    }
+}
+
+/// The occupied cells `pts` blurred by a Gaussian of `sigma` cells (a sum, not a max: a thick wall peaks on
+/// its centre line), scaled so that a straight one-cell line of occupied cells peaks at 1; over the box
+/// `b` padded by three σ.
+fn smooth_field(pts: &[[f64; 2]], b: &ogm::CellBounds, res: f64, sigma: f64) -> Field {
+    let r = (3.0 * sigma).ceil().max(1.0) as i32;
+    let mut f = Field::new(b.min_kx - r - 1, b.min_ky - r - 1, b.max_kx + r + 1, b.max_ky + r + 1, res);
+    for p in pts {
+        let (kx, ky) = ((p[0] / res).floor() as i32, (p[1] / res).floor() as i32);
+        let (x, y) = (kx - f.kx0, ky - f.ky0);
+        if x >= 0 && y >= 0 && x < f.w && y < f.h {
+            f.v[(y * f.w + x) as usize] = 1.0;
+        }
+    }
+    let kernel: Vec<f32> = (-r..=r)
+        .map(|k| (-0.5 * f64::from(k * k) / (sigma * sigma)).exp() as f32)
+        .collect();
+    let ksum: f32 = kernel.iter().sum();
+    let (w, h) = (f.w as usize, f.h as usize);
+    let mut tmp = vec![0f32; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            let v = f.v[y * w + x];
+            if v == 0.0 {
+                continue;
+            }
+            for (i, k) in kernel.iter().enumerate() {
+                let xx = x as i64 + i as i64 - i64::from(r);
+                if (0..w as i64).contains(&xx) {
+                    tmp[y * w + xx as usize] += v * k;
+                }
+            }
+        }
+    }
+    let mut out = vec![0f32; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            let v = tmp[y * w + x];
+            if v == 0.0 {
+                continue;
+            }
+            for (i, k) in kernel.iter().enumerate() {
+                let yy = y as i64 + i as i64 - i64::from(r);
+                if (0..h as i64).contains(&yy) {
+                    out[yy as usize * w + x] += v * k / ksum;
+                }
+            }
+        }
+    }
+    f.v = out;
+    f
 }
 
 /// The reference, prepared once for several alignments.
@@ -250,6 +323,8 @@ pub struct Reference {
     near: Field,
     known: Field,
     coarse: Field,
+    /// the final refinement's field ([`smooth_field`]), if any
+    smooth: Option<Field>,
     occupied: usize,
 }
 
@@ -315,12 +390,14 @@ impl Reference {
                 }
             }
         }
+        let smooth = (cfg.polish_sigma_cells > 0.0).then(|| smooth_field(&pts, &b, res, cfg.polish_sigma_cells));
         Some(Reference {
             res,
             likelihood,
             near,
             known,
             coarse,
+            smooth,
             occupied: pts.len(),
         })
     }
@@ -338,6 +415,84 @@ impl Reference {
                     .sample([t.x_m + c * p[0] - s * p[1], t.y_m + s * p[0] + c * p[1]])
             })
             .sum()
+    }
+
+    /// Levenberg-Marquardt on the smooth field from `t`: minimises Σ (m − S(T p))² over the points (m: the
+    /// field's largest value), i.e. lays the map's walls on the centre lines of the reference's, to a
+    /// fraction of a cell. Steps are limited to a cell and a cell's worth of heading at the map's extent;
+    /// the result stays within `max_m` and `max_rad` of `t` (else `t`).
+    fn polish(&self, t: Pose2, pts: &[[f64; 2]], max_m: f64, max_rad: f64) -> Pose2 {
+        let Some(f) = &self.smooth else {
+            return t;
+        };
+        let m = f64::from(f.v.iter().copied().fold(0f32, f32::max));
+        if m <= 0.0 || pts.is_empty() {
+            return t;
+        }
+        let cost = |t: Pose2| -> f64 {
+            let (s, c) = t.yaw_rad.sin_cos();
+            pts.iter()
+                .map(|p| (m - f.sample([t.x_m + c * p[0] - s * p[1], t.y_m + s * p[0] + c * p[1]])).powi(2))
+                .sum()
+        };
+        let extent = pts.iter().map(|p| p[0].hypot(p[1])).fold(self.res, f64::max);
+        let (step_m, step_rad) = (self.res, self.res / extent);
+        let mut cur = t;
+        let mut cur_cost = cost(cur);
+        let mut lambda = 1e-3;
+        for _ in 0..50 {
+            let (s, c) = cur.yaw_rad.sin_cos();
+            let mut jtj = [[0.0f64; 3]; 3];
+            let mut jtr = [0.0f64; 3];
+            for p in pts {
+                let q = [cur.x_m + c * p[0] - s * p[1], cur.y_m + s * p[0] + c * p[1]];
+                let (v, g) = f.sample_grad(q);
+                let r = m - v;
+                // d r / d (x, y, yaw) = -∇S · d q / d (x, y, yaw)
+                let j = [-g[0], -g[1], -(g[0] * (-s * p[0] - c * p[1]) + g[1] * (c * p[0] - s * p[1]))];
+                for a in 0..3 {
+                    jtr[a] += j[a] * r;
+                    for b in 0..3 {
+                        jtj[a][b] += j[a] * j[b];
+                    }
+                }
+            }
+            let mut improved = false;
+            for _ in 0..8 {
+                let mut a = jtj;
+                for (k, row) in a.iter_mut().enumerate() {
+                    row[k] += lambda * jtj[k][k].max(1e-9);
+                }
+                let Some(d) = solve3(a, [-jtr[0], -jtr[1], -jtr[2]]) else {
+                    lambda *= 10.0;
+                    continue;
+                };
+                let scale = (d[0].hypot(d[1]) / step_m).max(d[2].abs() / step_rad).max(1.0);
+                let next = Pose2 {
+                    x_m: cur.x_m + d[0] / scale,
+                    y_m: cur.y_m + d[1] / scale,
+                    yaw_rad: cur.yaw_rad + d[2] / scale,
+                };
+                let next_cost = cost(next);
+                if next_cost < cur_cost {
+                    let moved = (next.x_m - cur.x_m).hypot(next.y_m - cur.y_m) / step_m
+                        + (next.yaw_rad - cur.yaw_rad).abs() / step_rad;
+                    cur = next;
+                    cur_cost = next_cost;
+                    lambda = (lambda / 10.0).max(1e-9);
+                    improved = moved > 1e-3;
+                    break;
+                }
+                lambda *= 10.0;
+            }
+            if !improved {
+                break;
+            }
+        }
+        if (cur.x_m - t.x_m).hypot(cur.y_m - t.y_m) > max_m || wrap(cur.yaw_rad - t.yaw_rad).abs() > max_rad {
+            return t;
+        }
+        cur
     }
 
     fn evaluate(&self, t: Pose2, pts: &[[f64; 2]]) -> Alignment {
@@ -377,6 +532,34 @@ fn wrap(a: f64) -> f64 {
         a += std::f64::consts::TAU;
     }
     a
+}
+
+/// Solves the 3 x 3 system `a x = b` (Gaussian elimination with partial pivoting); `None` if singular.
+fn solve3(mut a: [[f64; 3]; 3], mut b: [f64; 3]) -> Option<[f64; 3]> {
+    for col in 0..3 {
+        let piv = (col..3).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
+        if a[piv][col].abs() < 1e-12 {
+            return None;
+        }
+        a.swap(col, piv);
+        b.swap(col, piv);
+        for row in col + 1..3 {
+            let f = a[row][col] / a[col][col];
+            for k in col..3 {
+                a[row][k] -= f * a[col][k];
+            }
+            b[row] -= f * b[col];
+        }
+    }
+    let mut x = [0.0; 3];
+    for row in (0..3).rev() {
+        let mut v = b[row];
+        for k in row + 1..3 {
+            v -= a[row][k] * x[k];
+        }
+        x[row] = v / a[row][row];
+    }
+    Some(x)
 }
 
 /// Scores a given transform of `map` onto the reference (no search).
@@ -679,7 +862,9 @@ pub fn align_maps_near(
             best: reference.evaluate(Pose2::default(), &pts),
         });
     };
+    // Last, to a fraction of a cell on the smooth field, within a coarse cell and step of the fine result.
     let t = refine(first);
+    let t = reference.polish(t, &pts, cr, dtheta);
     let a = reference.evaluate(t, &pts);
     // The fine search may walk out of a hint's window: then the window holds no match.
     let outside_hint = hint.is_some_and(|h| {
@@ -725,7 +910,6 @@ mod tests {
     /// A room with features, as laser scans from a few poses, in the frame `start` (building → map: the
     /// map frame's origin is `start`).
     fn room_map(start: Pose2, views: &[[f64; 2]]) -> OccupancyGrid {
-        let mut g = OccupancyGrid::new(GridConfig::with_resolution(0.05)).unwrap();
         // Walls of an irregular room (building frame), a pillar and a notch.
         let walls: Vec<([f64; 2], [f64; 2])> = vec![
             ([0.0, 0.0], [12.0, 0.0]),
@@ -738,6 +922,30 @@ mod tests {
             ([3.6, 3.0], [3.6, 3.6]),
             ([9.0, 1.5], [10.5, 2.5]),
         ];
+        scan_map(&walls, start, views)
+    }
+
+    /// Another building: a corridor with rooms off it, a column and a slanted wall.
+    fn other_world_map(start: Pose2, views: &[[f64; 2]]) -> OccupancyGrid {
+        let walls: Vec<([f64; 2], [f64; 2])> = vec![
+            ([0.0, 2.0], [14.0, 2.0]),
+            ([0.0, 4.5], [4.0, 4.5]),
+            ([5.2, 4.5], [9.0, 4.5]),
+            ([10.0, 4.5], [14.0, 4.5]),
+            ([0.0, 2.0], [0.0, 4.5]),
+            ([14.0, 2.0], [14.0, 4.5]),
+            ([4.0, 4.5], [4.0, 8.0]),
+            ([9.0, 4.5], [9.0, 7.0]),
+            ([9.0, 7.0], [4.0, 8.0]),
+            ([6.0, 6.0], [6.4, 6.0]),
+            ([6.4, 6.0], [6.4, 6.4]),
+        ];
+        scan_map(&walls, start, views)
+    }
+
+    /// Laser scans of `walls` from `views` (building frame) into a map in the frame `start`.
+    fn scan_map(walls: &[([f64; 2], [f64; 2])], start: Pose2, views: &[[f64; 2]]) -> OccupancyGrid {
+        let mut g = OccupancyGrid::new(GridConfig::with_resolution(0.05)).unwrap();
         let inv = |p: [f64; 2]| {
             let (s, c) = start.yaw_rad.sin_cos();
             let (dx, dy) = (p[0] - start.x_m, p[1] - start.y_m);
@@ -749,7 +957,7 @@ mod tests {
                 let a = i as f64 * std::f64::consts::TAU / 720.0;
                 let d = [a.cos(), a.sin()];
                 let mut best = f64::INFINITY;
-                for (p, q) in &walls {
+                for (p, q) in walls {
                     let e = [q[0] - p[0], q[1] - p[1]];
                     let den = d[0] * e[1] - d[1] * e[0];
                     if den.abs() < 1e-12 {
@@ -862,6 +1070,46 @@ mod tests {
         match align_maps(&r, &other, &cfg) {
             Err(AlignError::PoorMatch { score, .. }) => assert!(score < cfg.min_score),
             other => panic!("expected a refusal, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn a_map_of_another_building_is_refused_in_a_hint_window() {
+        let reference = room_map(Pose2::default(), &[[2.0, 2.0], [5.0, 6.0], [10.0, 3.0]]);
+        let cfg = AlignConfig::default();
+        let r = Reference::new(&reference, &cfg).unwrap();
+        // Another building's map, and a hint that puts it where the room is: the window holds no match.
+        for (start, view) in [
+            (
+                Pose2 {
+                    x_m: 6.3,
+                    y_m: 2.1,
+                    yaw_rad: 2.2,
+                },
+                [[2.0, 3.2], [7.0, 3.2], [6.5, 5.5]],
+            ),
+            (
+                Pose2 {
+                    x_m: 3.0,
+                    y_m: 4.0,
+                    yaw_rad: 0.0,
+                },
+                [[11.0, 3.2], [2.0, 3.2], [5.0, 7.0]],
+            ),
+        ] {
+            let other = other_world_map(start, &view);
+            let hint = StartHint {
+                pose: start,
+                window_m: 1.0,
+                window_rad: 20f64.to_radians(),
+            };
+            match align_maps_near(&r, &other, &cfg, Some(hint)) {
+                Ok(a) => panic!("accepted a map of another building: {a:?}"),
+                Err(e) => assert!(
+                    matches!(e, AlignError::PoorMatch { .. } | AlignError::Ambiguous { .. }),
+                    "{e}"
+                ),
+            }
         }
     }
 

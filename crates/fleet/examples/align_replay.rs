@@ -1,0 +1,118 @@
+//! Replays the base station's map matching offline on the maps a `radarmap demo --fleet N` run left
+//! (`<out>/<robot>/station_map.bin`, the station's copy of each robot's map as one wire snapshot, and
+//! `<out>/fleet_scores.json`, the true starts and the best rigid fits): each matched robot is aligned near a
+//! rough start (its true start off by the demo's hint error) against the fusion of the other robots placed
+//! at their true starts, and the error is printed against the true start and against the best rigid fit.
+//!
+//! ```text
+//! cargo run --release -p fleet --example align_replay -- <demo out dir> [hint dx_m dy_m dyaw_deg]
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use fleet::wire::{Payload, decode};
+use fleet::{AlignConfig, RemoteMap, StartHint};
+use ogm::{GridConfig, OccupancyGrid, Pose2};
+
+fn load_map(path: &Path, resolution_m: f64) -> Result<OccupancyGrid, String> {
+    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let m = decode(&bytes).map_err(|e| format!("{}: {e}", path.display()))?;
+    let Payload::Map(u) = m.payload else {
+        return Err(format!("{}: not a map", path.display()));
+    };
+    let mut r = RemoteMap::new(GridConfig::with_resolution(resolution_m)).map_err(|e| e.to_string())?;
+    r.apply(&u);
+    Ok(r.grid().clone())
+}
+
+fn pose3(v: &serde_json::Value) -> Option<Pose2> {
+    let a = v.as_array()?;
+    Some(Pose2 {
+        x_m: a.first()?.as_f64()?,
+        y_m: a.get(1)?.as_f64()?,
+        yaw_rad: a.get(2)?.as_f64()?.to_radians(),
+    })
+}
+
+fn wrap_deg(d: f64) -> f64 {
+    (d + 540.0).rem_euclid(360.0) - 180.0
+}
+
+fn main() -> Result<(), String> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let Some(dir) = args.first().map(PathBuf::from) else {
+        return Err("usage: align_replay <demo out dir> [hint dx_m dy_m dyaw_deg]".into());
+    };
+    let num = |i: usize, d: f64| args.get(i).and_then(|s| s.parse().ok()).unwrap_or(d);
+    let hint_err = (num(1, 0.3), num(2, -0.2), num(3, 5.0));
+    let text = std::fs::read_to_string(dir.join("fleet_scores.json")).map_err(|e| e.to_string())?;
+    let report: serde_json::Value = serde_json::from_str(&text).map_err(|e| e.to_string())?;
+    let robots = report["robots"].as_array().ok_or("no robots")?;
+    let res = 0.05;
+    let mut maps = Vec::new();
+    for r in robots {
+        let id = r["robot"].as_str().ok_or("no id")?.to_string();
+        let map = load_map(&dir.join(&id).join("station_map.bin"), res)?;
+        let start = pose3(&r["true_start"]).ok_or("no true_start")?;
+        let fit = pose3(&r["best_fit_start"]);
+        maps.push((id, r["known_start"].as_bool().unwrap_or(false), map, start, fit));
+    }
+    let cfg = AlignConfig::default();
+    for (id, known, map, start, fit) in &maps {
+        if *known {
+            continue;
+        }
+        let others: Vec<(&OccupancyGrid, Pose2)> = maps
+            .iter()
+            .filter(|m| &m.0 != id)
+            .map(|m| (&m.2, m.3))
+            .collect();
+        let fused = fleet::fuse::fuse(&GridConfig::with_resolution(res), &others).map_err(|e| e.to_string())?;
+        let Some(reference) = fleet::Reference::new(&fused, &cfg) else {
+            return Err("empty reference".into());
+        };
+        let hint = StartHint {
+            pose: Pose2 {
+                x_m: start.x_m + hint_err.0,
+                y_m: start.y_m + hint_err.1,
+                yaw_rad: start.yaw_rad + hint_err.2.to_radians(),
+            },
+            window_m: 1.0,
+            window_rad: 20f64.to_radians(),
+        };
+        let t0 = std::time::Instant::now();
+        let r = fleet::align_maps_near(&reference, map, &cfg, Some(hint));
+        let dt = t0.elapsed().as_secs_f64();
+        let fit_at = fit.map(|f| fleet::score_alignment(&reference, map, f, &cfg));
+        let true_at = fleet::score_alignment(&reference, map, *start, &cfg);
+        match r {
+            Ok(a) => {
+                let e = |p: Pose2| {
+                    (
+                        (a.x_m - p.x_m).hypot(a.y_m - p.y_m),
+                        wrap_deg((a.yaw_rad - p.yaw_rad).to_degrees()),
+                    )
+                };
+                let (em, ed) = e(*start);
+                print!(
+                    "{id}: accepted score {:.3} matched {} / overlap {} ({dt:.2} s): vs true {em:.3} m {ed:.2}°",
+                    a.score, a.matched, a.overlap
+                );
+                if let Some(f) = fit {
+                    let (fm, fd) = e(*f);
+                    print!("; vs fit {fm:.3} m {fd:.2}°");
+                }
+                println!();
+            }
+            Err(e) => println!("{id}: refused ({dt:.2} s): {e}"),
+        }
+        println!(
+            "  score at the true start {:.3} ({} / {}), at the best fit {}",
+            true_at.score,
+            true_at.matched,
+            true_at.overlap,
+            fit_at.map_or("-".into(), |f| format!("{:.3} ({} / {})", f.score, f.matched, f.overlap))
+        );
+    }
+    Ok(())
+}
