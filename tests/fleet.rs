@@ -30,6 +30,10 @@ fn fleet_section_is_off_by_default_and_bad_values_name_their_key() {
             "[fleet.station.align]\nmin_score = 2.0\n",
             "fleet.station.align.min_score",
         ),
+        (
+            "[fleet.station.align]\nfree_probability = 0.7\n",
+            "fleet.station.align.free_probability",
+        ),
     ] {
         let e = radarmap::config::parse(Path::new("f.toml"), text, None)
             .unwrap_err()

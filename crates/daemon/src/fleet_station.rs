@@ -209,7 +209,7 @@ impl StationLive {
                     now.1.is_some() && now.1 != t.1,
                 ),
             };
-            let mut say = |level: crate::record::LogLevel, message: String| {
+            let say = |level: crate::record::LogLevel, message: String| {
                 self.server.publish_event(&crate::record::RecordEvent::Log {
                     stamp_ns: now_ns,
                     level,

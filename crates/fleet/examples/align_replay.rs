@@ -5,7 +5,7 @@
 //! at their true starts, and the error is printed against the true start and against the best rigid fit.
 //!
 //! ```text
-//! cargo run --release -p fleet --example align_replay -- <demo out dir> [hint dx_m dy_m dyaw_deg]
+//! cargo run --release -p fleet --example align_replay -- <demo out dir> [hint dx_m dy_m dyaw_deg [free_probability]]
 //! ```
 
 use std::path::{Path, PathBuf};
@@ -14,7 +14,7 @@ use fleet::wire::{Payload, decode};
 use fleet::{AlignConfig, RemoteMap, StartHint};
 use ogm::{GridConfig, OccupancyGrid, Pose2};
 
-fn load_map(path: &Path, resolution_m: f64) -> Result<OccupancyGrid, String> {
+fn load_map(path: &Path, resolution_m: f64) -> Result<RemoteMap, String> {
     let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let m = decode(&bytes).map_err(|e| format!("{}: {e}", path.display()))?;
     let Payload::Map(u) = m.payload else {
@@ -22,7 +22,7 @@ fn load_map(path: &Path, resolution_m: f64) -> Result<OccupancyGrid, String> {
     };
     let mut r = RemoteMap::new(GridConfig::with_resolution(resolution_m)).map_err(|e| e.to_string())?;
     r.apply(&u);
-    Ok(r.grid().clone())
+    Ok(r)
 }
 
 fn pose3(v: &serde_json::Value) -> Option<Pose2> {
@@ -57,7 +57,8 @@ fn main() -> Result<(), String> {
         let fit = pose3(&r["best_fit_start"]);
         maps.push((id, r["known_start"].as_bool().unwrap_or(false), map, start, fit));
     }
-    let cfg = AlignConfig::default();
+    let mut cfg = AlignConfig::default();
+    cfg.free_probability = num(4, cfg.free_probability);
     for (id, known, map, start, fit) in &maps {
         if *known {
             continue;
@@ -65,7 +66,7 @@ fn main() -> Result<(), String> {
         let others: Vec<(&OccupancyGrid, Pose2)> = maps
             .iter()
             .filter(|m| &m.0 != id)
-            .map(|m| (&m.2, m.3))
+            .map(|m| (m.2.grid(), m.3))
             .collect();
         let fused = fleet::fuse::fuse(&GridConfig::with_resolution(res), &others).map_err(|e| e.to_string())?;
         let Some(reference) = fleet::Reference::new(&fused, &cfg) else {
@@ -81,10 +82,10 @@ fn main() -> Result<(), String> {
             window_rad: 20f64.to_radians(),
         };
         let t0 = std::time::Instant::now();
-        let r = fleet::align_maps_near(&reference, map, &cfg, Some(hint));
+        let r = fleet::align_maps_near(&reference, map.grid(), &cfg, Some(hint));
         let dt = t0.elapsed().as_secs_f64();
-        let fit_at = fit.map(|f| fleet::score_alignment(&reference, map, f, &cfg));
-        let true_at = fleet::score_alignment(&reference, map, *start, &cfg);
+        let fit_at = fit.map(|f| fleet::score_alignment(&reference, map.grid(), f, &cfg));
+        let true_at = fleet::score_alignment(&reference, map.grid(), *start, &cfg);
         match r {
             Ok(a) => {
                 let e = |p: Pose2| {
@@ -105,6 +106,34 @@ fn main() -> Result<(), String> {
                 println!();
             }
             Err(e) => println!("{id}: refused ({dt:.2} s): {e}"),
+        }
+        // Without the hint: the global search over every heading (what a wrong match would score).
+        match fleet::align_maps(&reference, map.grid(), &cfg) {
+            Ok(a) => println!(
+                "  global search: accepted ({:.2}, {:.2}, {:.1}°) score {:.3} ({} / {}): {:.3} m, {:.2}° from the true start",
+                a.x_m,
+                a.y_m,
+                a.yaw_rad.to_degrees(),
+                a.score,
+                a.matched,
+                a.overlap,
+                (a.x_m - start.x_m).hypot(a.y_m - start.y_m),
+                wrap_deg((a.yaw_rad - start.yaw_rad).to_degrees())
+            ),
+            Err(e) => println!("  global search: refused: {e}"),
+        }
+        // Wrong poses near the start: the score must fall well below the threshold.
+        for (dx, dy, dd) in [(1.0, 0.0, 0.0), (0.0, 0.5, 0.0), (0.0, 0.0, 10.0), (0.0, 0.0, 180.0)] {
+            let p = Pose2 {
+                x_m: start.x_m + dx,
+                y_m: start.y_m + dy,
+                yaw_rad: start.yaw_rad + f64::to_radians(dd),
+            };
+            let s = fleet::score_alignment(&reference, map.grid(), p, &cfg);
+            println!(
+                "  wrong by ({dx}, {dy}, {dd}°): score {:.3} ({} / {})",
+                s.score, s.matched, s.overlap
+            );
         }
         println!(
             "  score at the true start {:.3} ({} / {}), at the best fit {}",

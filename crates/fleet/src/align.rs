@@ -13,8 +13,13 @@
 //!    maximising the sum of a Gaussian likelihood field (σ = one cell) under the map's occupied cells,
 //!    bilinear, so steps smaller than a cell mean something.
 //!
-//! The result's score is the fraction of the map's occupied cells inside the reference's known area that
-//! land within 1.5 cells of a reference occupied cell. A match with too few such cells, or too low a score,
+//! 3. **Polish:** Levenberg-Marquardt on a Gaussian blur (σ = 1.5 cells, summed, not max-pooled) of the
+//!    reference's occupied cells, which peaks on a thick wall's centre line, to a fraction of a cell.
+//!
+//! The result's score is the share of the map's occupied cells where the reference has a say that land
+//! within 1.5 cells of a reference occupied cell: the others counted are those that land in the
+//! reference's clear free space ([`AlignConfig::free_probability`]); cells next to its walls, or where it
+//! saw little, count neither way. A match with too few such cells, or too low a score,
 //! is refused ([`AlignError::PoorMatch`]), and so is one that another pose (15° or 1 m away) matches
 //! nearly as well ([`AlignError::Ambiguous`]): a wrong alignment would write walls across the building map, a
 //! refused one only waits for more overlap.
@@ -49,6 +54,13 @@ pub struct AlignConfig {
     /// search's field saturates on a radar wall's thick blob, so any offset within the blob scores the
     /// same; this one sums the blob's cells and peaks on its centre line.
     pub polish_sigma_cells: f64,
+    /// The score's overlap: the map's occupied cells that land near a reference wall (matched) or in the
+    /// reference's clear free space, a cell whose 3 x 3 neighbourhood is all known and below this
+    /// probability (refuted). Cells a cell from its walls, at the edge of what it saw, in what it saw only
+    /// faintly (a radar's fan edges), or not at all count neither way: a robot coming the other way maps
+    /// walls and space the reference never saw well; only walls drawn across space the reference saw
+    /// through tell a wrong match.
+    pub free_probability: f64,
 }
 
 impl Default for AlignConfig {
@@ -63,6 +75,7 @@ impl Default for AlignConfig {
             fit_walls: false,
             max_ambiguity: 0.85,
             polish_sigma_cells: 1.5,
+            free_probability: 0.5,
         }
     }
 }
@@ -80,7 +93,7 @@ pub struct Alignment {
     pub score: f64,
     /// occupied cells within 1.5 cells of a reference occupied cell
     pub matched: usize,
-    /// occupied cells of the map inside the reference's known area
+    /// occupied cells of the map where the reference has a say: matched, or in its clear free space
     pub overlap: usize,
     /// occupied cells of the map
     pub points: usize,
@@ -321,6 +334,7 @@ pub struct Reference {
     likelihood: Field,
     /// distance-to-occupied ≤ 1.5 cells
     near: Field,
+    /// clear free space (see [`AlignConfig::free_probability`])
     known: Field,
     coarse: Field,
     /// the final refinement's field ([`smooth_field`]), if any
@@ -354,9 +368,21 @@ impl Reference {
             b.max_ky + pad,
             res,
         );
-        let mut known = Field::new(b.min_kx, b.min_ky, b.max_kx, b.max_ky, res);
+        // Clear free space: cells whose 3 x 3 neighbourhood is all known and below `free_probability`.
+        let mut free = Field::new(b.min_kx, b.min_ky, b.max_kx, b.max_ky, res);
+        let free_lo = ogm::logodds(cfg.free_probability.clamp(1e-3, 0.5));
         for c in grid.known_cells() {
-            known.max_at(c.kx, c.ky, 1.0);
+            if c.logodds < free_lo {
+                free.max_at(c.kx, c.ky, 1.0);
+            }
+        }
+        let mut known = Field::new(b.min_kx, b.min_ky, b.max_kx, b.max_ky, res);
+        for ky in b.min_ky..=b.max_ky {
+            for kx in b.min_kx..=b.max_kx {
+                if (-1..=1).all(|dy| (-1..=1).all(|dx| free.at(kx + dx, ky + dy) > 0.0)) {
+                    known.max_at(kx, ky, 1.0);
+                }
+            }
         }
         let r = 3;
         for p in &pts {
@@ -500,12 +526,11 @@ impl Reference {
         for p in pts {
             let q = transform(t, *p);
             let (kx, ky) = ((q[0] / self.res).floor() as i32, (q[1] / self.res).floor() as i32);
-            let inside = (-1..=1).any(|dy| (-1..=1).any(|dx| self.known.at(kx + dx, ky + dy) > 0.0));
-            if inside {
+            if self.near.at(kx, ky) > 0.0 {
+                matched += 1;
                 overlap += 1;
-                if self.near.at(kx, ky) > 0.0 {
-                    matched += 1;
-                }
+            } else if self.known.at(kx, ky) > 0.0 {
+                overlap += 1;
             }
         }
         Alignment {
@@ -1071,6 +1096,48 @@ mod tests {
             Err(AlignError::PoorMatch { score, .. }) => assert!(score < cfg.min_score),
             other => panic!("expected a refusal, got {other:?}"),
         }
+    }
+
+    /// A corridor 6 m long and 2 m wide seen through (free inside, walls at its sides), as a grid.
+    fn corridor_grid(extra_wall_y_m: Option<f64>, walls: bool) -> OccupancyGrid {
+        let mut g = OccupancyGrid::new(GridConfig::with_resolution(0.05)).unwrap();
+        for kx in 0..120 {
+            if walls {
+                g.set_logodds_at_key(kx, -1, Some(2.0));
+                g.set_logodds_at_key(kx, 40, Some(2.0));
+            }
+            if let Some(y) = extra_wall_y_m {
+                g.set_logodds_at_key(kx, (y / 0.05).floor() as i32, Some(2.0));
+            }
+        }
+        g
+    }
+
+    #[test]
+    fn only_walls_across_seen_free_space_count_against_a_match() {
+        let mut reference = corridor_grid(None, true);
+        for kx in 0..120 {
+            for ky in 0..40 {
+                reference.set_logodds_at_key(kx, ky, Some(-1.5));
+            }
+        }
+        let cfg = AlignConfig::default();
+        let r = Reference::new(&reference, &cfg).unwrap();
+        let at = |g: &OccupancyGrid| score_alignment(&r, g, Pose2::default(), &cfg);
+        // The walls alone match.
+        let same = at(&corridor_grid(None, true));
+        assert!(same.score > 0.99 && same.matched == 240, "{same:?}");
+        // A wall 1 m beyond the corridor's side, where the reference saw nothing: no say either way.
+        let beyond = at(&corridor_grid(Some(3.0), true));
+        assert!((beyond.score - same.score).abs() < 1e-9 && beyond.overlap == same.overlap, "{beyond:?}");
+        // A wall down the corridor's middle, which the reference saw through: refutes.
+        let across = at(&corridor_grid(Some(1.0), true));
+        // (its two end cells border space the reference did not see: no say)
+        assert_eq!(across.overlap, 240 + 118, "{across:?}");
+        assert!((across.score - 240.0 / 358.0).abs() < 1e-9, "{across:?}");
+        // A map of nothing but walls across the free space is refused by the score.
+        let wrong = at(&corridor_grid(Some(1.0), false));
+        assert!(wrong.score < cfg.min_score && wrong.overlap == 118, "{wrong:?}");
     }
 
     #[test]

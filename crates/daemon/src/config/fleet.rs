@@ -219,5 +219,17 @@ pub fn validate(f: &FleetSection) -> Result<(), (String, String)> {
     if !(a.fine_step_m.is_finite() && a.fine_step_m > 0.0) {
         return Err(("fleet.station.align.fine_step_m".into(), "must be > 0".into()));
     }
+    if !(a.free_probability > 0.0 && a.free_probability <= 0.5) {
+        return Err((
+            "fleet.station.align.free_probability".into(),
+            "must be within (0, 0.5]".into(),
+        ));
+    }
+    if !(a.polish_sigma_cells.is_finite() && (0.0..=5.0).contains(&a.polish_sigma_cells)) {
+        return Err((
+            "fleet.station.align.polish_sigma_cells".into(),
+            "must be within 0..=5 (0: no polish)".into(),
+        ));
+    }
     Ok(())
 }
