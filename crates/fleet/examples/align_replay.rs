@@ -5,7 +5,7 @@
 //! at their true starts, and the error is printed against the true start and against the best rigid fit.
 //!
 //! ```text
-//! cargo run --release -p fleet --example align_replay -- <demo out dir> [hint dx_m dy_m dyaw_deg [free_probability]]
+//! cargo run --release -p fleet --example align_replay -- <demo out dir> [hint dx_m dy_m dyaw_deg [free_probability [polish_sigma_cells]]]
 //! ```
 
 use std::path::{Path, PathBuf};
@@ -59,6 +59,7 @@ fn main() -> Result<(), String> {
     }
     let mut cfg = AlignConfig::default();
     cfg.free_probability = num(4, cfg.free_probability);
+    cfg.polish_sigma_cells = num(5, cfg.polish_sigma_cells);
     for (id, known, map, start, fit) in &maps {
         if *known {
             continue;
