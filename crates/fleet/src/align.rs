@@ -14,7 +14,8 @@
 //!    bilinear, so steps smaller than a cell mean something.
 //!
 //! 3. **Polish:** Levenberg-Marquardt on a Gaussian blur (σ = 1.5 cells, summed, not max-pooled) of the
-//!    reference's occupied cells, which peaks on a thick wall's centre line, to a fraction of a cell.
+//!    reference's occupied cells, which peaks on a thick wall's centre line, to a fraction of a cell; the
+//!    cells of both maps weighted by how sure they are ([`AlignConfig::polish_weight_exponent`]).
 //!
 //! The result's score is the share of the map's occupied cells where the reference has a say that land
 //! within 1.5 cells of a reference occupied cell: the others counted are those that land in the
@@ -54,6 +55,10 @@ pub struct AlignConfig {
     /// search's field saturates on a radar wall's thick blob, so any offset within the blob scores the
     /// same; this one sums the blob's cells and peaks on its centre line.
     pub polish_sigma_cells: f64,
+    /// The polish weighs every occupied cell, the reference's and the map's, by `(2 (p − 0.5))` to this
+    /// power: the solid walls place the map, the faint cells (ghosts, a wall's fringe) hardly pull. 0: all
+    /// alike. Measured on the short fleet's four runs: 0 → 0.59 to 1.18° off, 4 → 0.38 to 0.55° (NOTES.md).
+    pub polish_weight_exponent: f64,
     /// The score's overlap: the map's occupied cells that land near a reference wall (matched) or in the
     /// reference's clear free space, a cell whose 3 x 3 neighbourhood is all known and below this
     /// probability (refuted). Cells a cell from its walls, at the edge of what it saw, in what it saw only
@@ -75,6 +80,7 @@ impl Default for AlignConfig {
             fit_walls: false,
             max_ambiguity: 0.85,
             polish_sigma_cells: 1.5,
+            polish_weight_exponent: 4.0,
             free_probability: 0.5,
         }
     }
@@ -208,6 +214,16 @@ pub fn occupied_points(grid: &OccupancyGrid, probability: f64) -> Vec<[f64; 2]> 
         .collect()
 }
 
+/// The polish's weight of each of [`occupied_points`]'s cells, in the same order: `(2 (p − 0.5))^exponent`,
+/// 0 .. 1 (a wall hit again and again weighs 1, a ghost seen once next to nothing).
+pub fn occupied_weights(grid: &OccupancyGrid, probability: f64, exponent: f64) -> Vec<f64> {
+    let thr = ogm::logodds(probability);
+    grid.known_cells()
+        .filter(|c| c.logodds >= thr)
+        .map(|c| (2.0 * (ogm::probability(c.logodds) - 0.5)).clamp(0.0, 1.0).powf(exponent))
+        .collect()
+}
+
 /// A dense field over a box of cells.
 struct Field {
     kx0: i32,
@@ -279,14 +295,14 @@ impl Field {
 /// The occupied cells `pts` blurred by a Gaussian of `sigma` cells (a sum, not a max: a thick wall peaks on
 /// its centre line), scaled so that a straight one-cell line of occupied cells peaks at 1; over the box
 /// `b` padded by three σ.
-fn smooth_field(pts: &[[f64; 2]], b: &ogm::CellBounds, res: f64, sigma: f64) -> Field {
+fn smooth_field(pts: &[[f64; 2]], w: &[f64], b: &ogm::CellBounds, res: f64, sigma: f64) -> Field {
     let r = (3.0 * sigma).ceil().max(1.0) as i32;
     let mut f = Field::new(b.min_kx - r - 1, b.min_ky - r - 1, b.max_kx + r + 1, b.max_ky + r + 1, res);
-    for p in pts {
+    for (p, w) in pts.iter().zip(w) {
         let (kx, ky) = ((p[0] / res).floor() as i32, (p[1] / res).floor() as i32);
         let (x, y) = (kx - f.kx0, ky - f.ky0);
         if x >= 0 && y >= 0 && x < f.w && y < f.h {
-            f.v[(y * f.w + x) as usize] = 1.0;
+            f.v[(y * f.w + x) as usize] = *w as f32;
         }
     }
     let kernel: Vec<f32> = (-r..=r)
@@ -416,7 +432,9 @@ impl Reference {
                 }
             }
         }
-        let smooth = (cfg.polish_sigma_cells > 0.0).then(|| smooth_field(&pts, &b, res, cfg.polish_sigma_cells));
+        let weights = occupied_weights(grid, cfg.occupied_probability, cfg.polish_weight_exponent);
+        let smooth =
+            (cfg.polish_sigma_cells > 0.0).then(|| smooth_field(&pts, &weights, &b, res, cfg.polish_sigma_cells));
         Some(Reference {
             res,
             likelihood,
@@ -443,11 +461,11 @@ impl Reference {
             .sum()
     }
 
-    /// Levenberg-Marquardt on the smooth field from `t`: minimises Σ (m − S(T p))² over the points (m: the
+    /// Levenberg-Marquardt on the smooth field from `t`: minimises Σ w (m − S(T p))² over the points (m: the
     /// field's largest value), i.e. lays the map's walls on the centre lines of the reference's, to a
     /// fraction of a cell. Steps are limited to a cell and a cell's worth of heading at the map's extent;
     /// the result stays within `max_m` and `max_rad` of `t` (else `t`).
-    fn polish(&self, t: Pose2, pts: &[[f64; 2]], max_m: f64, max_rad: f64) -> Pose2 {
+    fn polish(&self, t: Pose2, pts: &[[f64; 2]], w: &[f64], max_m: f64, max_rad: f64) -> Pose2 {
         let Some(f) = &self.smooth else {
             return t;
         };
@@ -458,7 +476,8 @@ impl Reference {
         let cost = |t: Pose2| -> f64 {
             let (s, c) = t.yaw_rad.sin_cos();
             pts.iter()
-                .map(|p| (m - f.sample([t.x_m + c * p[0] - s * p[1], t.y_m + s * p[0] + c * p[1]])).powi(2))
+                .zip(w)
+                .map(|(p, w)| w * (m - f.sample([t.x_m + c * p[0] - s * p[1], t.y_m + s * p[0] + c * p[1]])).powi(2))
                 .sum()
         };
         let extent = pts.iter().map(|p| p[0].hypot(p[1])).fold(self.res, f64::max);
@@ -470,16 +489,16 @@ impl Reference {
             let (s, c) = cur.yaw_rad.sin_cos();
             let mut jtj = [[0.0f64; 3]; 3];
             let mut jtr = [0.0f64; 3];
-            for p in pts {
+            for (p, w) in pts.iter().zip(w) {
                 let q = [cur.x_m + c * p[0] - s * p[1], cur.y_m + s * p[0] + c * p[1]];
                 let (v, g) = f.sample_grad(q);
                 let r = m - v;
                 // d r / d (x, y, yaw) = -∇S · d q / d (x, y, yaw)
                 let j = [-g[0], -g[1], -(g[0] * (-s * p[0] - c * p[1]) + g[1] * (c * p[0] - s * p[1]))];
                 for a in 0..3 {
-                    jtr[a] += j[a] * r;
+                    jtr[a] += w * j[a] * r;
                     for b in 0..3 {
-                        jtj[a][b] += j[a] * j[b];
+                        jtj[a][b] += w * j[a] * j[b];
                     }
                 }
             }
@@ -889,7 +908,9 @@ pub fn align_maps_near(
     };
     // Last, to a fraction of a cell on the smooth field, within a coarse cell and step of the fine result.
     let t = refine(first);
-    let t = reference.polish(t, &pts, cr, dtheta);
+    let map_grid = fitted.as_ref().unwrap_or(map);
+    let weights = occupied_weights(map_grid, cfg.occupied_probability, cfg.polish_weight_exponent);
+    let t = reference.polish(t, &pts, &weights, cr, dtheta);
     let a = reference.evaluate(t, &pts);
     // The fine search may walk out of a hint's window: then the window holds no match.
     let outside_hint = hint.is_some_and(|h| {

@@ -231,5 +231,11 @@ pub fn validate(f: &FleetSection) -> Result<(), (String, String)> {
             "must be within 0..=5 (0: no polish)".into(),
         ));
     }
+    if !(a.polish_weight_exponent.is_finite() && (0.0..=16.0).contains(&a.polish_weight_exponent)) {
+        return Err((
+            "fleet.station.align.polish_weight_exponent".into(),
+            "must be within 0..=16".into(),
+        ));
+    }
     Ok(())
 }
