@@ -5,9 +5,8 @@
 //! server's code) reads the whole run.
 //!
 //! - The merged map is written and scored against the truth; robot2's alignment is accepted and within
-//!   10 cm and 1.5° of its true start (a wrong match is metres or tens of degrees off). Not 1°: this short
-//!   fleet overlaps over 1.5 m of corridor only, and three runs measured 2.6 to 5.3 cm but 0.95° to 1.18°
-//!   (the full fleets of `demo --fleet 2` and `--fleet 3`: 0.01° to 0.45°; crates/fleet/NOTES.md).
+//!   10 cm and 1° of its true start (a wrong match is metres or tens of degrees off). This short fleet
+//!   overlaps over 1.5 m of corridor only: measured 1.3 to 5.4 cm and 0.38° to 0.55° (crates/fleet/NOTES.md).
 //! - The live view: the fused map on `/map` in frame `map` with walls; every robot's aligned pose on `/tf`
 //!   (`map`→`robot1`, `map`→`robot2`), robot1's along its corridor; `/fleet/status` says how each robot was
 //!   aligned, with robot2's score; `/log` says when robot2 was aligned.
@@ -153,7 +152,7 @@ impl Client {
 // ------------------------------------------------------------------------------------------- the test
 
 #[test]
-fn a_fleet_of_two_merges_aligns_within_10_cm_and_1_5_degrees_and_serves_the_live_view() {
+fn a_fleet_of_two_merges_aligns_within_10_cm_and_1_degree_and_serves_the_live_view() {
     let out = tempfile::tempdir().unwrap();
     let fleet_file = concat!(env!("CARGO_MANIFEST_DIR"), "/data/fleet_short.fleet.toml");
     let log_path = out.path().join("demo.log");
@@ -246,7 +245,7 @@ fn a_fleet_of_two_merges_aligns_within_10_cm_and_1_5_degrees_and_serves_the_live
     let (Some(m), Some(d)) = (r2["alignment_error_m"].as_f64(), r2["alignment_error_deg"].as_f64()) else {
         panic!("robot2 was not aligned: {}", r["station"]);
     };
-    assert!(m < 0.10 && d < 1.5, "robot2 aligned with an error of {m} m, {d} deg: {r2}");
+    assert!(m < 0.10 && d < 1.0, "robot2 aligned with an error of {m} m, {d} deg: {r2}");
     assert_eq!(r["station"]["refused"].as_object().map_or(0, |o| o.len()), 0, "{}", r["station"]);
 
     // The live view.
