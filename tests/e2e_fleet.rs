@@ -45,7 +45,11 @@ fn fields(buf: &[u8]) -> Vec<(u32, u64, &[u8])> {
         match key & 7 {
             0 => out.push((n, varint(buf, &mut pos), &buf[0..0])),
             1 => {
-                out.push((n, u64::from_le_bytes(buf[pos..pos + 8].try_into().unwrap()), &buf[0..0]));
+                out.push((
+                    n,
+                    u64::from_le_bytes(buf[pos..pos + 8].try_into().unwrap()),
+                    &buf[0..0],
+                ));
                 pos += 8;
             }
             2 => {
@@ -54,7 +58,11 @@ fn fields(buf: &[u8]) -> Vec<(u32, u64, &[u8])> {
                 pos += len;
             }
             5 => {
-                out.push((n, u64::from(u32::from_le_bytes(buf[pos..pos + 4].try_into().unwrap())), &buf[0..0]));
+                out.push((
+                    n,
+                    u64::from(u32::from_le_bytes(buf[pos..pos + 4].try_into().unwrap())),
+                    &buf[0..0],
+                ));
                 pos += 4;
             }
             t => panic!("wire type {t}"),
@@ -72,7 +80,10 @@ fn text_field(buf: &[u8], n: u32) -> String {
 }
 
 fn f64_field(buf: &[u8], n: u32) -> f64 {
-    fields(buf).iter().find(|f| f.0 == n).map_or(0.0, |f| f64::from_bits(f.1))
+    fields(buf)
+        .iter()
+        .find(|f| f.0 == n)
+        .map_or(0.0, |f| f64::from_bits(f.1))
 }
 
 struct Client {
@@ -119,7 +130,10 @@ impl Client {
             }
             Ok(_) => None,
             Err(tungstenite::Error::Io(e))
-                if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) =>
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) =>
             {
                 None
             }
@@ -133,7 +147,11 @@ impl Client {
     fn subscribe(&mut self, topics: &[&str]) {
         let t0 = Instant::now();
         while !topics.iter().all(|t| self.channels.contains_key(*t)) {
-            assert!(t0.elapsed() < Duration::from_secs(20), "advertised: {:?}", self.channels.keys());
+            assert!(
+                t0.elapsed() < Duration::from_secs(20),
+                "advertised: {:?}",
+                self.channels.keys()
+            );
             self.next();
         }
         let subs: Vec<serde_json::Value> = topics
@@ -158,7 +176,18 @@ fn a_fleet_of_two_merges_aligns_within_10_cm_and_1_degree_and_serves_the_live_vi
     let log_path = out.path().join("demo.log");
     let log = std::fs::File::create(&log_path).unwrap();
     let mut child = Command::new(radarmap_tests::radarmap_bin())
-        .args(["demo", "--fleet", "2", "--max-s", "90", "--live", "--live-port", "0", "--fleet-file", fleet_file])
+        .args([
+            "demo",
+            "--fleet",
+            "2",
+            "--max-s",
+            "90",
+            "--live",
+            "--live-port",
+            "0",
+            "--fleet-file",
+            fleet_file,
+        ])
         .arg("--out")
         .arg(out.path().join("out"))
         .env("RUST_LOG", "info")
@@ -212,7 +241,10 @@ fn a_fleet_of_two_merges_aligns_within_10_cm_and_1_degree_and_serves_the_live_vi
                 radarmap::record::channels::decode_grid(&payload).expect("a foxglove.Grid"),
             )),
             "/tf" => {
-                let tr = fields(&payload).into_iter().find(|f| f.0 == 4).map_or(&[][..], |f| f.2);
+                let tr = fields(&payload)
+                    .into_iter()
+                    .find(|f| f.0 == 4)
+                    .map_or(&[][..], |f| f.2);
                 tf.entry(text_field(&payload, 3)).or_default().push((
                     text_field(&payload, 2),
                     f64_field(tr, 1),
@@ -230,7 +262,10 @@ fn a_fleet_of_two_merges_aligns_within_10_cm_and_1_degree_and_serves_the_live_vi
     // The files and the scores.
     let dir = out.path().join("out");
     let (_meta, merged) = ogm::load_map(&dir.join("merged.yaml")).unwrap();
-    assert!(merged.data.iter().filter(|&&v| v >= 65).count() > 50, "the merged map has walls");
+    assert!(
+        merged.data.iter().filter(|&&v| v >= 65).count() > 50,
+        "the merged map has walls"
+    );
     let r: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("fleet_scores.json")).unwrap()).unwrap();
     let robots = r["robots"].as_array().unwrap();
@@ -242,24 +277,44 @@ fn a_fleet_of_two_merges_aligns_within_10_cm_and_1_degree_and_serves_the_live_vi
         assert!(rb["scores"]["f1"].as_f64().unwrap() > 0.3, "{rb}");
     }
     let r2 = &robots[1];
-    let (Some(m), Some(d)) = (r2["alignment_error_m"].as_f64(), r2["alignment_error_deg"].as_f64()) else {
+    let (Some(m), Some(d)) = (
+        r2["alignment_error_m"].as_f64(),
+        r2["alignment_error_deg"].as_f64(),
+    ) else {
         panic!("robot2 was not aligned: {}", r["station"]);
     };
-    assert!(m < 0.10 && d < 1.0, "robot2 aligned with an error of {m} m, {d} deg: {r2}");
-    assert_eq!(r["station"]["refused"].as_object().map_or(0, |o| o.len()), 0, "{}", r["station"]);
+    assert!(
+        m < 0.10 && d < 1.0,
+        "robot2 aligned with an error of {m} m, {d} deg: {r2}"
+    );
+    assert_eq!(
+        r["station"]["refused"].as_object().map_or(0, |o| o.len()),
+        0,
+        "{}",
+        r["station"]
+    );
 
     // The live view.
     let (frame, last) = maps.last().expect("maps on /map");
     assert_eq!(frame, "map");
-    assert!(last.data.iter().filter(|&&v| v >= 65).count() > 50, "the live map has walls");
+    assert!(
+        last.data.iter().filter(|&&v| v >= 65).count() > 50,
+        "the live map has walls"
+    );
     let r1_tf = tf.get("robot1").expect("robot1 on /tf");
     assert!(r1_tf.iter().all(|(parent, _, _)| parent == "map"));
     // robot1 drives 4 m east from (0.8, 4.0) along the corridor: its aligned poses stay on that line.
     assert!(
-        r1_tf.iter().all(|&(_, x, y)| (0.3..5.5).contains(&x) && (y - 4.0).abs() < 0.5),
+        r1_tf
+            .iter()
+            .all(|&(_, x, y)| (0.3..5.5).contains(&x) && (y - 4.0).abs() < 0.5),
         "{r1_tf:?}"
     );
-    assert!(tf.contains_key("robot2"), "robot2 on /tf once aligned: {:?}", tf.keys());
+    assert!(
+        tf.contains_key("robot2"),
+        "robot2 on /tf once aligned: {:?}",
+        tf.keys()
+    );
     let last_status = status.last().expect("/fleet/status");
     let by: BTreeMap<String, serde_json::Value> = last_status["robots"]
         .as_array()
@@ -272,5 +327,8 @@ fn a_fleet_of_two_merges_aligns_within_10_cm_and_1_degree_and_serves_the_live_vi
     let score = by["robot2"]["score"].as_f64().unwrap();
     assert!(score > 0.0 && score <= 1.0, "{last_status}");
     assert_eq!(last_status["refused_total"], 0, "{last_status}");
-    assert!(logs.iter().any(|l| l.starts_with("robot2 aligned at")), "{logs:?}");
+    assert!(
+        logs.iter().any(|l| l.starts_with("robot2 aligned at")),
+        "{logs:?}"
+    );
 }

@@ -195,7 +195,14 @@ fn wrap(a: f64) -> f64 {
 /// Points in the body frame standing for where the radar sees walls from a pose (ahead, within its fan):
 /// the best rigid fit lays these, carried by the estimated poses, on the same points carried by the true
 /// poses, so that heading errors weigh as they displace the map.
-const FIT_BODY_POINTS: [[f64; 2]; 6] = [[0.0, 0.0], [1.5, 1.0], [1.5, -1.0], [3.0, 0.0], [3.0, 2.0], [3.0, -2.0]];
+const FIT_BODY_POINTS: [[f64; 2]; 6] = [
+    [0.0, 0.0],
+    [1.5, 1.0],
+    [1.5, -1.0],
+    [3.0, 0.0],
+    [3.0, 2.0],
+    [3.0, -2.0],
+];
 
 /// `truth` (sorted by time) at `t_s`, linearly interpolated; `None` outside its span.
 fn truth_at(truth: &[sim::truth::TimedPose], t_s: f64) -> Option<sim::truth::TimedPose> {

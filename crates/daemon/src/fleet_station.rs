@@ -88,7 +88,13 @@ fn fleet_status_schema() -> crate::record::channels::SchemaDef {
 
 /// The station's state as the status message.
 pub fn fleet_status_json(sl: &fleet::transport::StationLoop, stamp_ns: u64) -> serde_json::Value {
-    let now_ns = sl.station.robots().values().map(|r| r.last_heard_ns).max().unwrap_or(0);
+    let now_ns = sl
+        .station
+        .robots()
+        .values()
+        .map(|r| r.last_heard_ns)
+        .max()
+        .unwrap_or(0);
     let robots: Vec<serde_json::Value> = sl
         .station
         .robots()
@@ -197,7 +203,8 @@ impl StationLive {
         if self.last_status.is_none_or(|t| t.elapsed() >= LIVE_STATUS_PERIOD) {
             self.last_status = Some(Instant::now());
             let json = fleet_status_json(sl, now_ns).to_string();
-            self.server.publish_raw(TOPIC_FLEET_STATUS, now_ns, json.as_bytes());
+            self.server
+                .publish_raw(TOPIC_FLEET_STATUS, now_ns, json.as_bytes());
         }
         for (id, r) in sl.station.robots() {
             let now = (r.alignment.map(|(a, _)| a), r.last_refusal.clone());

@@ -69,7 +69,8 @@ fn main() -> Result<(), String> {
             .filter(|m| &m.0 != id)
             .map(|m| (m.2.grid(), m.3))
             .collect();
-        let fused = fleet::fuse::fuse(&GridConfig::with_resolution(res), &others).map_err(|e| e.to_string())?;
+        let fused =
+            fleet::fuse::fuse(&GridConfig::with_resolution(res), &others).map_err(|e| e.to_string())?;
         let Some(reference) = fleet::Reference::new(&fused, &cfg) else {
             return Err("empty reference".into());
         };
@@ -124,7 +125,12 @@ fn main() -> Result<(), String> {
             Err(e) => println!("  global search: refused: {e}"),
         }
         // Wrong poses near the start: the score must fall well below the threshold.
-        for (dx, dy, dd) in [(1.0, 0.0, 0.0), (0.0, 0.5, 0.0), (0.0, 0.0, 10.0), (0.0, 0.0, 180.0)] {
+        for (dx, dy, dd) in [
+            (1.0, 0.0, 0.0),
+            (0.0, 0.5, 0.0),
+            (0.0, 0.0, 10.0),
+            (0.0, 0.0, 180.0),
+        ] {
             let p = Pose2 {
                 x_m: start.x_m + dx,
                 y_m: start.y_m + dy,
@@ -141,7 +147,10 @@ fn main() -> Result<(), String> {
             true_at.score,
             true_at.matched,
             true_at.overlap,
-            fit_at.map_or("-".into(), |f| format!("{:.3} ({} / {})", f.score, f.matched, f.overlap))
+            fit_at.map_or("-".into(), |f| format!(
+                "{:.3} ({} / {})",
+                f.score, f.matched, f.overlap
+            ))
         );
     }
     Ok(())

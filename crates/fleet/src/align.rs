@@ -220,7 +220,11 @@ pub fn occupied_weights(grid: &OccupancyGrid, probability: f64, exponent: f64) -
     let thr = ogm::logodds(probability);
     grid.known_cells()
         .filter(|c| c.logodds >= thr)
-        .map(|c| (2.0 * (ogm::probability(c.logodds) - 0.5)).clamp(0.0, 1.0).powf(exponent))
+        .map(|c| {
+            (2.0 * (ogm::probability(c.logodds) - 0.5))
+                .clamp(0.0, 1.0)
+                .powf(exponent)
+        })
         .collect()
 }
 
@@ -297,7 +301,13 @@ impl Field {
 /// `b` padded by three σ.
 fn smooth_field(pts: &[[f64; 2]], w: &[f64], b: &ogm::CellBounds, res: f64, sigma: f64) -> Field {
     let r = (3.0 * sigma).ceil().max(1.0) as i32;
-    let mut f = Field::new(b.min_kx - r - 1, b.min_ky - r - 1, b.max_kx + r + 1, b.max_ky + r + 1, res);
+    let mut f = Field::new(
+        b.min_kx - r - 1,
+        b.min_ky - r - 1,
+        b.max_kx + r + 1,
+        b.max_ky + r + 1,
+        res,
+    );
     for (p, w) in pts.iter().zip(w) {
         let (kx, ky) = ((p[0] / res).floor() as i32, (p[1] / res).floor() as i32);
         let (x, y) = (kx - f.kx0, ky - f.ky0);
@@ -433,8 +443,8 @@ impl Reference {
             }
         }
         let weights = occupied_weights(grid, cfg.occupied_probability, cfg.polish_weight_exponent);
-        let smooth =
-            (cfg.polish_sigma_cells > 0.0).then(|| smooth_field(&pts, &weights, &b, res, cfg.polish_sigma_cells));
+        let smooth = (cfg.polish_sigma_cells > 0.0)
+            .then(|| smooth_field(&pts, &weights, &b, res, cfg.polish_sigma_cells));
         Some(Reference {
             res,
             likelihood,
@@ -477,7 +487,9 @@ impl Reference {
             let (s, c) = t.yaw_rad.sin_cos();
             pts.iter()
                 .zip(w)
-                .map(|(p, w)| w * (m - f.sample([t.x_m + c * p[0] - s * p[1], t.y_m + s * p[0] + c * p[1]])).powi(2))
+                .map(|(p, w)| {
+                    w * (m - f.sample([t.x_m + c * p[0] - s * p[1], t.y_m + s * p[0] + c * p[1]])).powi(2)
+                })
                 .sum()
         };
         let extent = pts.iter().map(|p| p[0].hypot(p[1])).fold(self.res, f64::max);
@@ -494,7 +506,11 @@ impl Reference {
                 let (v, g) = f.sample_grad(q);
                 let r = m - v;
                 // d r / d (x, y, yaw) = -∇S · d q / d (x, y, yaw)
-                let j = [-g[0], -g[1], -(g[0] * (-s * p[0] - c * p[1]) + g[1] * (c * p[0] - s * p[1]))];
+                let j = [
+                    -g[0],
+                    -g[1],
+                    -(g[0] * (-s * p[0] - c * p[1]) + g[1] * (c * p[0] - s * p[1])),
+                ];
                 for a in 0..3 {
                     jtr[a] += w * j[a] * r;
                     for b in 0..3 {
@@ -1150,7 +1166,10 @@ mod tests {
         assert!(same.score > 0.99 && same.matched == 240, "{same:?}");
         // A wall 1 m beyond the corridor's side, where the reference saw nothing: no say either way.
         let beyond = at(&corridor_grid(Some(3.0), true));
-        assert!((beyond.score - same.score).abs() < 1e-9 && beyond.overlap == same.overlap, "{beyond:?}");
+        assert!(
+            (beyond.score - same.score).abs() < 1e-9 && beyond.overlap == same.overlap,
+            "{beyond:?}"
+        );
         // A wall down the corridor's middle, which the reference saw through: refutes.
         let across = at(&corridor_grid(Some(1.0), true));
         // (its two end cells border space the reference did not see: no say)
