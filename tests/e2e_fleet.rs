@@ -6,7 +6,8 @@
 //!
 //! - The merged map is written and scored against the truth; robot2's alignment is accepted and within
 //!   10 cm and 1° of its true start (a wrong match is metres or tens of degrees off). This short fleet
-//!   overlaps over 1.5 m of corridor only: measured 1.3 to 5.4 cm and 0.38° to 0.55° (crates/fleet/NOTES.md).
+//!   overlaps over 1.5 m of corridor only: 1.3 to 2.6 cm and 0.29° to 0.55° in two runs and four replays
+//!   (crates/fleet/NOTES.md).
 //! - The live view: the fused map on `/map` in frame `map` with walls; every robot's aligned pose on `/tf`
 //!   (`map`→`robot1`, `map`→`robot2`), robot1's along its corridor; `/fleet/status` says how each robot was
 //!   aligned, with robot2's score; `/log` says when robot2 was aligned.

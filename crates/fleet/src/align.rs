@@ -595,6 +595,7 @@ fn wrap(a: f64) -> f64 {
 }
 
 /// Solves the 3 x 3 system `a x = b` (Gaussian elimination with partial pivoting); `None` if singular.
+#[allow(clippy::needless_range_loop)] // row and column indices read as the algebra does
 fn solve3(mut a: [[f64; 3]; 3], mut b: [f64; 3]) -> Option<[f64; 3]> {
     for col in 0..3 {
         let piv = (col..3).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
