@@ -141,7 +141,7 @@ fn run_fleet(args: &DemoArgs, n: usize) -> Result<(), demo::DemoError> {
     let report = radarmap::fleet_demo::run(&opts)?;
     println!("{}", radarmap::fleet_demo::report_markdown(&report));
     println!(
-        "wrote {}/: merged.{{pgm,yaml,png}}, truth.*, <robot>/map.*, fleet_scores.{{md,json}}",
+        "wrote {}/: merged.{{pgm,yaml,png}}, truth.*, <robot>/map.*, <robot>/station_map.bin (for align_replay), fleet_scores.{{md,json}}",
         args.out.display()
     );
     Ok(())
