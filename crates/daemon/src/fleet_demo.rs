@@ -131,6 +131,10 @@ pub struct FleetDemoReport {
     pub merged_with_ghost_test: sim::score::Scores,
     /// mean of the robots' raw-grid F1
     pub mean_single_raw_f1: f64,
+    /// the merged map (walls fitted as `merged`) with every robot's map at its true start instead of its
+    /// alignment: what the fusion reaches with a perfect alignment, so a merged F1 below the mean single F1
+    /// is the alignment's doing only if this one is above it
+    pub merged_at_true_starts: sim::score::Scores,
     /// merged F1 ≥ mean single F1, and every matched robot aligned within 10 cm and 1°
     pub passed: bool,
     /// the station's report
@@ -353,6 +357,7 @@ pub fn run(opts: &FleetDemoOptions) -> Result<FleetDemoReport, DemoError> {
     }
     let mapping = demo_config(&worlds[0], Preset::Default, opts.resolution_m).mapping;
     let grid_cfg = mapping.grid.clone();
+    let truth_grid_cfg = grid_cfg.clone();
     let walls = Some(mapping.walls.clone());
     let stop_station = Arc::new(AtomicBool::new(false));
     let station_opts = StationOptions {
@@ -547,6 +552,29 @@ pub fn run(opts: &FleetDemoOptions) -> Result<FleetDemoReport, DemoError> {
     let truth_map = sim::score::truth_array(&building, &all_truth, opts.resolution_m, &score_opts.visibility);
     write_map(&truth_map, &opts.out.join("truth"))?;
     let merged = sim::score::score_map(&merged_map, &building, &all_truth, &score_opts)?;
+    let at_true: Vec<(&ogm::OccupancyGrid, ogm::Pose2)> = robots
+        .iter()
+        .zip(&worlds)
+        .filter_map(|(r, w)| {
+            state.station.robots().get(&r.id).map(|s| {
+                (
+                    s.map.grid(),
+                    ogm::Pose2 {
+                        x_m: w.start.x_m,
+                        y_m: w.start.y_m,
+                        yaw_rad: w.start.yaw_rad,
+                    },
+                )
+            })
+        })
+        .collect();
+    let fused_true = fleet::fuse::fuse(&truth_grid_cfg, &at_true).map_err(|e| fleet_err(e.to_string()))?;
+    let fused_true = fused_true.to_occupancy_array(crate::MAP_CELL_VALUES);
+    let fused_true = match walls.as_ref() {
+        Some(w) if w.enabled => ogm::extract_walls_seen_from(&fused_true, w, &[]).map,
+        _ => fused_true,
+    };
+    let merged_at_true_starts = sim::score::score_map(&fused_true, &building, &all_truth, &score_opts)?;
     let mean_single_f1 = results.iter().map(|r| r.scores.f1).sum::<f64>() / results.len() as f64;
     let aligned_ok = results.iter().all(|r| {
         r.known_start || matches!((r.alignment_error_m, r.alignment_error_deg), (Some(m), Some(d)) if m < 0.10 && d < 1.0)
@@ -560,6 +588,7 @@ pub fn run(opts: &FleetDemoOptions) -> Result<FleetDemoReport, DemoError> {
         merged_raw,
         merged_with_ghost_test,
         mean_single_raw_f1,
+        merged_at_true_starts,
         passed: merged.f1 >= mean_single_f1 && aligned_ok,
         station: station_report,
     };
@@ -624,6 +653,10 @@ pub fn report_markdown(r: &FleetDemoReport) -> String {
     s += &format!(
         "merged with the mirror-ghost test from all robots' trails: F1 {:.3} (not used, see fleet_station::fused_array)\n",
         r.merged_with_ghost_test.f1
+    );
+    s += &format!(
+        "merged with every robot at its true start (a perfect alignment): F1 {:.3} (precision {:.3}, recall {:.3})\n",
+        r.merged_at_true_starts.f1, r.merged_at_true_starts.precision, r.merged_at_true_starts.recall
     );
     s += &format!(
         "base station: {:.1} % of one core ({:.2} s CPU over {:.0} s), {} fusions, refused messages {:?}, snapshot queries {}\n",
