@@ -13,8 +13,14 @@
 //!    maximising the sum of a Gaussian likelihood field (σ = one cell) under the map's occupied cells,
 //!    bilinear, so steps smaller than a cell mean something.
 //!
-//! The result's score is the fraction of the map's occupied cells inside the reference's known area that
-//! land within 1.5 cells of a reference occupied cell. A match with too few such cells, or too low a score,
+//! 3. **Polish:** Levenberg-Marquardt on a Gaussian blur (σ = 1.5 cells, summed, not max-pooled) of the
+//!    reference's occupied cells, which peaks on a thick wall's centre line, to a fraction of a cell; the
+//!    cells of both maps weighted by how sure they are ([`AlignConfig::polish_weight_exponent`]).
+//!
+//! The result's score is the share of the map's occupied cells where the reference has a say that land
+//! within 1.5 cells of a reference occupied cell: the others counted are those that land in the
+//! reference's clear free space ([`AlignConfig::free_probability`]); cells next to its walls, or where it
+//! saw little, count neither way. A match with too few such cells, or too low a score,
 //! is refused ([`AlignError::PoorMatch`]), and so is one that another pose (15° or 1 m away) matches
 //! nearly as well ([`AlignError::Ambiguous`]): a wrong alignment would write walls across the building map, a
 //! refused one only waits for more overlap.
@@ -45,6 +51,21 @@ pub struct AlignConfig {
     /// The best match elsewhere (15° or 1 m away) matching this share of the best's cells or more: refused
     /// as ambiguous.
     pub max_ambiguity: f64,
+    /// σ of the smooth field the final refinement climbs, cells (0: no final refinement). The fine
+    /// search's field saturates on a radar wall's thick blob, so any offset within the blob scores the
+    /// same; this one sums the blob's cells and peaks on its centre line.
+    pub polish_sigma_cells: f64,
+    /// The polish weighs every occupied cell, the reference's and the map's, by `(2 (p − 0.5))` to this
+    /// power: the solid walls place the map, the faint cells (ghosts, a wall's fringe) hardly pull. 0: all
+    /// alike. Measured on the short fleet's four runs: 0 → 0.59 to 1.18° off, 4 → 0.38 to 0.55° (NOTES.md).
+    pub polish_weight_exponent: f64,
+    /// The score's overlap: the map's occupied cells that land near a reference wall (matched) or in the
+    /// reference's clear free space, a cell whose 3 x 3 neighbourhood is all known and below this
+    /// probability (refuted). Cells a cell from its walls, at the edge of what it saw, in what it saw only
+    /// faintly (a radar's fan edges), or not at all count neither way: a robot coming the other way maps
+    /// walls and space the reference never saw well; only walls drawn across space the reference saw
+    /// through tell a wrong match.
+    pub free_probability: f64,
 }
 
 impl Default for AlignConfig {
@@ -58,6 +79,9 @@ impl Default for AlignConfig {
             fine_step_m: 0.004,
             fit_walls: false,
             max_ambiguity: 0.85,
+            polish_sigma_cells: 1.5,
+            polish_weight_exponent: 4.0,
+            free_probability: 0.5,
         }
     }
 }
@@ -75,7 +99,7 @@ pub struct Alignment {
     pub score: f64,
     /// occupied cells within 1.5 cells of a reference occupied cell
     pub matched: usize,
-    /// occupied cells of the map inside the reference's known area
+    /// occupied cells of the map where the reference has a say: matched, or in its clear free space
     pub overlap: usize,
     /// occupied cells of the map
     pub points: usize,
@@ -190,6 +214,20 @@ pub fn occupied_points(grid: &OccupancyGrid, probability: f64) -> Vec<[f64; 2]> 
         .collect()
 }
 
+/// The polish's weight of each of [`occupied_points`]'s cells, in the same order: `(2 (p − 0.5))^exponent`,
+/// 0 .. 1 (a wall hit again and again weighs 1, a ghost seen once next to nothing).
+pub fn occupied_weights(grid: &OccupancyGrid, probability: f64, exponent: f64) -> Vec<f64> {
+    let thr = ogm::logodds(probability);
+    grid.known_cells()
+        .filter(|c| c.logodds >= thr)
+        .map(|c| {
+            (2.0 * (ogm::probability(c.logodds) - 0.5))
+                .clamp(0.0, 1.0)
+                .powf(exponent)
+        })
+        .collect()
+}
+
 /// A dense field over a box of cells.
 struct Field {
     kx0: i32,
@@ -240,6 +278,80 @@ impl Field {
         let v11 = f64::from(self.at(x0 + 1, y0 + 1));
         (v00 * (1.0 - ax) + v10 * ax) * (1.0 - ay) + (v01 * (1.0 - ax) + v11 * ax) * ay
     }
+    /// Bilinear value and its gradient (per metre).
+    fn sample_grad(&self, p: [f64; 2]) -> (f64, [f64; 2]) {
+        let fx = p[0] / self.res - 0.5;
+        let fy = p[1] / self.res - 0.5;
+        let (x0, y0) = (fx.floor(), fy.floor());
+        let (ax, ay) = (fx - x0, fy - y0);
+        let (x0, y0) = (x0 as i32, y0 as i32);
+        let v00 = f64::from(self.at(x0, y0));
+        let v10 = f64::from(self.at(x0 + 1, y0));
+        let v01 = f64::from(self.at(x0, y0 + 1));
+        let v11 = f64::from(self.at(x0 + 1, y0 + 1));
+        let v = (v00 * (1.0 - ax) + v10 * ax) * (1.0 - ay) + (v01 * (1.0 - ax) + v11 * ax) * ay;
+        let gx = ((v10 - v00) * (1.0 - ay) + (v11 - v01) * ay) / self.res;
+        let gy = ((v01 - v00) * (1.0 - ax) + (v11 - v10) * ax) / self.res;
+        (v, [gx, gy])
+    }
+}
+
+/// The occupied cells `pts` blurred by a Gaussian of `sigma` cells (a sum, not a max: a thick wall peaks on
+/// its centre line), scaled so that a straight one-cell line of occupied cells peaks at 1; over the box
+/// `b` padded by three σ.
+fn smooth_field(pts: &[[f64; 2]], w: &[f64], b: &ogm::CellBounds, res: f64, sigma: f64) -> Field {
+    let r = (3.0 * sigma).ceil().max(1.0) as i32;
+    let mut f = Field::new(
+        b.min_kx - r - 1,
+        b.min_ky - r - 1,
+        b.max_kx + r + 1,
+        b.max_ky + r + 1,
+        res,
+    );
+    for (p, w) in pts.iter().zip(w) {
+        let (kx, ky) = ((p[0] / res).floor() as i32, (p[1] / res).floor() as i32);
+        let (x, y) = (kx - f.kx0, ky - f.ky0);
+        if x >= 0 && y >= 0 && x < f.w && y < f.h {
+            f.v[(y * f.w + x) as usize] = *w as f32;
+        }
+    }
+    let kernel: Vec<f32> = (-r..=r)
+        .map(|k| (-0.5 * f64::from(k * k) / (sigma * sigma)).exp() as f32)
+        .collect();
+    let ksum: f32 = kernel.iter().sum();
+    let (w, h) = (f.w as usize, f.h as usize);
+    let mut tmp = vec![0f32; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            let v = f.v[y * w + x];
+            if v == 0.0 {
+                continue;
+            }
+            for (i, k) in kernel.iter().enumerate() {
+                let xx = x as i64 + i as i64 - i64::from(r);
+                if (0..w as i64).contains(&xx) {
+                    tmp[y * w + xx as usize] += v * k;
+                }
+            }
+        }
+    }
+    let mut out = vec![0f32; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            let v = tmp[y * w + x];
+            if v == 0.0 {
+                continue;
+            }
+            for (i, k) in kernel.iter().enumerate() {
+                let yy = y as i64 + i as i64 - i64::from(r);
+                if (0..h as i64).contains(&yy) {
+                    out[yy as usize * w + x] += v * k / ksum;
+                }
+            }
+        }
+    }
+    f.v = out;
+    f
 }
 
 /// The reference, prepared once for several alignments.
@@ -248,8 +360,11 @@ pub struct Reference {
     likelihood: Field,
     /// distance-to-occupied ≤ 1.5 cells
     near: Field,
+    /// clear free space (see [`AlignConfig::free_probability`])
     known: Field,
     coarse: Field,
+    /// the final refinement's field ([`smooth_field`]), if any
+    smooth: Option<Field>,
     occupied: usize,
 }
 
@@ -279,9 +394,21 @@ impl Reference {
             b.max_ky + pad,
             res,
         );
-        let mut known = Field::new(b.min_kx, b.min_ky, b.max_kx, b.max_ky, res);
+        // Clear free space: cells whose 3 x 3 neighbourhood is all known and below `free_probability`.
+        let mut free = Field::new(b.min_kx, b.min_ky, b.max_kx, b.max_ky, res);
+        let free_lo = ogm::logodds(cfg.free_probability.clamp(1e-3, 0.5));
         for c in grid.known_cells() {
-            known.max_at(c.kx, c.ky, 1.0);
+            if c.logodds < free_lo {
+                free.max_at(c.kx, c.ky, 1.0);
+            }
+        }
+        let mut known = Field::new(b.min_kx, b.min_ky, b.max_kx, b.max_ky, res);
+        for ky in b.min_ky..=b.max_ky {
+            for kx in b.min_kx..=b.max_kx {
+                if (-1..=1).all(|dy| (-1..=1).all(|dx| free.at(kx + dx, ky + dy) > 0.0)) {
+                    known.max_at(kx, ky, 1.0);
+                }
+            }
         }
         let r = 3;
         for p in &pts {
@@ -315,12 +442,16 @@ impl Reference {
                 }
             }
         }
+        let weights = occupied_weights(grid, cfg.occupied_probability, cfg.polish_weight_exponent);
+        let smooth = (cfg.polish_sigma_cells > 0.0)
+            .then(|| smooth_field(&pts, &weights, &b, res, cfg.polish_sigma_cells));
         Some(Reference {
             res,
             likelihood,
             near,
             known,
             coarse,
+            smooth,
             occupied: pts.len(),
         })
     }
@@ -340,17 +471,101 @@ impl Reference {
             .sum()
     }
 
+    /// Levenberg-Marquardt on the smooth field from `t`: minimises Σ w (m − S(T p))² over the points (m: the
+    /// field's largest value), i.e. lays the map's walls on the centre lines of the reference's, to a
+    /// fraction of a cell. Steps are limited to a cell and a cell's worth of heading at the map's extent;
+    /// the result stays within `max_m` and `max_rad` of `t` (else `t`).
+    fn polish(&self, t: Pose2, pts: &[[f64; 2]], w: &[f64], max_m: f64, max_rad: f64) -> Pose2 {
+        let Some(f) = &self.smooth else {
+            return t;
+        };
+        let m = f64::from(f.v.iter().copied().fold(0f32, f32::max));
+        if m <= 0.0 || pts.is_empty() {
+            return t;
+        }
+        let cost = |t: Pose2| -> f64 {
+            let (s, c) = t.yaw_rad.sin_cos();
+            pts.iter()
+                .zip(w)
+                .map(|(p, w)| {
+                    w * (m - f.sample([t.x_m + c * p[0] - s * p[1], t.y_m + s * p[0] + c * p[1]])).powi(2)
+                })
+                .sum()
+        };
+        let extent = pts.iter().map(|p| p[0].hypot(p[1])).fold(self.res, f64::max);
+        let (step_m, step_rad) = (self.res, self.res / extent);
+        let mut cur = t;
+        let mut cur_cost = cost(cur);
+        let mut lambda = 1e-3;
+        for _ in 0..50 {
+            let (s, c) = cur.yaw_rad.sin_cos();
+            let mut jtj = [[0.0f64; 3]; 3];
+            let mut jtr = [0.0f64; 3];
+            for (p, w) in pts.iter().zip(w) {
+                let q = [cur.x_m + c * p[0] - s * p[1], cur.y_m + s * p[0] + c * p[1]];
+                let (v, g) = f.sample_grad(q);
+                let r = m - v;
+                // d r / d (x, y, yaw) = -∇S · d q / d (x, y, yaw)
+                let j = [
+                    -g[0],
+                    -g[1],
+                    -(g[0] * (-s * p[0] - c * p[1]) + g[1] * (c * p[0] - s * p[1])),
+                ];
+                for a in 0..3 {
+                    jtr[a] += w * j[a] * r;
+                    for b in 0..3 {
+                        jtj[a][b] += w * j[a] * j[b];
+                    }
+                }
+            }
+            let mut improved = false;
+            for _ in 0..8 {
+                let mut a = jtj;
+                for (k, row) in a.iter_mut().enumerate() {
+                    row[k] += lambda * jtj[k][k].max(1e-9);
+                }
+                let Some(d) = solve3(a, [-jtr[0], -jtr[1], -jtr[2]]) else {
+                    lambda *= 10.0;
+                    continue;
+                };
+                let scale = (d[0].hypot(d[1]) / step_m).max(d[2].abs() / step_rad).max(1.0);
+                let next = Pose2 {
+                    x_m: cur.x_m + d[0] / scale,
+                    y_m: cur.y_m + d[1] / scale,
+                    yaw_rad: cur.yaw_rad + d[2] / scale,
+                };
+                let next_cost = cost(next);
+                if next_cost < cur_cost {
+                    let moved = (next.x_m - cur.x_m).hypot(next.y_m - cur.y_m) / step_m
+                        + (next.yaw_rad - cur.yaw_rad).abs() / step_rad;
+                    cur = next;
+                    cur_cost = next_cost;
+                    lambda = (lambda / 10.0).max(1e-9);
+                    improved = moved > 1e-3;
+                    break;
+                }
+                lambda *= 10.0;
+            }
+            if !improved {
+                break;
+            }
+        }
+        if (cur.x_m - t.x_m).hypot(cur.y_m - t.y_m) > max_m || wrap(cur.yaw_rad - t.yaw_rad).abs() > max_rad {
+            return t;
+        }
+        cur
+    }
+
     fn evaluate(&self, t: Pose2, pts: &[[f64; 2]]) -> Alignment {
         let (mut matched, mut overlap) = (0, 0);
         for p in pts {
             let q = transform(t, *p);
             let (kx, ky) = ((q[0] / self.res).floor() as i32, (q[1] / self.res).floor() as i32);
-            let inside = (-1..=1).any(|dy| (-1..=1).any(|dx| self.known.at(kx + dx, ky + dy) > 0.0));
-            if inside {
+            if self.near.at(kx, ky) > 0.0 {
+                matched += 1;
                 overlap += 1;
-                if self.near.at(kx, ky) > 0.0 {
-                    matched += 1;
-                }
+            } else if self.known.at(kx, ky) > 0.0 {
+                overlap += 1;
             }
         }
         Alignment {
@@ -377,6 +592,35 @@ fn wrap(a: f64) -> f64 {
         a += std::f64::consts::TAU;
     }
     a
+}
+
+/// Solves the 3 x 3 system `a x = b` (Gaussian elimination with partial pivoting); `None` if singular.
+#[allow(clippy::needless_range_loop)] // row and column indices read as the algebra does
+fn solve3(mut a: [[f64; 3]; 3], mut b: [f64; 3]) -> Option<[f64; 3]> {
+    for col in 0..3 {
+        let piv = (col..3).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
+        if a[piv][col].abs() < 1e-12 {
+            return None;
+        }
+        a.swap(col, piv);
+        b.swap(col, piv);
+        for row in col + 1..3 {
+            let f = a[row][col] / a[col][col];
+            for k in col..3 {
+                a[row][k] -= f * a[col][k];
+            }
+            b[row] -= f * b[col];
+        }
+    }
+    let mut x = [0.0; 3];
+    for row in (0..3).rev() {
+        let mut v = b[row];
+        for k in row + 1..3 {
+            v -= a[row][k] * x[k];
+        }
+        x[row] = v / a[row][row];
+    }
+    Some(x)
 }
 
 /// Scores a given transform of `map` onto the reference (no search).
@@ -679,7 +923,11 @@ pub fn align_maps_near(
             best: reference.evaluate(Pose2::default(), &pts),
         });
     };
+    // Last, to a fraction of a cell on the smooth field, within a coarse cell and step of the fine result.
     let t = refine(first);
+    let map_grid = fitted.as_ref().unwrap_or(map);
+    let weights = occupied_weights(map_grid, cfg.occupied_probability, cfg.polish_weight_exponent);
+    let t = reference.polish(t, &pts, &weights, cr, dtheta);
     let a = reference.evaluate(t, &pts);
     // The fine search may walk out of a hint's window: then the window holds no match.
     let outside_hint = hint.is_some_and(|h| {
@@ -725,7 +973,6 @@ mod tests {
     /// A room with features, as laser scans from a few poses, in the frame `start` (building → map: the
     /// map frame's origin is `start`).
     fn room_map(start: Pose2, views: &[[f64; 2]]) -> OccupancyGrid {
-        let mut g = OccupancyGrid::new(GridConfig::with_resolution(0.05)).unwrap();
         // Walls of an irregular room (building frame), a pillar and a notch.
         let walls: Vec<([f64; 2], [f64; 2])> = vec![
             ([0.0, 0.0], [12.0, 0.0]),
@@ -738,6 +985,30 @@ mod tests {
             ([3.6, 3.0], [3.6, 3.6]),
             ([9.0, 1.5], [10.5, 2.5]),
         ];
+        scan_map(&walls, start, views)
+    }
+
+    /// Another building: a corridor with rooms off it, a column and a slanted wall.
+    fn other_world_map(start: Pose2, views: &[[f64; 2]]) -> OccupancyGrid {
+        let walls: Vec<([f64; 2], [f64; 2])> = vec![
+            ([0.0, 2.0], [14.0, 2.0]),
+            ([0.0, 4.5], [4.0, 4.5]),
+            ([5.2, 4.5], [9.0, 4.5]),
+            ([10.0, 4.5], [14.0, 4.5]),
+            ([0.0, 2.0], [0.0, 4.5]),
+            ([14.0, 2.0], [14.0, 4.5]),
+            ([4.0, 4.5], [4.0, 8.0]),
+            ([9.0, 4.5], [9.0, 7.0]),
+            ([9.0, 7.0], [4.0, 8.0]),
+            ([6.0, 6.0], [6.4, 6.0]),
+            ([6.4, 6.0], [6.4, 6.4]),
+        ];
+        scan_map(&walls, start, views)
+    }
+
+    /// Laser scans of `walls` from `views` (building frame) into a map in the frame `start`.
+    fn scan_map(walls: &[([f64; 2], [f64; 2])], start: Pose2, views: &[[f64; 2]]) -> OccupancyGrid {
+        let mut g = OccupancyGrid::new(GridConfig::with_resolution(0.05)).unwrap();
         let inv = |p: [f64; 2]| {
             let (s, c) = start.yaw_rad.sin_cos();
             let (dx, dy) = (p[0] - start.x_m, p[1] - start.y_m);
@@ -749,7 +1020,7 @@ mod tests {
                 let a = i as f64 * std::f64::consts::TAU / 720.0;
                 let d = [a.cos(), a.sin()];
                 let mut best = f64::INFINITY;
-                for (p, q) in &walls {
+                for (p, q) in walls {
                     let e = [q[0] - p[0], q[1] - p[1]];
                     let den = d[0] * e[1] - d[1] * e[0];
                     if den.abs() < 1e-12 {
@@ -862,6 +1133,91 @@ mod tests {
         match align_maps(&r, &other, &cfg) {
             Err(AlignError::PoorMatch { score, .. }) => assert!(score < cfg.min_score),
             other => panic!("expected a refusal, got {other:?}"),
+        }
+    }
+
+    /// A corridor 6 m long and 2 m wide seen through (free inside, walls at its sides), as a grid.
+    fn corridor_grid(extra_wall_y_m: Option<f64>, walls: bool) -> OccupancyGrid {
+        let mut g = OccupancyGrid::new(GridConfig::with_resolution(0.05)).unwrap();
+        for kx in 0..120 {
+            if walls {
+                g.set_logodds_at_key(kx, -1, Some(2.0));
+                g.set_logodds_at_key(kx, 40, Some(2.0));
+            }
+            if let Some(y) = extra_wall_y_m {
+                g.set_logodds_at_key(kx, (y / 0.05).floor() as i32, Some(2.0));
+            }
+        }
+        g
+    }
+
+    #[test]
+    fn only_walls_across_seen_free_space_count_against_a_match() {
+        let mut reference = corridor_grid(None, true);
+        for kx in 0..120 {
+            for ky in 0..40 {
+                reference.set_logodds_at_key(kx, ky, Some(-1.5));
+            }
+        }
+        let cfg = AlignConfig::default();
+        let r = Reference::new(&reference, &cfg).unwrap();
+        let at = |g: &OccupancyGrid| score_alignment(&r, g, Pose2::default(), &cfg);
+        // The walls alone match.
+        let same = at(&corridor_grid(None, true));
+        assert!(same.score > 0.99 && same.matched == 240, "{same:?}");
+        // A wall 1 m beyond the corridor's side, where the reference saw nothing: no say either way.
+        let beyond = at(&corridor_grid(Some(3.0), true));
+        assert!(
+            (beyond.score - same.score).abs() < 1e-9 && beyond.overlap == same.overlap,
+            "{beyond:?}"
+        );
+        // A wall down the corridor's middle, which the reference saw through: refutes.
+        let across = at(&corridor_grid(Some(1.0), true));
+        // (its two end cells border space the reference did not see: no say)
+        assert_eq!(across.overlap, 240 + 118, "{across:?}");
+        assert!((across.score - 240.0 / 358.0).abs() < 1e-9, "{across:?}");
+        // A map of nothing but walls across the free space is refused by the score.
+        let wrong = at(&corridor_grid(Some(1.0), false));
+        assert!(wrong.score < cfg.min_score && wrong.overlap == 118, "{wrong:?}");
+    }
+
+    #[test]
+    fn a_map_of_another_building_is_refused_in_a_hint_window() {
+        let reference = room_map(Pose2::default(), &[[2.0, 2.0], [5.0, 6.0], [10.0, 3.0]]);
+        let cfg = AlignConfig::default();
+        let r = Reference::new(&reference, &cfg).unwrap();
+        // Another building's map, and a hint that puts it where the room is: the window holds no match.
+        for (start, view) in [
+            (
+                Pose2 {
+                    x_m: 6.3,
+                    y_m: 2.1,
+                    yaw_rad: 2.2,
+                },
+                [[2.0, 3.2], [7.0, 3.2], [6.5, 5.5]],
+            ),
+            (
+                Pose2 {
+                    x_m: 3.0,
+                    y_m: 4.0,
+                    yaw_rad: 0.0,
+                },
+                [[11.0, 3.2], [2.0, 3.2], [5.0, 7.0]],
+            ),
+        ] {
+            let other = other_world_map(start, &view);
+            let hint = StartHint {
+                pose: start,
+                window_m: 1.0,
+                window_rad: 20f64.to_radians(),
+            };
+            match align_maps_near(&r, &other, &cfg, Some(hint)) {
+                Ok(a) => panic!("accepted a map of another building: {a:?}"),
+                Err(e) => assert!(
+                    matches!(e, AlignError::PoorMatch { .. } | AlignError::Ambiguous { .. }),
+                    "{e}"
+                ),
+            }
         }
     }
 
