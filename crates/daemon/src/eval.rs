@@ -13,7 +13,7 @@
 
 use std::path::{Path, PathBuf};
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use sim::world::World;
 
 use crate::config::{self, Preset};
@@ -92,7 +92,7 @@ pub enum EvalError {
 }
 
 /// The mean scores of one (world, preset, resolution) over the seeds.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct EvalRow {
     /// World name.
     pub world: String,
@@ -129,7 +129,7 @@ pub struct EvalRow {
 }
 
 /// What the evaluation produced.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct EvalReport {
     /// One row per (world, preset, resolution).
     pub rows: Vec<EvalRow>,
@@ -142,7 +142,7 @@ pub struct EvalReport {
 }
 
 /// One score over the members of an ensemble (each member's value is its mean over the seeds).
-#[derive(Debug, Clone, Copy, Default, Serialize)]
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize)]
 pub struct Spread {
     /// Mean over the members.
     pub mean: f64,
@@ -176,7 +176,7 @@ impl Spread {
 }
 
 /// The scores of one (world, preset, resolution) over the members of the ensemble.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct EnsembleRow {
     /// World name.
     pub world: String,
@@ -559,7 +559,7 @@ fn run_ensemble(opts: &EvalOptions) -> Result<EvalReport, EvalError> {
 }
 
 /// Writes `STEM.json` (the report) and `STEM.md` (its table) into `out`.
-fn write_json_and_markdown(
+pub fn write_json_and_markdown(
     out: &Path,
     stem: &str,
     report: &EvalReport,
