@@ -53,7 +53,12 @@ fn pose3(v: &serde_json::Value) -> Option<Pose2> {
 }
 
 /// Per wall: (n, mean signed offset m); and over all horizontal / vertical walls (the y and x offsets).
-fn offsets(grid: &OccupancyGrid, start: Pose2, band_m: f64, cfg: &AlignConfig) -> (Vec<(usize, f64)>, [(usize, f64); 2]) {
+fn offsets(
+    grid: &OccupancyGrid,
+    start: Pose2,
+    band_m: f64,
+    cfg: &AlignConfig,
+) -> (Vec<(usize, f64)>, [(usize, f64); 2]) {
     let pts = fleet::align::occupied_points(grid, cfg.occupied_probability);
     let mut per = vec![(0usize, 0.0f64); WALLS.len()];
     for p in &pts {
@@ -61,7 +66,11 @@ fn offsets(grid: &OccupancyGrid, start: Pose2, band_m: f64, cfg: &AlignConfig) -
         // The nearest wall within the band, away from its ends.
         let mut best: Option<(usize, f64)> = None;
         for (i, &(horizontal, at, lo, hi)) in WALLS.iter().enumerate() {
-            let (across, along) = if horizontal { (q[1] - at, q[0]) } else { (q[0] - at, q[1]) };
+            let (across, along) = if horizontal {
+                (q[1] - at, q[0])
+            } else {
+                (q[0] - at, q[1])
+            };
             if across.abs() < band_m
                 && along > lo + 0.3
                 && along < hi - 0.3
@@ -129,7 +138,11 @@ fn main() -> Result<(), String> {
                 dir = dir.file_name().map_or("".into(), |s| s.to_string_lossy())
             );
             if let (Some((ax, ay)), "raw") = (aligned, what) {
-                print!("; aligned − true ({:+.1}, {:+.1}) cm", 100.0 * (ax - start.x_m), 100.0 * (ay - start.y_m));
+                print!(
+                    "; aligned − true ({:+.1}, {:+.1}) cm",
+                    100.0 * (ax - start.x_m),
+                    100.0 * (ay - start.y_m)
+                );
             }
             println!();
             if args.get(2).is_some_and(|a| a.contains("walls")) {

@@ -8,8 +8,9 @@
 //! known topic or the payload is not of the key's kind, or when its cell size is not the station's.
 //!
 //! [`Station::update`] aligns every robot not yet aligned (a configured start pose first, else by matching
-//! its map against the fused map of those aligned; when no robot has a configured pose, the frame of the
-//! robot with the smallest id defines the building frame) and fuses. A robot that stops sending keeps its last map in the fusion; one
+//! its map against the fused map of those aligned; when no start pose is configured at all, the frame of
+//! the robot with the smallest id defines the building frame; when one is, the others wait for that robot)
+//! and fuses. A robot that stops sending keeps its last map in the fusion; one
 //! that returns resumes from where its sequence numbers say (a gap asks for a snapshot).
 
 use std::collections::BTreeMap;
@@ -360,8 +361,11 @@ impl Station {
     /// Aligns the robots not yet aligned and rebuilds the fused map if any map changed. Returns `true` when
     /// the fused map was rebuilt.
     pub fn update(&mut self) -> bool {
-        // Configured poses, or the first robot as the reference frame.
-        let any_configured = self.robots.keys().any(|k| self.cfg.start_poses.contains_key(k));
+        // Configured poses, or the first robot as the reference frame. Whether any pose is configured is
+        // the configuration's, not the robots heard so far: a robot whose map arrives before the
+        // configured robot's must wait for it, not define the building frame itself (it did in one
+        // `demo --fleet 2` run: robot2 at the origin, 15.7 m and 179° from its start, merged F1 0.573).
+        let any_configured = !self.cfg.start_poses.is_empty();
         let mut have_reference = self.robots.values().any(|r| r.alignment.is_some());
         for (id, r) in self.robots.iter_mut() {
             if r.alignment.is_some() {
@@ -654,6 +658,35 @@ mod tests {
         assert_eq!(s.robots().len(), 1, "only a was accepted");
         assert!(s.update());
         assert!(s.fused().is_occupied(2.0, 0.0));
+    }
+
+    #[test]
+    fn a_robot_heard_before_the_configured_one_waits_for_it() {
+        // Robot "b"'s map arrives first; "a" has the configured start. "b" must not become the
+        // building frame's reference at the origin.
+        let mut s = station();
+        let mut g = OccupancyGrid::new(GridConfig::with_resolution(0.05)).unwrap();
+        g.insert_scan_octomap([0.0, 0.0], &[[2.0, 0.0]], Some(16.0));
+        s.ingest("radarmap/b/map", &map_msg("b", &g, &mut TileTracker::new()), 1)
+            .unwrap();
+        s.update();
+        assert!(
+            s.robots()["b"].alignment.is_none(),
+            "{:?}",
+            s.robots()["b"].alignment
+        );
+        assert_eq!(s.fused().known_cell_count(), 0);
+        s.ingest("radarmap/a/map", &map_msg("a", &g, &mut TileTracker::new()), 2)
+            .unwrap();
+        s.update();
+        assert!(matches!(
+            s.robots()["a"].alignment,
+            Some((_, AlignSource::Configured))
+        ));
+        assert!(!matches!(
+            s.robots()["b"].alignment,
+            Some((_, AlignSource::Reference))
+        ));
     }
 
     #[test]
