@@ -52,15 +52,13 @@ fn pose3(v: &serde_json::Value) -> Option<Pose2> {
     })
 }
 
+/// Cells counted and their mean signed offset, m.
+type Offset = (usize, f64);
+
 /// Per wall: (n, mean signed offset m); and over all horizontal / vertical walls (the y and x offsets).
-fn offsets(
-    grid: &OccupancyGrid,
-    start: Pose2,
-    band_m: f64,
-    cfg: &AlignConfig,
-) -> (Vec<(usize, f64)>, [(usize, f64); 2]) {
+fn offsets(grid: &OccupancyGrid, start: Pose2, band_m: f64, cfg: &AlignConfig) -> (Vec<Offset>, [Offset; 2]) {
     let pts = fleet::align::occupied_points(grid, cfg.occupied_probability);
-    let mut per = vec![(0usize, 0.0f64); WALLS.len()];
+    let mut per: Vec<Offset> = vec![(0, 0.0); WALLS.len()];
     for p in &pts {
         let q = fleet::align::transform(start, *p);
         // The nearest wall within the band, away from its ends.
@@ -84,7 +82,7 @@ fn offsets(
             per[i].1 += d;
         }
     }
-    let mut axes = [(0usize, 0.0f64); 2];
+    let mut axes: [Offset; 2] = [(0, 0.0); 2];
     for (i, w) in WALLS.iter().enumerate() {
         let a = usize::from(!w.0);
         axes[a].0 += per[i].0;
