@@ -31,6 +31,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     std::fs::create_dir_all(out)?;
     write_json_and_markdown(out, "ensemble", &report, &ensemble_markdown(&report))?;
     write_ensemble_chart(&report, &out.join("ensemble.png"))?;
-    println!("{} worlds x presets x cells -> {}", report.ensemble.len(), out.display());
+    println!(
+        "{} worlds x presets x cells -> {}",
+        report.ensemble.len(),
+        out.display()
+    );
     Ok(())
 }
