@@ -8,31 +8,13 @@
 //! cargo run --release -p fleet --example align_replay -- <demo out dir> [hint dx_m dy_m dyaw_deg [free_probability [polish_sigma_cells]]]
 //! ```
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-use fleet::wire::{Payload, decode};
-use fleet::{AlignConfig, RemoteMap, StartHint};
+use fleet::{AlignConfig, StartHint};
 use ogm::{GridConfig, OccupancyGrid, Pose2};
 
-fn load_map(path: &Path, resolution_m: f64) -> Result<RemoteMap, String> {
-    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let m = decode(&bytes).map_err(|e| format!("{}: {e}", path.display()))?;
-    let Payload::Map(u) = m.payload else {
-        return Err(format!("{}: not a map", path.display()));
-    };
-    let mut r = RemoteMap::new(GridConfig::with_resolution(resolution_m)).map_err(|e| e.to_string())?;
-    r.apply(&u);
-    Ok(r)
-}
-
-fn pose3(v: &serde_json::Value) -> Option<Pose2> {
-    let a = v.as_array()?;
-    Some(Pose2 {
-        x_m: a.first()?.as_f64()?,
-        y_m: a.get(1)?.as_f64()?,
-        yaw_rad: a.get(2)?.as_f64()?.to_radians(),
-    })
-}
+mod common;
+use common::{load_map, pose3};
 
 fn wrap_deg(d: f64) -> f64 {
     (d + 540.0).rem_euclid(360.0) - 180.0

@@ -8,11 +8,13 @@
 //! cargo run -p fleet --example wall_offsets -- <demo out dir> [band_m]
 //! ```
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-use fleet::wire::{Payload, decode};
-use fleet::{AlignConfig, RemoteMap};
-use ogm::{GridConfig, OccupancyGrid, Pose2};
+use fleet::AlignConfig;
+use ogm::{OccupancyGrid, Pose2};
+
+mod common;
+use common::{load_map, pose3};
 
 /// fleet_floor's straight walls: (horizontal, position across, from, to along), m.
 const WALLS: &[(bool, f64, f64, f64)] = &[
@@ -31,26 +33,6 @@ const WALLS: &[(bool, f64, f64, f64)] = &[
     (false, 10.5, 5.0, 8.0),
     (false, 8.0, 0.0, 3.0),
 ];
-
-fn load_map(path: &Path, resolution_m: f64) -> Result<RemoteMap, String> {
-    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let m = decode(&bytes).map_err(|e| format!("{}: {e}", path.display()))?;
-    let Payload::Map(u) = m.payload else {
-        return Err(format!("{}: not a map", path.display()));
-    };
-    let mut r = RemoteMap::new(GridConfig::with_resolution(resolution_m)).map_err(|e| e.to_string())?;
-    r.apply(&u);
-    Ok(r)
-}
-
-fn pose3(v: &serde_json::Value) -> Option<Pose2> {
-    let a = v.as_array()?;
-    Some(Pose2 {
-        x_m: a.first()?.as_f64()?,
-        y_m: a.get(1)?.as_f64()?,
-        yaw_rad: a.get(2)?.as_f64()?.to_radians(),
-    })
-}
 
 /// Cells counted and their mean signed offset, m.
 type Offset = (usize, f64);

@@ -267,16 +267,7 @@ impl Field {
     }
     /// Bilinear between cell centres.
     fn sample(&self, p: [f64; 2]) -> f64 {
-        let fx = p[0] / self.res - 0.5;
-        let fy = p[1] / self.res - 0.5;
-        let (x0, y0) = (fx.floor(), fy.floor());
-        let (ax, ay) = (fx - x0, fy - y0);
-        let (x0, y0) = (x0 as i32, y0 as i32);
-        let v00 = f64::from(self.at(x0, y0));
-        let v10 = f64::from(self.at(x0 + 1, y0));
-        let v01 = f64::from(self.at(x0, y0 + 1));
-        let v11 = f64::from(self.at(x0 + 1, y0 + 1));
-        (v00 * (1.0 - ax) + v10 * ax) * (1.0 - ay) + (v01 * (1.0 - ax) + v11 * ax) * ay
+        self.sample_grad(p).0
     }
     /// Bilinear value and its gradient (per metre).
     fn sample_grad(&self, p: [f64; 2]) -> (f64, [f64; 2]) {
