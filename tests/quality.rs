@@ -5,11 +5,9 @@ use radarmap::config::Preset;
 use radarmap::eval;
 
 /// Just under what the default preset reaches on thesis_hallway, seed 1, 5 cm with the nominal sensor model
-/// (0.812; crates/daemon/NOTES.md). It was 0.849 before the online boresight estimate, which reads -0.86° in
-/// this one-sided corridor (the near left wall's points sit at large azimuths, where the angle FFT's bins
-/// are widest) and costs this one run 0.03; it was taken because it gains on the sensor ensemble's mean and
-/// worst member (issue 19's rule), not on the nominal model.
-const DEFAULT_F1_FLOOR: f64 = 0.80;
+/// (0.857; crates/daemon/NOTES.md). The online boresight estimate took it to 0.812 (it read -0.86° from the
+/// divider close on the left) until frames whose inliers sit on one side were left out of it.
+const DEFAULT_F1_FLOOR: f64 = 0.84;
 /// Issue 11's margin over the thesis preset (reached there: 0.849 - 0.514 = 0.33).
 const MIN_F1_MARGIN: f64 = 0.25;
 /// Issue 11's targets for the default preset: ghosts, free cells on walls, ATE per distance travelled

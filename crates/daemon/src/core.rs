@@ -598,13 +598,14 @@ impl Core {
         }
         let s = b.stats();
         format!(
-            "boresight correction {:+.2}° (σ {:.2}°) from {} frames driving ({} too slow, {} turning, {} out of \
-             range)",
+            "boresight correction {:+.2}° (σ {:.2}°) from {} frames driving ({} too slow, {} turning, {} one-sided, \
+             {} out of range)",
             b.correction_rad().to_degrees(),
             b.sigma_rad().to_degrees(),
             s.used,
             s.too_slow,
             s.turning,
+            s.one_sided,
             s.out_of_range + s.invalid
         )
     }
@@ -841,6 +842,7 @@ impl Core {
                         v.covariance_radar_m2ps2,
                         yaw_rate,
                         &self.configured_mount,
+                        ekf::side_counts(&self.points, &v.classes),
                     );
                     self.mount.yaw_rad =
                         ekf::wrap_angle_rad(self.configured_mount.yaw_rad + self.boresight.correction_rad());

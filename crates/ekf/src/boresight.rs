@@ -34,7 +34,7 @@
 //! let delta = 1f64.to_radians();
 //! for _ in 0..300 {
 //!     let v = [0.3 * (-delta).cos(), 0.3 * (-delta).sin()];
-//!     est.observe(v, [[1e-4, 0.0], [0.0, 1e-4]], 0.0, &mount);
+//!     est.observe(v, [[1e-4, 0.0], [0.0, 1e-4]], 0.0, &mount, [12, 9]);
 //! }
 //! // The mount's yaw is corrected by +1° (the 300 frames outweigh the 1° prior 75 to 1).
 //! assert!((est.correction_rad() - delta).abs() < 0.05f64.to_radians());
@@ -65,6 +65,12 @@ pub struct BoresightConfig {
     /// The direction of one frame's velocity is never trusted more than this, rad (its fit's covariance is
     /// optimistic: the per-target angle errors are not in it). Default 0.0349 (2°).
     pub min_frame_sigma_rad: f64,
+    /// A frame is used only when each side of the boresight holds at least this fraction of its
+    /// off-boresight inliers (azimuth beyond ±10°). The lateral velocity is measured by exactly those points,
+    /// and an angle error that depends on the azimuth (the angle FFT's bins widen off boresight) does not
+    /// cancel when they are all on one side: a wall close on one side read 0.9° of bias that was not there.
+    /// 0 uses every frame. Default 0.25.
+    pub min_side_fraction: f64,
 }
 
 impl Default for BoresightConfig {
@@ -77,6 +83,7 @@ impl Default for BoresightConfig {
             max_correction_rad: 0.0873,
             prior_sigma_rad: 0.0175,
             min_frame_sigma_rad: 0.0349,
+            min_side_fraction: 0.25,
         }
     }
 }
@@ -105,6 +112,12 @@ impl BoresightConfig {
                     reason: "must be finite and > 0",
                 });
             }
+        }
+        if !(0.0..=0.5).contains(&self.min_side_fraction) {
+            return Err(BoresightError::InvalidConfig {
+                field: "min_side_fraction",
+                reason: "must be in [0, 0.5]",
+            });
         }
         if self.max_correction_rad > std::f64::consts::FRAC_PI_4 {
             return Err(BoresightError::InvalidConfig {
@@ -138,6 +151,8 @@ pub enum BoresightOutcome {
     TooSlow,
     /// Turning faster than `max_yaw_rate_rps`.
     Turning,
+    /// The off-boresight inliers were (nearly) all on one side (`min_side_fraction`).
+    OneSided,
     /// The frame's yaw was farther than `max_correction_rad` from the configured one.
     OutOfRange {
         /// The frame's yaw correction, rad.
@@ -163,6 +178,8 @@ pub struct BoresightStats {
     pub too_slow: u64,
     /// Frames turning.
     pub turning: u64,
+    /// Frames whose off-boresight inliers were on one side.
+    pub one_sided: u64,
     /// Frames out of range.
     pub out_of_range: u64,
     /// Frames with a non-finite velocity or covariance.
@@ -218,15 +235,21 @@ impl BoresightEstimator {
 
     /// One frame: the radar's velocity over ground in the radar frame (`EgoVelocity::velocity_radar_mps`,
     /// fitted from the uncorrected detections) with its covariance, the body's yaw rate (rad/s, CCW) and the
-    /// configured mount (its yaw is the reference the correction is relative to).
+    /// configured mount (its yaw is the reference the correction is relative to), and the fit's inliers
+    /// beyond ±10° of the boresight on its left and on its right ([`side_counts`]).
     pub fn observe(
         &mut self,
         velocity_radar_mps: [f64; 2],
         covariance_radar_m2ps2: [[f64; 2]; 2],
         yaw_rate_rps: f64,
         mount: &Mount,
+        inliers_left_right: [usize; 2],
     ) -> BoresightOutcome {
         let outcome = self.judge(velocity_radar_mps, covariance_radar_m2ps2, yaw_rate_rps, mount);
+        let outcome = match outcome {
+            BoresightOutcome::Used { .. } if !self.balanced(inliers_left_right) => BoresightOutcome::OneSided,
+            o => o,
+        };
         match outcome {
             BoresightOutcome::Used {
                 correction_rad,
@@ -239,11 +262,20 @@ impl BoresightEstimator {
             }
             BoresightOutcome::TooSlow => self.stats.too_slow += 1,
             BoresightOutcome::Turning => self.stats.turning += 1,
+            BoresightOutcome::OneSided => self.stats.one_sided += 1,
             BoresightOutcome::OutOfRange { .. } => self.stats.out_of_range += 1,
             BoresightOutcome::Invalid => self.stats.invalid += 1,
             BoresightOutcome::Disabled => {}
         }
         outcome
+    }
+
+    fn balanced(&self, [left, right]: [usize; 2]) -> bool {
+        if self.cfg.min_side_fraction <= 0.0 {
+            return true;
+        }
+        let total = left + right;
+        total > 0 && (left.min(right) as f64) >= self.cfg.min_side_fraction * total as f64
     }
 
     fn judge(&self, v: [f64; 2], p: [[f64; 2]; 2], yaw_rate_rps: f64, mount: &Mount) -> BoresightOutcome {
@@ -289,11 +321,38 @@ impl BoresightEstimator {
     }
 }
 
+/// The points of `points` marked `Inlier` in `classes` (the same order, as `EgoVelocity::classes`) that lie
+/// beyond ±10° of the boresight, on its left and on its right: the last argument of
+/// [`BoresightEstimator::observe`].
+pub fn side_counts(points: &[crate::RadarPoint], classes: &[crate::PointClass]) -> [usize; 2] {
+    // sin 10°
+    const SIN_OFF_BORESIGHT: f32 = 0.173_648_18;
+    let mut counts = [0usize; 2];
+    for (p, c) in points.iter().zip(classes) {
+        if *c != crate::PointClass::Inlier {
+            continue;
+        }
+        let r = p.x_m.hypot(p.y_m);
+        if !(r > 0.0) {
+            continue;
+        }
+        // TI x is to the right of the boresight.
+        let s = p.x_m / r;
+        if s <= -SIN_OFF_BORESIGHT {
+            counts[0] += 1;
+        } else if s >= SIN_OFF_BORESIGHT {
+            counts[1] += 1;
+        }
+    }
+    counts
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     const COV: [[f64; 2]; 2] = [[1e-4, 0.0], [0.0, 1e-4]];
+    const BAL: [usize; 2] = [10, 10];
 
     fn turned(v: [f64; 2], by_rad: f64) -> [f64; 2] {
         let (s, c) = by_rad.sin_cos();
@@ -318,7 +377,7 @@ mod tests {
             let mut est = BoresightEstimator::new(BoresightConfig::default()).unwrap();
             let truth = 0.3 + 1.5f64.to_radians();
             for _ in 0..2000 {
-                let out = est.observe(radar_velocity(u, w, &mount, truth), COV, w, &mount);
+                let out = est.observe(radar_velocity(u, w, &mount, truth), COV, w, &mount, BAL);
                 assert!(matches!(out, BoresightOutcome::Used { .. }), "{u} {w}: {out:?}");
             }
             let err = est.correction_rad() - 1.5f64.to_radians();
@@ -331,18 +390,18 @@ mod tests {
         let mount = Mount::default();
         let mut est = BoresightEstimator::new(BoresightConfig::default()).unwrap();
         assert_eq!(
-            est.observe([0.05, 0.0], COV, 0.0, &mount),
+            est.observe([0.05, 0.0], COV, 0.0, &mount, BAL),
             BoresightOutcome::TooSlow
         );
         assert_eq!(
-            est.observe([0.3, 0.0], COV, 0.5, &mount),
+            est.observe([0.3, 0.0], COV, 0.5, &mount, BAL),
             BoresightOutcome::Turning
         );
         // A fit taken by a person walking across: 30° off.
-        let wild = est.observe(turned([0.3, 0.0], 0.5), COV, 0.0, &mount);
+        let wild = est.observe(turned([0.3, 0.0], 0.5), COV, 0.0, &mount, BAL);
         assert!(matches!(wild, BoresightOutcome::OutOfRange { .. }), "{wild:?}");
         assert_eq!(
-            est.observe([f64::NAN, 0.0], COV, 0.0, &mount),
+            est.observe([f64::NAN, 0.0], COV, 0.0, &mount, BAL),
             BoresightOutcome::Invalid
         );
         let s = est.stats();
@@ -361,7 +420,7 @@ mod tests {
         let cfg = est.config().clone();
         let w_frame = cfg.min_frame_sigma_rad.powi(-2);
         let expected = 2f64.to_radians() * w_frame / (w_frame + cfg.prior_sigma_rad.powi(-2));
-        est.observe(turned([0.3, 0.0], -2f64.to_radians()), COV, 0.0, &mount);
+        est.observe(turned([0.3, 0.0], -2f64.to_radians()), COV, 0.0, &mount, BAL);
         let c = est.correction_rad();
         assert!((c - expected).abs() < 1e-9, "{}", c.to_degrees());
         assert!(
@@ -389,6 +448,7 @@ mod tests {
                 [[4e-4, 0.0], [0.0, 4e-4]],
                 0.0,
                 &mount,
+                BAL,
             );
         }
         // The velocity seen turned by `bias` (its detections are too): the mount is corrected by -bias.
@@ -397,9 +457,63 @@ mod tests {
     }
 
     #[test]
+    fn frames_whose_inliers_sit_on_one_side_are_left_out_and_counted() {
+        let mount = Mount::default();
+        let mut est = BoresightEstimator::new(BoresightConfig::default()).unwrap();
+        let v = turned([0.3, 0.0], -1f64.to_radians());
+        // 2 of 12 on the left: below a quarter.
+        assert_eq!(
+            est.observe(v, COV, 0.0, &mount, [2, 10]),
+            BoresightOutcome::OneSided
+        );
+        assert_eq!(
+            est.observe(v, COV, 0.0, &mount, [0, 0]),
+            BoresightOutcome::OneSided
+        );
+        assert!(matches!(
+            est.observe(v, COV, 0.0, &mount, [3, 9]),
+            BoresightOutcome::Used { .. }
+        ));
+        assert_eq!((est.stats().one_sided, est.stats().used), (2, 1));
+        // 0 takes every frame.
+        let mut all = BoresightEstimator::new(BoresightConfig {
+            min_side_fraction: 0.0,
+            ..BoresightConfig::default()
+        })
+        .unwrap();
+        assert!(matches!(
+            all.observe(v, COV, 0.0, &mount, [0, 0]),
+            BoresightOutcome::Used { .. }
+        ));
+    }
+
+    #[test]
+    fn side_counts_takes_inliers_beyond_ten_degrees_by_side() {
+        use crate::{PointClass, RadarPoint};
+        let at = |az_deg: f32| RadarPoint {
+            x_m: 3.0 * az_deg.to_radians().sin(),
+            y_m: 3.0 * az_deg.to_radians().cos(),
+            z_m: 0.0,
+            doppler_mps: 0.0,
+            snr_db: 20.0,
+        };
+        // TI azimuth is positive to the right.
+        let points = [at(-30.0), at(-12.0), at(-5.0), at(5.0), at(40.0), at(-50.0)];
+        let classes = [
+            PointClass::Inlier,
+            PointClass::Inlier,
+            PointClass::Inlier,
+            PointClass::Inlier,
+            PointClass::Inlier,
+            PointClass::Moving,
+        ];
+        assert_eq!(side_counts(&points, &classes), [2, 1]);
+    }
+
+    #[test]
     fn disabled_corrects_nothing_and_bad_config_is_named() {
         let mut est = BoresightEstimator::new(BoresightConfig::thesis()).unwrap();
-        let out = est.observe(turned([0.3, 0.0], 0.03), COV, 0.0, &Mount::default());
+        let out = est.observe(turned([0.3, 0.0], 0.03), COV, 0.0, &Mount::default(), BAL);
         assert_eq!(out, BoresightOutcome::Disabled);
         assert_eq!(est.correction_rad(), 0.0);
         let bad = BoresightConfig {

@@ -77,7 +77,9 @@ mod filter;
 mod frames;
 mod rng;
 
-pub use boresight::{BoresightConfig, BoresightError, BoresightEstimator, BoresightOutcome, BoresightStats};
+pub use boresight::{
+    BoresightConfig, BoresightError, BoresightEstimator, BoresightOutcome, BoresightStats, side_counts,
+};
 pub use ego::{
     EgoVelocity, EgoVelocityConfig, EgoVelocityError, EgoVelocityEstimator, EgoVelocityMethod, PointClass,
     THESIS_LATERAL_VARIANCE_M2PS2, estimate_ego_velocity,
