@@ -333,7 +333,7 @@ pub fn side_counts(points: &[crate::RadarPoint], classes: &[crate::PointClass]) 
             continue;
         }
         let r = p.x_m.hypot(p.y_m);
-        if !(r > 0.0) {
+        if !r.is_finite() || r <= 0.0 {
             continue;
         }
         // TI x is to the right of the boresight.
