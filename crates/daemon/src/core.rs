@@ -453,8 +453,6 @@ pub struct Core {
     cfg: CoreConfig,
     /// The mount in use: the configured one with the boresight correction added to its yaw.
     mount: Mount,
-    /// The configured mount.
-    configured_mount: Mount,
     /// The online boresight-yaw estimate.
     boresight: ekf::BoresightEstimator,
     ego: EgoVelocityEstimator,
@@ -516,7 +514,6 @@ impl Core {
             awr1843::integrity::HeaderContinuity::new(cfg.quantisation.map_or(0.0, |q| q.frame_period_s));
         Ok(Self {
             mount: cfg.mount.to_mount(),
-            configured_mount: cfg.mount.to_mount(),
             boresight,
             cfg,
             ego,
@@ -579,14 +576,9 @@ impl Core {
         self.stats
     }
 
-    /// The online boresight-yaw estimate (its correction is in use in [`Self::mount`]).
+    /// The online boresight-yaw estimate (its correction is added to the configured mount's yaw).
     pub fn boresight(&self) -> &ekf::BoresightEstimator {
         &self.boresight
-    }
-
-    /// The radar mount in use: the configured one with the boresight correction added to its yaw.
-    pub fn mount(&self) -> Mount {
-        self.mount
     }
 
     /// One line on the boresight estimate, for summaries: the correction, its σ and the frames it used, or
@@ -837,15 +829,16 @@ impl Core {
             Ok(v) => {
                 let yaw_rate = self.ekf.state().yaw_rate_rps;
                 if !v.zero_velocity && v.method == ekf::EgoVelocityMethod::Ransac {
+                    let configured = self.cfg.mount.to_mount();
                     self.boresight.observe(
                         v.velocity_radar_mps,
                         v.covariance_radar_m2ps2,
                         yaw_rate,
-                        &self.configured_mount,
+                        &configured,
                         ekf::side_counts(&self.points, &v.classes),
                     );
                     self.mount.yaw_rad =
-                        ekf::wrap_angle_rad(self.configured_mount.yaw_rad + self.boresight.correction_rad());
+                        ekf::wrap_angle_rad(configured.yaw_rad + self.boresight.correction_rad());
                 }
                 let body = v.to_body(yaw_rate, &self.mount);
                 let outcome = self

@@ -8,10 +8,10 @@
 //!    and flag the moving ones ([`PointClass::Moving`]: do not map them). The 2019 thesis's method (mean
 //!    -Doppler near boresight) is kept as [`EgoVelocityMethod::Thesis`].
 //! 2. **IMU** heading and yaw rate, fused with the body velocity in [`Ekf`] (state x, y, yaw, forward and
-//!    lateral velocity, yaw rate, gyro bias; prediction at the IMU rate; chi-square gating; Joseph-form updates;
-//!    a differential drive's "no sideways slip" prior fused with each body velocity; out-of-order
-//!    measurements within a short window applied in time order, older ones refused or, as robot_localization
-//!    does, applied correct-only).
+//!    lateral velocity, yaw rate, gyro bias, the IMU heading's drift; prediction at the IMU rate; chi-square
+//!    gating; Joseph-form updates; a differential drive's "no sideways slip" prior fused with each body
+//!    velocity; out-of-order measurements within a short window applied in time order, older ones refused or,
+//!    as robot_localization does, applied correct-only).
 //! 3. **Map pose** ([`Ekf::update_pose`]): an `[x, y, yaw]` with its covariance, e.g. from matching a radar
 //!    scan against the map built so far (`ogm::OccupancyGrid::match_scan`); it keeps the odometry's drift from
 //!    growing where the radar sees the same landmarks for metres.
