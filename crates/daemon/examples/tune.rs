@@ -5,7 +5,9 @@
 //! prints the mean scores per override. `-` as CFG_FILE means the shipped `config/radar.cfg`.
 //! With `TUNE_ENSEMBLE=N` in the environment, every seed is run under sensor models 1..=N of
 //! `sim::ensemble::SensorFamily::new(1)` (`TUNE_MEMBERS=a,b` picks members), and the worst member's F1 is
-//! printed beside the mean.
+//! printed beside the mean. `TUNE_ABLATE=mirror,second_trip,floor,false_alarm,angle,range,bias,imu` removes
+//! those error sources from every member before generating (which one makes a world's failure).
+//! `TUNE_PNG=DIR` writes each run's map to `DIR/WORLD_mK.png`.
 use radarmap::config::{Config, Preset};
 use radarmap::demo::{DEMO_RADAR_CFG, demo_config};
 use radarmap::eval::{generate_with_cfg, map_run_with};
@@ -18,6 +20,29 @@ fn merge(base: &mut serde_json::Value, over: &serde_json::Value) {
             }
         }
         (b, o) => *b = o.clone(),
+    }
+}
+
+/// Removes the error sources named in `TUNE_ABLATE` from a member's generation options.
+fn ablate(o: &mut sim::offline::OfflineOptions) {
+    let Ok(list) = std::env::var("TUNE_ABLATE") else {
+        return;
+    };
+    for what in list.split(',') {
+        match what {
+            "mirror" => o.model.min_mirror_db = 1e9,
+            "second_trip" => o.model.second_trip_db = None,
+            "floor" => o.model.floor_sigma0_db = None,
+            "false_alarm" => o.model.false_alarm_scale = 0.0,
+            "angle" => o.model.angle_noise_deg = 0.0,
+            "range" => o.model.range_noise_m = 0.0,
+            "bias" => {
+                o.model.azimuth_bias_deg = 0.0;
+                o.model.channel_phase_error_deg.clear();
+            }
+            "imu" => o.imu_errors = Default::default(),
+            other => eprintln!("TUNE_ABLATE: unknown source {other:?}"),
+        }
     }
 }
 
@@ -66,7 +91,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 let m = family.member(k);
                 let varied = m.world(&world);
                 for s in 1..=seeds {
-                    runs.push(sim::offline::generate(&varied, &m.offline_options(s, &cfg_text))?);
+                    let mut o = m.offline_options(s, &cfg_text);
+                    ablate(&mut o);
+                    runs.push(sim::offline::generate(&varied, &o)?);
                     run_member.push(k);
                 }
             }
@@ -75,7 +102,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let over: serde_json::Value = serde_json::from_str(ov)?;
             let (mut f1, mut p, mut r, mut g, mut fw, mut ate, mut dist) =
                 (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
-            let mut per_member: std::collections::BTreeMap<u64, (f64, f64)> = Default::default();
+            let mut per_member: std::collections::BTreeMap<u64, (f64, f64, f64)> = Default::default();
             // Boresight: the estimate's error against the member's azimuth bias (the sim adds the bias to the
             // TI azimuth, clockwise, so the right correction is +bias), rad.
             let mut bore_err_sq = 0.0;
@@ -85,6 +112,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 let config: Config = serde_json::from_value(v)?;
                 let m = map_run_with(run, config, &cfg_text)?;
                 let sc = sim::score::score_run(&m.map, &world, &run.truth, Some(&m.estimate), &opts)?;
+                if let Ok(dir) = std::env::var("TUNE_PNG") {
+                    let path = std::path::Path::new(&dir).join(format!("{world_name}_m{k}.png"));
+                    radarmap::eval::write_side_by_side(&[&m.map], &path)?;
+                }
                 let bias_rad = if *k == 0 {
                     0.0
                 } else {
@@ -95,6 +126,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 let e = per_member.entry(*k).or_default();
                 e.0 += sc.f1;
                 e.1 += 1.0;
+                e.2 += sc.ate_rmse_m.unwrap_or(0.0);
                 p += sc.precision;
                 r += sc.recall;
                 g += sc.ghost_ratio;
@@ -105,12 +137,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let n = runs.len() as f64;
             let worst = per_member
                 .iter()
-                .map(|(k, (s, c))| (*k, s / c))
+                .map(|(k, (s, c, _))| (*k, s / c))
                 .min_by(|a, b| a.1.total_cmp(&b.1))
                 .unwrap_or((0, 0.0));
             let members: Vec<String> = per_member
                 .iter()
-                .map(|(k, (s, c))| format!("{k}:{:.3}", s / c))
+                .map(|(k, (s, c, a))| format!("{k}:{:.3}/{:.2}", s / c, a / c))
                 .collect();
             println!(
                 "{world_name:15} F1 {:.3} worst {:.3} (m{}) P {:.3} R {:.3} ghost {:.3} freewall {:.3} ATE {:.3} m ({:.2} %) boresight err rms {:.2}°  {ov}  [{}]",

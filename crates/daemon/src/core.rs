@@ -94,6 +94,11 @@ pub struct MappingConfig {
     /// robot, so it stays inside the body with a few centimetres of pose error. Use half your robot's
     /// width, less the pose error you expect.
     pub footprint_radius_m: f64,
+    /// Frame-to-frame confirmation: a detection is mapped only when one of the previous frames had a
+    /// detection within its gate in the map frame (a CFAR false alarm is not there again, and its ray would
+    /// clear cells through the walls). Default: the two frames before, gate 0.15 m + 6 % of the range; the
+    /// thesis preset: off.
+    pub confirm: ogm::ConfirmConfig,
     /// Scan-to-map matching of each frame's static detections, fused as a pose into the filter (off in
     /// the thesis preset).
     pub scan_match: ogm::ScanMatchConfig,
@@ -115,6 +120,7 @@ impl Default for MappingConfig {
             max_z_m: 2.2,
             floor_z_m: -0.12,
             footprint_radius_m: 0.1,
+            confirm: ogm::ConfirmConfig::default(),
             scan_match: ogm::ScanMatchConfig::default(),
             walls: ogm::WallConfig::default(),
         }
@@ -238,6 +244,8 @@ pub enum CoreError {
     Grid(#[from] ogm::ConfigError),
     #[error("mapping.grid: {0}")]
     Centroids(#[from] ogm::CentroidsError),
+    #[error("mapping.confirm: {0}")]
+    Confirm(#[from] ogm::ConfirmConfigError),
 }
 
 /// What one radar frame did.
@@ -436,6 +444,9 @@ pub struct CoreStats {
     pub detections_moving: u64,
     /// Detections not mapped because they fell where the robot's body had been (`footprint_radius_m`).
     pub detections_in_footprint: u64,
+    /// Detections not mapped because no detection of the frames before lay near them (`mapping.confirm`:
+    /// CFAR false alarms).
+    pub detections_unconfirmed: u64,
     /// IMU samples fused.
     pub imu_samples: u64,
     /// Inputs older than the previous one (applied anyway; the EKF re-runs its short history).
@@ -468,6 +479,12 @@ pub struct Core {
     points_xy: Vec<[f32; 2]>,
     /// Where the robot's body has been (`footprint_radius_m`).
     swept: ogm::SweptArea,
+    /// The last frames' mapped candidates (`mapping.confirm`).
+    confirmer: ogm::FrameConfirmer,
+    /// This frame's candidates for mapping: (index of the detection, map xy, range), and their verdicts.
+    candidates: Vec<(usize, [f64; 2], f64)>,
+    candidate_xy: Vec<([f64; 2], f64)>,
+    confirmed: Vec<bool>,
     /// Frame number and cycle counter of the previous accepted radar frame (integrity).
     headers: awr1843::integrity::HeaderContinuity,
     /// Where the radar mapped from: a position every `OBSERVER_STEP_M` (the wall fit tells mirror ghosts
@@ -510,6 +527,7 @@ impl Core {
         let grid = OccupancyGrid::new(cfg.mapping.grid.clone())?;
         let centroids = ogm::HitCentroids::new(grid.resolution_m())?;
         let swept = ogm::SweptArea::new(grid.resolution_m());
+        let confirmer = ogm::FrameConfirmer::new(cfg.mapping.confirm)?;
         let headers =
             awr1843::integrity::HeaderContinuity::new(cfg.quantisation.map_or(0.0, |q| q.frame_period_s));
         Ok(Self {
@@ -527,6 +545,10 @@ impl Core {
             movers: Vec::new(),
             points_xy: Vec::new(),
             swept,
+            confirmer,
+            candidates: Vec::new(),
+            candidate_xy: Vec::new(),
+            confirmed: Vec::new(),
             headers,
             observers: Vec::new(),
             last_match_ns: None,
@@ -875,6 +897,7 @@ impl Core {
             self.hits.clear();
             self.movers.clear();
             self.points_xy.clear();
+            self.candidates.clear();
             let (cs, ss) = (sensor_pose.yaw_rad.cos(), sensor_pose.yaw_rad.sin());
             for (i, d) in detections.iter().enumerate() {
                 let class = classes.get(i).copied().unwrap_or(PointClass::Unclassified);
@@ -911,11 +934,28 @@ impl Core {
                     self.stats.detections_in_footprint += 1;
                     continue;
                 }
+                self.candidates.push((i, [px, py], f64::from(range_xy)));
+            }
+            self.candidate_xy.clear();
+            self.candidate_xy
+                .extend(self.candidates.iter().map(|&(_, xy, r)| (xy, r)));
+            self.confirmer.confirm(t, &self.candidate_xy, &mut self.confirmed);
+            for (&(i, [px, py], _), &ok) in self.candidates.iter().zip(&self.confirmed) {
+                if !ok {
+                    self.stats.detections_unconfirmed += 1;
+                    continue;
+                }
+                let Some(d) = detections.get(i) else {
+                    continue;
+                };
                 if let Some(flag) = report.mapped.get_mut(i) {
                     *flag = true;
                 }
                 match m.sensor_model {
-                    SensorModel::Radar => self.hits.push(radar_hit(d, range_xy)),
+                    SensorModel::Radar => {
+                        let range_xy = (d.x_m * d.x_m + d.y_m * d.y_m).sqrt();
+                        self.hits.push(radar_hit(d, range_xy))
+                    }
                     SensorModel::Octomap => self.points_xy.push([px as f32, py as f32]),
                 }
             }

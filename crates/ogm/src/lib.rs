@@ -21,6 +21,9 @@
 //!   each cell the detections fell, and [`extract_walls_with`] fits the walls through them: sub-cell walls.
 //! * The robot's footprint ([`SweptArea`], [`OccupancyGrid::clear_footprint`]): cells the robot's body
 //!   covered are free, and detections in them (floor clutter ahead of a low radar) are not mapped.
+//! * Frame-to-frame confirmation ([`FrameConfirmer`], [`ConfirmConfig`]): a detection is mapped only when
+//!   one of the previous frames had one near it (a CFAR false alarm is not there again; its ray would
+//!   clear cells through the walls).
 //! * Exports: [`OccupancyArray`] (ROS `OccupancyGrid` convention), map_saver PGM + YAML ([`save_map`],
 //!   ROS1 exact or nav2), PNG ([`save_png`]), and a loader with map_server semantics ([`load_map`]).
 //!
@@ -52,6 +55,7 @@
 mod batch;
 mod centroids;
 mod config;
+mod confirm;
 mod dda;
 mod export;
 mod footprint;
@@ -67,6 +71,7 @@ pub use config::{
     ConfigError, GridConfig, MAX_RESOLUTION_M, MIN_RESOLUTION_M, RadarModelConfig, SensorModel, logodds,
     probability,
 };
+pub use confirm::{ConfirmConfig, ConfirmConfigError, FrameConfirmer};
 pub use export::{
     CellValues, ExportError, LoadError, LoadMode, MapFiles, MapMetadata, MapSaverFlavor, OccupancyArray,
     load_map, map_png, map_saver_pgm, map_saver_pixel, map_saver_pixels, map_saver_yaml, parse_map_yaml,

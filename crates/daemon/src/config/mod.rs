@@ -381,6 +381,7 @@ impl Config {
             c.mapping.scan_match.enabled = false;
             c.mapping.walls.enabled = false;
             c.mapping.footprint_radius_m = 0.0;
+            c.mapping.confirm = ogm::ConfirmConfig::off();
         }
         c
     }
@@ -776,6 +777,10 @@ fn validate(c: &Config) -> Result<(), (String, String)> {
             format!("{} is not in [0, 1] m", c.mapping.footprint_radius_m),
         ));
     }
+    c.mapping
+        .confirm
+        .validate()
+        .map_err(|e| prefixed("mapping.confirm", &e.to_string()))?;
     c.mapping
         .scan_match
         .validate()
