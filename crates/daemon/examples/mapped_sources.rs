@@ -61,6 +61,38 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     let (s, c) = st.pose.yaw_rad.sin_cos();
                     frame += 1;
                     let StepReport::Radar(r) = rep else { continue };
+                    if let Ok(w) = std::env::var("WATCH") {
+                        // WATCH=x,y: the cell's log-odds after each frame, and what the frame did.
+                        let v: Vec<f64> = w.split(',').filter_map(|t| t.parse().ok()).collect();
+                        if v.len() == 2 {
+                            let nearest = dets
+                                .iter()
+                                .enumerate()
+                                .map(|(i, d)| {
+                                    let p = [
+                                        st.pose.x_m + d.y_m * c + d.x_m * s,
+                                        st.pose.y_m + d.y_m * s - d.x_m * c,
+                                    ];
+                                    (i, (p[0] - v[0]).hypot(p[1] - v[1]), d)
+                                })
+                                .min_by(|a, b| a.1.total_cmp(&b.1));
+                            println!(
+                                "  f{} yaw {:+.0}° est ({:+.3},{:+.3},{:+.1}°) cell {:?} nearest det {:?} insert {:?} ego {:?}",
+                                frame - 1,
+                                st.pose.yaw_rad.to_degrees(),
+                                r.sensor_pose.map_or(f64::NAN, |p| p.x_m),
+                                r.sensor_pose.map_or(f64::NAN, |p| p.y_m),
+                                r.sensor_pose.map_or(f64::NAN, |p| p.yaw_rad.to_degrees()),
+                                core.grid().logodds_at(v[0], v[1]),
+                                nearest.map(|(i, dist, d)| (
+                                    format!("{:.2}m {:?} {:.0}dB", dist, d.source, d.snr_db),
+                                    r.mapped.get(i).copied()
+                                )),
+                                r.insert.map(|s| (s.points_used, s.ghosts, s.weak)),
+                                r.ego.as_ref().map(|e| e.zero_velocity).map_err(|e| e.to_string()),
+                            );
+                        }
+                    }
                     for (i, d) in dets.iter().enumerate() {
                         *all.entry(d.source).or_default() += 1;
                         if !r.mapped.get(i).copied().unwrap_or(false) {

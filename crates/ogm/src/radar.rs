@@ -379,6 +379,7 @@ impl OccupancyGrid {
                             .filter(|(_, a2)| (a2 - az).abs() <= shadow_half)
                             .map(|(r2, _)| *r2),
                     )
+                    .chain(second_trip_parent(hits, range, az, snr, model, shadow_half))
                     .reduce(f64::min)
                     .filter(|d| *d < range - f64::from(model.ghost_margin_m));
                 let mirror = if block.is_none() && model.mirror_depth_m > 0.0 {
@@ -598,6 +599,30 @@ impl OccupancyGrid {
         }
         stats
     }
+}
+
+/// The range of the target whose second-trip echo `(range, az, snr)` is, when the scan holds one
+/// (`RadarModelConfig::second_trip_drop_db`).
+fn second_trip_parent(
+    hits: &[RadarHit],
+    range: f64,
+    az: f64,
+    snr: f32,
+    model: &RadarModelConfig,
+    az_half: f64,
+) -> Option<f64> {
+    let drop = model.second_trip_drop_db?;
+    let tol = 3.0 * f64::from(model.range_sigma_m);
+    hits.iter()
+        .filter(|p| {
+            let (r, a) = (f64::from(p.range_m), f64::from(p.azimuth_rad));
+            r >= f64::from(model.min_range_m)
+                && (range - 2.0 * r).abs() <= tol
+                && (a - az).abs() <= az_half
+                && p.snr_db >= snr + drop
+        })
+        .map(|p| f64::from(p.range_m))
+        .reduce(f64::min)
 }
 
 #[cfg(test)]
@@ -852,6 +877,8 @@ mod tests {
             (
                 RadarModelConfig {
                     shadow_snr_db: None,
+                    // (2.0 m is twice 1.0 m: the same-scan second-trip test would take it)
+                    second_trip_drop_db: None,
                     ..m.clone()
                 },
                 strong,
@@ -870,6 +897,65 @@ mod tests {
         assert!(
             bad.validate()
                 .is_err_and(|e| e.to_string().contains("shadow_snr_db"))
+        );
+    }
+
+    #[test]
+    fn a_weaker_detection_at_twice_a_targets_range_in_its_beam_is_its_second_trip() {
+        let plate = RadarHit {
+            snr_db: 40.0,
+            ..hit(0.7, 0.0)
+        };
+        let echo = RadarHit {
+            snr_db: 25.0,
+            ..hit(1.4, 0.02)
+        };
+        // Too strong for an echo of the plate (within 6 dB), or at another range: real targets.
+        let strong_behind = RadarHit {
+            snr_db: 36.0,
+            ..hit(1.4, 0.02)
+        };
+        let beyond = RadarHit {
+            snr_db: 25.0,
+            ..hit(1.8, 0.02)
+        };
+        let m = RadarModelConfig {
+            shadow_snr_db: None,
+            ..RadarModelConfig::default()
+        };
+        let mut g = grid();
+        let s = g.insert_radar_scan(P0, &[plate, echo], &m);
+        assert_eq!(s.ghosts, 1);
+        assert!(g.is_occupied(0.7, 0.0));
+        assert_eq!(
+            g.state_at(1.4, 0.03),
+            CellState::Unknown,
+            "the echo marks nothing"
+        );
+        assert_eq!(
+            g.state_at(1.1, 0.0),
+            CellState::Unknown,
+            "nor clears behind the plate"
+        );
+        for other in [strong_behind, beyond] {
+            let mut g = grid();
+            let s = g.insert_radar_scan(P0, &[plate, other], &m);
+            assert_eq!(s.ghosts, 0, "{other:?}");
+        }
+        let off = RadarModelConfig {
+            second_trip_drop_db: None,
+            ..m.clone()
+        };
+        let mut g = grid();
+        assert_eq!(g.insert_radar_scan(P0, &[plate, echo], &off).ghosts, 0);
+        assert!(g.is_occupied(1.4, 0.03));
+        let bad = RadarModelConfig {
+            second_trip_drop_db: Some(f32::INFINITY),
+            ..m
+        };
+        assert!(
+            bad.validate()
+                .is_err_and(|e| e.to_string().contains("second_trip_drop_db"))
         );
     }
 

@@ -19,7 +19,9 @@
 //!    [`WallConfig::min_length_m`] is a wall (3x the support off the main axes, the strongest walls'
 //!    direction mod 90°); its cells and the spread around it leave the vote, and the next line follows;
 //! 4. with the sensor positions ([`extract_walls_seen_from`]), a wall parallel behind another at once or
-//!    twice the sensor's distance in front of it is a mirror ghost: it and its cells are removed;
+//!    twice the sensor's distance in front of it is a mirror ghost: it and its cells are removed; so is a
+//!    wall, or a cluster of cells touching no wall, that the sensor saw mostly behind an occupied cell at
+//!    such a distance (the image of a glint too short to fit as a wall, such as a metal box's short plate);
 //! 5. the walls are drawn into the map one cell thick; occupied cells within [`WallConfig::absorb_m`] of a
 //!    wall but more than [`WallConfig::keep_cells`] off its line (the beam's spread) become unknown, and so
 //!    do free cells within [`WallConfig::guard_band_m`] of it;
@@ -93,7 +95,9 @@ pub struct WallConfig {
     /// an echo now and then; the echoes say the cell is not empty.
     pub hit_cells_not_free: bool,
     /// A wall parallel behind another at the sensor's distance in front of it, within this fraction of
-    /// that distance (at least 0.5 m), is a mirror ghost (0 keeps mirror images).
+    /// that distance (at least 0.5 m), is a mirror ghost (0 keeps mirror images). So is a wall or a cluster
+    /// of occupied cells touching no wall that the observers see mostly behind an occupied cell at one or two
+    /// times their distance to it (the image of a glint too short to be a wall: a metal box's short plate).
     pub mirror_tolerance: f64,
     /// Clusters of occupied cells of at most this area that touch no wall, and whose strongest cell is at
     /// most `speck_max_value`, are removed (0 keeps them): floor clutter and false alarms seen a few times,
@@ -305,7 +309,36 @@ pub fn extract_walls_with(
             support_cells: sg.support,
         })
         .collect();
-    let ghosts = mirror_ghosts(&all, observers_m, cfg);
+    let mut ghosts = mirror_ghosts(&all, observers_m, cfg);
+    let mirrors = if observers_m.is_empty() || cfg.mirror_tolerance <= 0.0 {
+        MirrorMask {
+            mask: Vec::new(),
+            w: 0,
+            h: 0,
+            res,
+            origin_m: [0.0, 0.0],
+        }
+    } else {
+        MirrorMask::new(map, cfg)
+    };
+    for (g, wall) in ghosts.iter_mut().zip(&all) {
+        let on_wall = |f: f64| {
+            [
+                wall.a_m[0] + f * (wall.b_m[0] - wall.a_m[0]),
+                wall.a_m[1] + f * (wall.b_m[1] - wall.a_m[1]),
+            ]
+        };
+        if !*g
+            && seen_only_as_an_image(
+                &mirrors,
+                &[on_wall(0.25), on_wall(0.5), on_wall(0.75)],
+                observers_m,
+                cfg,
+            )
+        {
+            *g = true;
+        }
+    }
     let mut out = map.clone();
     // Ghost walls: their cells go, and they are not drawn.
     let absorb = cfg.absorb_m / res;
@@ -371,7 +404,7 @@ pub fn extract_walls_with(
     // Specks: small clusters of occupied cells away from every wall (floor clutter, multipath blobs, a
     // false alarm seen twice) go, as strong as `speck_max_value` allows (by default any).
     if cfg.speck_max_area_m2 > 0.0 {
-        remove_specks(&mut out, cfg, &segs);
+        remove_specks(&mut out, &mirrors, observers_m, cfg, &segs);
     }
     // Draw the walls.
     for sg in &segs {
@@ -450,8 +483,16 @@ fn find_walls(cloud: &Cloud<'_>, w: usize, h: usize, res: f64, cfg: &WallConfig)
 }
 
 /// Removes 8-connected clusters of occupied cells of at most `speck_max_area_m2` whose strongest cell is at
-/// most `speck_max_value` and that touch no wall (they become unknown).
-fn remove_specks(map: &mut OccupancyArray, cfg: &WallConfig, walls: &[Seg]) {
+/// most `speck_max_value` and that touch no wall (they become unknown), and clusters of any size that touch
+/// no wall and that every observer sees only as a mirror image behind an occupied cell of `before` (the map
+/// before the walls were drawn; see [`seen_only_as_an_image`]).
+fn remove_specks(
+    map: &mut OccupancyArray,
+    before: &MirrorMask,
+    observers_m: &[[f64; 2]],
+    cfg: &WallConfig,
+    walls: &[Seg],
+) {
     // The rounding guard keeps 0.01 m² at 5 cm at 4 cells.
     let max_cells = (cfg.speck_max_area_m2 / (map.resolution_m * map.resolution_m) + 1e-6).floor() as usize;
     let near_wall = (cfg.absorb_m / map.resolution_m).max(cfg.keep_cells);
@@ -502,7 +543,28 @@ fn remove_specks(map: &mut OccupancyArray, cfg: &WallConfig, walls: &[Seg]) {
                 walls.iter().any(|sg| dist_to_segment(c, sg.a, sg.b) <= near_wall)
             })
         };
-        if cluster.len() <= max_cells && strongest <= cfg.speck_max_value && !on_a_wall() {
+        let image = || {
+            let res = map.resolution_m;
+            let to_m = |i: usize| {
+                [
+                    map.origin_x_m + ((i % w) as f64 + 0.5) * res,
+                    map.origin_y_m + ((i / w) as f64 + 0.5) * res,
+                ]
+            };
+            let n = cluster.len() as f64;
+            let mean = cluster.iter().fold([0.0, 0.0], |acc, &i| {
+                let p = to_m(i);
+                [acc[0] + p[0] / n, acc[1] + p[1] / n]
+            });
+            let mut pts = vec![mean];
+            if let (Some(&first), Some(&last)) = (cluster.first(), cluster.iter().max()) {
+                pts.push(to_m(first));
+                pts.push(to_m(last));
+            }
+            seen_only_as_an_image(before, &pts, observers_m, cfg)
+        };
+        let speck = cluster.len() <= max_cells && strongest <= cfg.speck_max_value;
+        if (speck || cluster.len() > max_cells && image()) && !on_a_wall() {
             for &i in &cluster {
                 if let Some(v) = map.data.get_mut(i) {
                     *v = -1;
@@ -570,6 +632,139 @@ fn mirror_ghosts(walls: &[Wall], observers_m: &[[f64; 2]], cfg: &WallConfig) -> 
     }
     ghost
 }
+
+/// Observers farther than this from a wall are not asked whether they see it, m (the radar model's
+/// default range).
+const IMAGE_MAX_RANGE_M: f64 = 10.0;
+/// At most this many observers are asked per wall (evenly spread over the trajectory).
+const IMAGE_MAX_OBSERVERS: usize = 64;
+
+/// The occupied cells of the map before the walls were drawn, grown by about 5 cm (a plate seen as a few
+/// glints is wider than its glints), for [`seen_only_as_an_image`].
+struct MirrorMask {
+    mask: Vec<bool>,
+    w: usize,
+    h: usize,
+    res: f64,
+    origin_m: [f64; 2],
+}
+
+impl MirrorMask {
+    fn new(map: &OccupancyArray, cfg: &WallConfig) -> Self {
+        let (w, h) = (map.width as usize, map.height as usize);
+        let res = map.resolution_m;
+        let r = ((0.05 / res).round() as usize).max(1);
+        let occ: Vec<bool> = map.data.iter().map(|v| *v >= cfg.occupied_value).collect();
+        // Separable dilation: along rows, then along columns.
+        let mut rows = vec![false; w * h];
+        for y in 0..h {
+            for x in 0..w {
+                let (x0, x1) = (x.saturating_sub(r), (x + r).min(w.saturating_sub(1)));
+                rows[y * w + x] = (x0..=x1).any(|k| occ.get(y * w + k).copied().unwrap_or(false));
+            }
+        }
+        let mut mask = vec![false; w * h];
+        for y in 0..h {
+            let (y0, y1) = (y.saturating_sub(r), (y + r).min(h.saturating_sub(1)));
+            for x in 0..w {
+                mask[y * w + x] = (y0..=y1).any(|k| rows.get(k * w + x).copied().unwrap_or(false));
+            }
+        }
+        MirrorMask {
+            mask,
+            w,
+            h,
+            res,
+            origin_m: [map.origin_x_m, map.origin_y_m],
+        }
+    }
+
+    fn at(&self, x_m: f64, y_m: f64) -> bool {
+        let (fx, fy) = (
+            (x_m - self.origin_m[0]) / self.res,
+            (y_m - self.origin_m[1]) / self.res,
+        );
+        if !(fx >= 0.0 && fy >= 0.0 && fx < self.w as f64 && fy < self.h as f64) {
+            return false;
+        }
+        self.mask
+            .get(fy as usize * self.w + fx as usize)
+            .copied()
+            .unwrap_or(false)
+    }
+}
+
+/// Whether the points (of a wall or a cluster) are seen from the observers mostly as a mirror image: behind
+/// an occupied cell of `mirrors` at one or two times the observer's distance to that cell (within
+/// `mirror_tolerance`), at least twice as often as directly or behind something at another distance. That
+/// is the image of a surface that the wall fit did not keep as a wall, such as the glint
+/// of a short metal plate, which is a few cells, not a line. A robot turning in place in a metal box sees
+/// each short plate only at normal incidence (a speck) and the far plate's image behind it as a line.
+/// A real wall behind a partition is kept: from a robot that moves, its distance behind the partition does
+/// not scale with the robot's distance to it.
+fn seen_only_as_an_image(
+    mirrors: &MirrorMask,
+    points_m: &[[f64; 2]],
+    observers_m: &[[f64; 2]],
+    cfg: &WallConfig,
+) -> bool {
+    if observers_m.is_empty() || cfg.mirror_tolerance <= 0.0 || mirrors.mask.is_empty() {
+        return false;
+    }
+    let res = mirrors.res;
+    let occupied_at = |x: f64, y: f64| mirrors.at(x, y);
+    let near: Vec<&[f64; 2]> = observers_m
+        .iter()
+        .filter(|o| {
+            points_m
+                .iter()
+                .any(|p| (p[0] - o[0]).hypot(p[1] - o[1]) <= IMAGE_MAX_RANGE_M)
+        })
+        .collect();
+    let stride = near.len().div_ceil(IMAGE_MAX_OBSERVERS).max(1);
+    let (mut direct, mut image, mut other) = (0usize, 0usize, 0usize);
+    for o in near.iter().step_by(stride) {
+        for p in points_m {
+            let dist = (p[0] - o[0]).hypot(p[1] - o[1]);
+            // The wall's own cells and their spread end the ray; what stands a ghost's distance in front
+            // of it is looked for.
+            let end = dist - MIRROR_CLEARANCE_M;
+            if end <= MIRROR_SKIP_M {
+                continue;
+            }
+            let (ux, uy) = ((p[0] - o[0]) / dist, (p[1] - o[1]) / dist);
+            let step = 0.5 * res;
+            let mut t = MIRROR_SKIP_M;
+            let mut blocker = None;
+            while t < end {
+                if occupied_at(o[0] + ux * t, o[1] + uy * t) {
+                    blocker = Some(t);
+                    break;
+                }
+                t += step;
+            }
+            match blocker {
+                None => direct += 1,
+                Some(d_a) => {
+                    let s_b = dist - d_a;
+                    let is_image =
+                        |k: f64| (s_b - k * d_a).abs() <= cfg.mirror_tolerance * (k * d_a).max(0.5);
+                    if is_image(1.0) || is_image(2.0) {
+                        image += 1;
+                    } else {
+                        other += 1;
+                    }
+                }
+            }
+        }
+    }
+    image > 0 && image >= 2 * (direct + other)
+}
+
+/// How far in front of a wall the search for its mirror stops (the wall's spread), m.
+const MIRROR_CLEARANCE_M: f64 = 0.3;
+/// Cells this close to an observer are not mirrors (the robot's own clutter), m.
+const MIRROR_SKIP_M: f64 = 0.15;
 
 /// Refits of a line on the cells near it, and of a wall's line on the hits around it (either settles in
 /// two or three).
@@ -1196,6 +1391,45 @@ mod tests {
                 .len(),
             2
         );
+    }
+
+    #[test]
+    fn the_image_behind_a_glint_too_short_to_be_a_wall_is_removed() {
+        // A robot turning in place at (0, 0) in a metal box: the short plate at x = -0.8 m maps as a glint of
+        // two cells, the far plate's image behind it (at twice its distance) as a short line of cells that
+        // is no wall (0.3 m x 0.15 m), too big for a speck. 5 cm cells, origin (-3, -1).
+        let mut m = blank(80, 40, 0);
+        m.origin_x_m = -3.0;
+        m.origin_y_m = -1.0;
+        let cx = |x: f64| ((x + 3.0) / 0.05).round() as u32;
+        let cy = |y: f64| ((y + 1.0) / 0.05).round() as u32;
+        // The long plates at y = +-0.5 m are walls (a map without walls is left as it is).
+        for x in cx(-0.8)..=cx(0.8) {
+            set(&mut m, x, cy(0.5), 100);
+            set(&mut m, x, cy(-0.5), 100);
+        }
+        set(&mut m, cx(-0.8), cy(0.0), 100);
+        set(&mut m, cx(-0.8), cy(0.0) + 1, 100);
+        for y in cy(-0.1)..cy(0.2) {
+            for x in cx(-2.4)..cx(-2.25) {
+                set(&mut m, x, y, 90);
+            }
+        }
+        let turning: Vec<[f64; 2]> = (0..6)
+            .map(|k| {
+                let a = k as f64 * std::f64::consts::PI / 3.0;
+                [0.1 * a.cos(), 0.1 * a.sin()]
+            })
+            .collect();
+        let cfg = WallConfig::default();
+        let image_left = |out: &WallMap| (cy(-0.1)..cy(0.2)).any(|y| get(&out.map, cx(-2.3), y) >= 65);
+        // Without observers it stays (nothing says where it was seen from).
+        assert!(image_left(&extract_walls(&m, &cfg)));
+        assert!(!image_left(&extract_walls_seen_from(&m, &cfg, &turning)));
+        // A robot that drove past sees the same cells at every distance behind the glint, and directly from
+        // beside it: they stay.
+        let passing: Vec<[f64; 2]> = (0..20).map(|k| [-2.5 + 0.2 * k as f64, 0.6]).collect();
+        assert!(image_left(&extract_walls_seen_from(&m, &cfg, &passing)));
     }
 
     #[test]

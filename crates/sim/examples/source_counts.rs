@@ -28,11 +28,54 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let mut all: BTreeMap<Source, usize> = BTreeMap::new();
         let mut far: BTreeMap<Source, usize> = BTreeMap::new();
         let mut frames = 0usize;
+        // Same-frame second-trip rule: a detection at twice the range of a detection at least 6 dB
+        // stronger, within 3.6° of its azimuth: caught by source.
+        let mut trip: BTreeMap<Source, usize> = BTreeMap::new();
         for (i, dets) in run.detections.iter().enumerate() {
             frames += 1;
             let st = interpolate(&run.truth_body, i as f64 * period_s).radar_state(&world.robot);
             let (s, c) = st.pose.yaw_rad.sin_cos();
+            if std::env::var("DUMP").is_ok() && i % 5 == 0 {
+                let pts: Vec<String> = dets
+                    .iter()
+                    .map(|d| {
+                        format!(
+                            "{:?}@{:.2}m/{:+.0}°/{:.0}dB",
+                            d.source,
+                            d.range_m,
+                            d.azimuth_rad.to_degrees(),
+                            d.snr_db
+                        )
+                    })
+                    .collect();
+                println!(
+                    "  f{i} yaw {:+.0}°: {}",
+                    st.pose.yaw_rad.to_degrees(),
+                    pts.join(" ")
+                );
+            }
             for d in dets {
+                if dets.iter().any(|q| {
+                    (d.range_m - 2.0 * q.range_m).abs()
+                        <= std::env::var("TOL")
+                            .ok()
+                            .and_then(|v| v.parse().ok())
+                            .unwrap_or(0.12)
+                        && (d.azimuth_rad - q.azimuth_rad).abs()
+                            <= std::env::var("AZ")
+                                .ok()
+                                .and_then(|v| v.parse::<f64>().ok())
+                                .unwrap_or(3.6)
+                                .to_radians()
+                        && q.snr_db
+                            >= d.snr_db
+                                + std::env::var("DROP")
+                                    .ok()
+                                    .and_then(|v| v.parse().ok())
+                                    .unwrap_or(6.0)
+                }) {
+                    *trip.entry(d.source).or_default() += 1;
+                }
                 *all.entry(d.source).or_default() += 1;
                 // TI frame: y along boresight, x to the right.
                 let p = [
@@ -48,9 +91,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .iter()
             .map(|(src, n)| {
                 format!(
-                    "{src:?} {:.1}/f ({:.1} far)",
+                    "{src:?} {:.1}/f ({:.1} far, {:.2} 2nd-trip rule)",
                     *n as f64 / frames as f64,
-                    *far.get(src).unwrap_or(&0) as f64 / frames as f64
+                    *far.get(src).unwrap_or(&0) as f64 / frames as f64,
+                    *trip.get(src).unwrap_or(&0) as f64 / frames as f64
                 )
             })
             .collect();

@@ -240,7 +240,8 @@ pub fn path_length(traj: &[TimedPose]) -> f64 {
         .sum()
 }
 
-fn truth_at(truth: &[TimedPose], t_s: f64) -> Option<TimedPose> {
+/// The true pose at `t_s`, interpolated (the first before the start, the last after the end).
+pub fn truth_at(truth: &[TimedPose], t_s: f64) -> Option<TimedPose> {
     let first = truth.first()?;
     if t_s <= first.t_s {
         return Some(*first);
