@@ -12,17 +12,6 @@ use sim::robot::interpolate;
 use sim::truth::distance_to_walls;
 use std::collections::BTreeMap;
 
-fn merge(base: &mut serde_json::Value, over: &serde_json::Value) {
-    match (base, over) {
-        (serde_json::Value::Object(b), serde_json::Value::Object(o)) => {
-            for (k, v) in o {
-                merge(b.entry(k.clone()).or_insert(serde_json::Value::Null), v);
-            }
-        }
-        (b, o) => *b = o.clone(),
-    }
-}
-
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let name = args.first().map(String::as_str).unwrap_or("thesis_box");
@@ -38,7 +27,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let varied = m.world(&world);
         let run = sim::offline::generate(&varied, &m.offline_options(1, DEMO_RADAR_CFG))?;
         let mut v = serde_json::to_value(demo_config(&world, Preset::Default, 0.05))?;
-        merge(&mut v, &over);
+        radarmap::config::merge_json(&mut v, over.clone());
         let config: Config = serde_json::from_value(v)?;
         let loaded = loaded_with_cfg(config, "mapped_sources", DEMO_RADAR_CFG)?;
         let mut core = Core::new(loaded.core_config())?;

@@ -7,17 +7,6 @@ use radarmap::config::{Config, Preset};
 use radarmap::demo::{DEMO_RADAR_CFG, demo_config};
 use radarmap::eval::map_run_with;
 
-fn merge(base: &mut serde_json::Value, over: &serde_json::Value) {
-    match (base, over) {
-        (serde_json::Value::Object(b), serde_json::Value::Object(o)) => {
-            for (k, v) in o {
-                merge(b.entry(k.clone()).or_insert(serde_json::Value::Null), v);
-            }
-        }
-        (b, o) => *b = o.clone(),
-    }
-}
-
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let name = args.first().map(String::as_str).unwrap_or("long_corridor");
@@ -28,7 +17,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let m = sim::ensemble::SensorFamily::new(1).member(k);
     let run = sim::offline::generate(&m.world(&world), &m.offline_options(1, DEMO_RADAR_CFG))?;
     let mut v = serde_json::to_value(demo_config(&world, Preset::Default, 0.05))?;
-    merge(&mut v, &over);
+    radarmap::config::merge_json(&mut v, over.clone());
     let config: Config = serde_json::from_value(v)?;
     let r = map_run_with(&run, config, DEMO_RADAR_CFG)?;
     println!(

@@ -5,23 +5,13 @@
 //! prints the mean scores per override. `-` as CFG_FILE means the shipped `config/radar.cfg`.
 //! With `TUNE_ENSEMBLE=N` in the environment, every seed is run under sensor models 1..=N of
 //! `sim::ensemble::SensorFamily::new(1)` (`TUNE_MEMBERS=a,b` picks members), and the worst member's F1 is
-//! printed beside the mean. `TUNE_ABLATE=mirror,second_trip,floor,false_alarm,angle,range,bias,imu` removes
+//! printed beside the mean. `TUNE_ABLATE=mirror,second_trip,floor,false_alarm,angle,range,bias,imu,imu_drift,
+//! imu_scale` removes
 //! those error sources from every member before generating (which one makes a world's failure).
 //! `TUNE_PNG=DIR` writes each run's map to `DIR/WORLD_mK.png`.
 use radarmap::config::{Config, Preset};
 use radarmap::demo::{DEMO_RADAR_CFG, demo_config};
 use radarmap::eval::{generate_with_cfg, map_run_with};
-
-fn merge(base: &mut serde_json::Value, over: &serde_json::Value) {
-    match (base, over) {
-        (serde_json::Value::Object(b), serde_json::Value::Object(o)) => {
-            for (k, v) in o {
-                merge(b.entry(k.clone()).or_insert(serde_json::Value::Null), v);
-            }
-        }
-        (b, o) => *b = o.clone(),
-    }
-}
 
 /// Removes the error sources named in `TUNE_ABLATE` from a member's generation options.
 fn ablate(o: &mut sim::offline::OfflineOptions) {
@@ -41,6 +31,11 @@ fn ablate(o: &mut sim::offline::OfflineOptions) {
                 o.model.channel_phase_error_deg.clear();
             }
             "imu" => o.imu_errors = Default::default(),
+            "imu_drift" => {
+                o.imu_errors.drift_rps = 0.0;
+                o.imu_errors.drift_walk_rps_per_sqrt_s = 0.0;
+            }
+            "imu_scale" => o.imu_errors.gyro_scale_error = 0.0,
             other => eprintln!("TUNE_ABLATE: unknown source {other:?}"),
         }
     }
@@ -108,7 +103,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let mut bore_err_sq = 0.0;
             for (run, k) in runs.iter().zip(&run_member) {
                 let mut v = serde_json::to_value(demo_config(&world, preset, res))?;
-                merge(&mut v, &over);
+                radarmap::config::merge_json(&mut v, over.clone());
                 let config: Config = serde_json::from_value(v)?;
                 let m = map_run_with(run, config, &cfg_text)?;
                 let sc = sim::score::score_run(&m.map, &world, &run.truth, Some(&m.estimate), &opts)?;

@@ -20,8 +20,9 @@
 //!    direction mod 90°); its cells and the spread around it leave the vote, and the next line follows;
 //! 4. with the sensor positions ([`extract_walls_seen_from`]), a wall parallel behind another at once or
 //!    twice the sensor's distance in front of it is a mirror ghost: it and its cells are removed; so is a
-//!    wall, or a cluster of cells touching no wall, that the sensor saw mostly behind an occupied cell at
-//!    such a distance (the image of a glint too short to fit as a wall, such as a metal box's short plate);
+//!    wall, or a cluster of cells touching no wall, that the sensor saw mostly behind an occupied cell that
+//!    mirrors an occupied cell onto it ([`WallConfig::image_ratio`]: the image of a glint too short to fit
+//!    as a wall, such as a metal box's short plate);
 //! 5. the walls are drawn into the map one cell thick; occupied cells within [`WallConfig::absorb_m`] of a
 //!    wall but more than [`WallConfig::keep_cells`] off its line (the beam's spread) become unknown, and so
 //!    do free cells within [`WallConfig::guard_band_m`] of it;
@@ -95,10 +96,16 @@ pub struct WallConfig {
     /// an echo now and then; the echoes say the cell is not empty.
     pub hit_cells_not_free: bool,
     /// A wall parallel behind another at the sensor's distance in front of it, within this fraction of
-    /// that distance (at least 0.5 m), is a mirror ghost (0 keeps mirror images). So is a wall or a cluster
-    /// of occupied cells touching no wall that the observers see mostly behind an occupied cell at one or two
-    /// times their distance to it (the image of a glint too short to be a wall: a metal box's short plate).
+    /// that distance (at least 0.5 m), is a mirror ghost (0 keeps mirror images). See also `image_ratio`.
     pub mirror_tolerance: f64,
+    /// A wall or a cluster touching no wall is a mirror image too (0 = off) when the observers see it behind
+    /// an occupied cell whose reflection of it (normal to the line of sight) lands on an occupied cell at least
+    /// this many times as often as directly or behind something that mirrors nothing: the image of a glint
+    /// too short to be a wall, such as a metal box's short plate.
+    pub image_ratio: f64,
+    /// For that test: how far from the reflected position the occupied cell may lie along the line of sight,
+    /// as a fraction of the point's depth behind the cell in front (at least 0.1 m).
+    pub image_tolerance: f64,
     /// Clusters of occupied cells of at most this area that touch no wall, and whose strongest cell is at
     /// most `speck_max_value`, are removed (0 keeps them): floor clutter and false alarms seen a few times,
     /// m² (an area, so a speck is the same speck at any cell size: 0.03, about 17 cm x 17 cm, is 12 cells
@@ -131,6 +138,8 @@ impl Default for WallConfig {
             off_axis_support_factor: 3.0,
             guard_band_m: 0.1,
             mirror_tolerance: 0.35,
+            image_ratio: 2.0,
+            image_tolerance: 0.25,
             speck_max_area_m2: 0.03,
             speck_max_value: 100,
             free_value: 25,
@@ -177,6 +186,8 @@ impl WallConfig {
             ("off_axis_support_factor", self.off_axis_support_factor),
             ("guard_band_m", self.guard_band_m),
             ("mirror_tolerance", self.mirror_tolerance),
+            ("image_ratio", self.image_ratio),
+            ("image_tolerance", self.image_tolerance),
             ("min_end_cluster_m", self.min_end_cluster_m),
             ("speck_max_area_m2", self.speck_max_area_m2),
         ] {
@@ -310,9 +321,10 @@ pub fn extract_walls_with(
         })
         .collect();
     let mut ghosts = mirror_ghosts(&all, observers_m, cfg);
-    let mirrors = if observers_m.is_empty() || cfg.mirror_tolerance <= 0.0 {
+    let mirrors = if observers_m.is_empty() || cfg.mirror_tolerance <= 0.0 || cfg.image_ratio <= 0.0 {
         MirrorMask {
             mask: Vec::new(),
+            grow_m: 0.0,
             w: 0,
             h: 0,
             res,
@@ -643,6 +655,8 @@ const IMAGE_MAX_OBSERVERS: usize = 64;
 /// glints is wider than its glints), for [`seen_only_as_an_image`].
 struct MirrorMask {
     mask: Vec<bool>,
+    /// How far the cells were grown, m.
+    grow_m: f64,
     w: usize,
     h: usize,
     res: f64,
@@ -672,6 +686,7 @@ impl MirrorMask {
         }
         MirrorMask {
             mask,
+            grow_m: r as f64 * res,
             w,
             h,
             res,
@@ -695,13 +710,14 @@ impl MirrorMask {
 }
 
 /// Whether the points (of a wall or a cluster) are seen from the observers mostly as a mirror image: behind
-/// an occupied cell of `mirrors` at one or two times the observer's distance to that cell (within
-/// `mirror_tolerance`), at least twice as often as directly or behind something at another distance. That
-/// is the image of a surface that the wall fit did not keep as a wall, such as the glint
-/// of a short metal plate, which is a few cells, not a line. A robot turning in place in a metal box sees
-/// each short plate only at normal incidence (a speck) and the far plate's image behind it as a line.
-/// A real wall behind a partition is kept: from a robot that moves, its distance behind the partition does
-/// not scale with the robot's distance to it.
+/// an occupied cell of `mirrors` whose reflection of the point (across a plate through that cell, normal to
+/// the line of sight: a glint is where a plate is normal to it) lands on an occupied cell, within
+/// `image_tolerance` of the point's depth behind it, at least `image_ratio` times as often as the point is
+/// seen directly or behind something that mirrors nothing there. That is the image of a surface in front of
+/// a plate that the wall fit did not keep as a wall: a robot turning in place in a metal box sees each short
+/// plate only at normal incidence (a glint of two or three cells, which the speck rule removes) and the far
+/// plate's image behind the near one as a line. A real wall behind a door frame or a partition is kept: what
+/// mirrors it in front of the partition is free space.
 fn seen_only_as_an_image(
     mirrors: &MirrorMask,
     points_m: &[[f64; 2]],
@@ -746,10 +762,18 @@ fn seen_only_as_an_image(
             match blocker {
                 None => direct += 1,
                 Some(d_a) => {
-                    let s_b = dist - d_a;
-                    let is_image =
-                        |k: f64| (s_b - k * d_a).abs() <= cfg.mirror_tolerance * (k * d_a).max(0.5);
-                    if is_image(1.0) || is_image(2.0) {
+                    // The plate in front, seen at normal incidence (a glint is where it is normal to the line
+                    // of sight), mirrors the point to the same line, as far in front of the plate as the point
+                    // is behind it: is anything there (the surface the image is of)?
+                    let plate = d_a + mirrors.grow_m;
+                    let mirrored = 2.0 * plate - dist;
+                    let tol = (cfg.image_tolerance * (dist - plate)).max(IMAGE_MIN_TOLERANCE_M);
+                    let n = (tol / step).ceil() as i32;
+                    let is_image = (-n..=n).any(|k| {
+                        let t = mirrored + f64::from(k) * step;
+                        occupied_at(o[0] + ux * t, o[1] + uy * t)
+                    });
+                    if is_image {
                         image += 1;
                     } else {
                         other += 1;
@@ -758,9 +782,11 @@ fn seen_only_as_an_image(
             }
         }
     }
-    image > 0 && image >= 2 * (direct + other)
+    image > 0 && image as f64 >= cfg.image_ratio * (direct + other) as f64
 }
 
+/// The image test's tolerance is never below this, m (range bins, the glint's depth).
+const IMAGE_MIN_TOLERANCE_M: f64 = 0.1;
 /// How far in front of a wall the search for its mirror stops (the wall's spread), m.
 const MIRROR_CLEARANCE_M: f64 = 0.3;
 /// Cells this close to an observer are not mirrors (the robot's own clutter), m.
@@ -1396,7 +1422,7 @@ mod tests {
     #[test]
     fn the_image_behind_a_glint_too_short_to_be_a_wall_is_removed() {
         // A robot turning in place at (0, 0) in a metal box: the short plate at x = -0.8 m maps as a glint of
-        // two cells, the far plate's image behind it (at twice its distance) as a short line of cells that
+        // three cells, the far plate's image behind it (at twice its distance) as a short line of cells that
         // is no wall (0.3 m x 0.15 m), too big for a speck. 5 cm cells, origin (-3, -1).
         let mut m = blank(80, 40, 0);
         m.origin_x_m = -3.0;
@@ -1408,8 +1434,11 @@ mod tests {
             set(&mut m, x, cy(0.5), 100);
             set(&mut m, x, cy(-0.5), 100);
         }
-        set(&mut m, cx(-0.8), cy(0.0), 100);
-        set(&mut m, cx(-0.8), cy(0.0) + 1, 100);
+        // The near plate's glint (three cells), and the far plate's, which the image is of.
+        for y in cy(0.0) - 1..=cy(0.0) + 1 {
+            set(&mut m, cx(-0.8), y, 100);
+            set(&mut m, cx(0.8), y, 100);
+        }
         for y in cy(-0.1)..cy(0.2) {
             for x in cx(-2.4)..cx(-2.25) {
                 set(&mut m, x, y, 90);
@@ -1426,8 +1455,13 @@ mod tests {
         // Without observers it stays (nothing says where it was seen from).
         assert!(image_left(&extract_walls(&m, &cfg)));
         assert!(!image_left(&extract_walls_seen_from(&m, &cfg, &turning)));
-        // A robot that drove past sees the same cells at every distance behind the glint, and directly from
-        // beside it: they stay.
+        // Without the far plate there is nothing the cells could be the image of: they stay.
+        let mut lone = m.clone();
+        for y in cy(0.0) - 1..=cy(0.0) + 1 {
+            set(&mut lone, cx(0.8), y, 0);
+        }
+        assert!(image_left(&extract_walls_seen_from(&lone, &cfg, &turning)));
+        // A robot that drove past sees them directly from beside the glint: they stay.
         let passing: Vec<[f64; 2]> = (0..20).map(|k| [-2.5 + 0.2 * k as f64, 0.6]).collect();
         assert!(image_left(&extract_walls_seen_from(&m, &cfg, &passing)));
     }

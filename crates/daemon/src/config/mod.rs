@@ -576,7 +576,7 @@ pub fn parse(file: &Path, source: &str, preset: Option<Preset>) -> Result<Config
     let internal = |e: serde_json::Error| ConfigError::Serialize(e.to_string());
     let mut merged = serde_json::to_value(Config::preset(preset)).map_err(internal)?;
     let over = serde_json::to_value(file_table).map_err(internal)?;
-    merge(&mut merged, over);
+    merge_json(&mut merged, over);
     if let Some(cli_preset) = cli_preset {
         // A preset chosen on the command line wins over the file for the keys that define it.
         let mut defining = serde_json::Value::Null;
@@ -587,7 +587,7 @@ pub fn parse(file: &Path, source: &str, preset: Option<Preset>) -> Result<Config
                 defining = leaf_diff(&ours, &theirs).unwrap_or(serde_json::Value::Null);
             }
         }
-        merge(&mut merged, defining);
+        merge_json(&mut merged, defining);
     }
     if let Some(obj) = merged.as_object_mut() {
         obj.insert("preset".into(), serde_json::Value::String(preset.to_string()));
@@ -615,8 +615,9 @@ pub fn parse(file: &Path, source: &str, preset: Option<Preset>) -> Result<Config
     Ok(config)
 }
 
-/// Lays `over` onto `base`, object by object; other values (arrays included) replace.
-fn merge(base: &mut serde_json::Value, over: serde_json::Value) {
+/// Lays `over` onto `base`, object by object; other values (arrays included) replace. How a file is laid
+/// over its preset, and how the developer tools (`examples/tune.rs`, ...) change a config.
+pub fn merge_json(base: &mut serde_json::Value, over: serde_json::Value) {
     match (base, over) {
         (serde_json::Value::Object(b), serde_json::Value::Object(o)) => {
             // A table with a `kind` tag (the drive output) is an enum: replace it whole.
@@ -626,7 +627,7 @@ fn merge(base: &mut serde_json::Value, over: serde_json::Value) {
             }
             for (k, v) in o {
                 match b.get_mut(&k) {
-                    Some(slot) => merge(slot, v),
+                    Some(slot) => merge_json(slot, v),
                     None => {
                         b.insert(k, v);
                     }
