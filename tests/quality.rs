@@ -225,3 +225,84 @@ fn a_radar_turned_from_its_configured_yaw_is_found_and_corrected() {
         ate(&off)
     );
 }
+
+/// The metal box (the robot turns in place) mapped from a run generated with `model`, with the default
+/// preset changed by `change`.
+fn box_scores(
+    model: sim::radar::RadarModel,
+    change: impl Fn(&mut radarmap::config::Config),
+) -> sim::score::Scores {
+    let world = sim::world::World::builtin("thesis_box").unwrap();
+    let opts = sim::offline::OfflineOptions {
+        seed: 1,
+        cfg_text: radarmap::demo::DEMO_RADAR_CFG.to_string(),
+        model,
+        ..sim::offline::OfflineOptions::default()
+    };
+    let run = sim::offline::generate(&world, &opts).unwrap();
+    let mut config = radarmap::demo::demo_config(&world, Preset::Default, 0.05);
+    change(&mut config);
+    let m = eval::map_run_with(&run, config, radarmap::demo::DEMO_RADAR_CFG).unwrap();
+    sim::score::score_run(
+        &m.map,
+        &world,
+        &run.truth,
+        Some(&m.estimate),
+        &sim::score::ScoreOptions::default(),
+    )
+    .unwrap()
+}
+
+/// A board whose detector runs 1 dB hotter than its `.cfg` says makes about 14 CFAR false alarms a frame.
+/// Mapped, each clears a ray through the walls; confirmed from frame to frame (`mapping.confirm`), they go.
+#[test]
+fn false_alarms_of_a_hot_detector_do_not_erase_the_walls() {
+    let hot = sim::radar::RadarModel {
+        cfar_offset_db: -1.0,
+        ..sim::radar::RadarModel::default()
+    };
+    let on = box_scores(hot.clone(), |_| {});
+    let off = box_scores(hot, |c| c.mapping.confirm = ogm::ConfirmConfig::off());
+    eprintln!("confirmed {on:?}\nunconfirmed {off:?}");
+    assert!(
+        on.f1 > off.f1,
+        "F1 confirmed {:.3}, unconfirmed {:.3}",
+        on.f1,
+        off.f1
+    );
+    assert!(
+        on.ghost_ratio < 0.5 * off.ghost_ratio,
+        "ghosts confirmed {:.3}, unconfirmed {:.3}",
+        on.ghost_ratio,
+        off.ghost_ratio
+    );
+    assert!(
+        on.free_on_wall_ratio < off.free_on_wall_ratio,
+        "free on wall confirmed {:.3}, unconfirmed {:.3}",
+        on.free_on_wall_ratio,
+        off.free_on_wall_ratio
+    );
+}
+
+/// Issue 19's box target (ghosts <= 5 %): the far plate's mirror image behind the near plate's glint goes
+/// from the saved map (`walls.image_ratio`), the plates stay.
+#[test]
+fn the_box_keeps_its_plates_and_loses_their_mirror_images() {
+    let model = sim::radar::RadarModel::default();
+    let on = box_scores(model.clone(), |_| {});
+    let off = box_scores(model, |c| c.mapping.walls.image_ratio = 0.0);
+    eprintln!("image test on {on:?}\noff {off:?}");
+    assert!(on.ghost_ratio <= 0.05, "ghosts {:.3}", on.ghost_ratio);
+    assert!(
+        on.ghost_ratio < off.ghost_ratio,
+        "ghosts on {:.3}, off {:.3}",
+        on.ghost_ratio,
+        off.ghost_ratio
+    );
+    assert!(
+        on.recall >= off.recall - 0.01,
+        "recall on {:.3}, off {:.3}",
+        on.recall,
+        off.recall
+    );
+}

@@ -603,6 +603,22 @@ impl Core {
         &self.boresight
     }
 
+    /// A warning when most of the detections that would have been mapped were seen in one frame only
+    /// (`mapping.confirm`): false alarms are a few per frame, so this says the gate does not fit the board or
+    /// the robot (points that jump between frames, a pose that does), not that the room is noisy.
+    pub fn confirm_warning(&self) -> Option<String> {
+        let (dropped, mapped) = (self.stats.detections_unconfirmed, self.stats.detections_mapped);
+        (self.cfg.mapping.confirm.frames > 0 && dropped > 100 && dropped > mapped).then(|| {
+            format!(
+                "{dropped} of {} detections were not mapped because no detection of the {} frames before lay                  within {:.2} m + {:.0} % of their range (mapping.confirm): the points or the pose jump more than                  that between frames; widen mapping.confirm.gate_m, or set frames = 0",
+                dropped + mapped,
+                self.cfg.mapping.confirm.frames,
+                self.cfg.mapping.confirm.gate_m,
+                100.0 * self.cfg.mapping.confirm.gate_per_m
+            )
+        })
+    }
+
     /// One line on the boresight estimate, for summaries: the correction, its σ and the frames it used, or
     /// why there is none.
     pub fn boresight_summary(&self) -> String {

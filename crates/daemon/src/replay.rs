@@ -113,7 +113,7 @@ pub fn run(args: &ReplayArgs) -> Result<(), ReplayError> {
     }
     println!(
         "replay: {} segments, {} radar frames ({} rejected, {} without velocity), {} IMU samples, \
-         {} detections mapped; config: {} (preset {}); map {} x {} cells at {} m; {} bytes skipped; \
+         {} detections mapped ({} seen in one frame only); config: {} (preset {}); map {} x {} cells at {} m; {} bytes skipped; \
          {:.2} s; wrote {}",
         stats.read.segments,
         c.radar_frames,
@@ -121,6 +121,7 @@ pub fn run(args: &ReplayArgs) -> Result<(), ReplayError> {
         c.ego_refused,
         c.imu_samples,
         c.detections_mapped,
+        c.detections_unconfirmed,
         source,
         config.preset,
         map.width,
@@ -135,5 +136,8 @@ pub fn run(args: &ReplayArgs) -> Result<(), ReplayError> {
             .join(", ")
     );
     println!("replay: {}", core.boresight_summary());
+    if let Some(w) = core.confirm_warning() {
+        eprintln!("radarmap replay: WARN {w}");
+    }
     Ok(())
 }

@@ -112,12 +112,16 @@ pub fn run(args: &RunArgs) -> Result<(), RunCmdError> {
         collect_trajectory: false,
     })?;
     let s = summary.core.stats();
+    if let Some(w) = summary.core.confirm_warning() {
+        tracing::warn!("{w}");
+    }
     let p = &summary.pipeline;
     tracing::info!(
         radar_frames = s.radar_frames,
         radar_rejected = s.radar_rejected,
         rejected_by = %s.rejected_by.summary(),
         detections_floor = s.detections_floor,
+        detections_unconfirmed = s.detections_unconfirmed,
         imu_samples = s.imu_samples,
         known_cells = summary.core.grid().known_cell_count(),
         recording = summary.recording.as_deref().unwrap_or("off"),

@@ -346,6 +346,7 @@ pub fn extract_walls_with(
                 &[on_wall(0.25), on_wall(0.5), on_wall(0.75)],
                 observers_m,
                 cfg,
+                None,
             )
         {
             *g = true;
@@ -495,9 +496,10 @@ fn find_walls(cloud: &Cloud<'_>, w: usize, h: usize, res: f64, cfg: &WallConfig)
 }
 
 /// Removes 8-connected clusters of occupied cells of at most `speck_max_area_m2` whose strongest cell is at
-/// most `speck_max_value` and that touch no wall (they become unknown), and clusters of any size that touch
-/// no wall and that every observer sees only as a mirror image behind an occupied cell of `before` (the map
-/// before the walls were drawn; see [`seen_only_as_an_image`]).
+/// most `speck_max_value` and that touch no wall (they become unknown), and larger clusters touching no wall
+/// that the observers see mostly as a mirror image behind an occupied cell of `before` (the map before the
+/// walls were drawn; see [`seen_only_as_an_image`]). A speck that such an image was seen behind, or that it
+/// is the image of, stays: it is a glint of a real plate.
 fn remove_specks(
     map: &mut OccupancyArray,
     before: &MirrorMask,
@@ -509,14 +511,21 @@ fn remove_specks(
     let max_cells = (cfg.speck_max_area_m2 / (map.resolution_m * map.resolution_m) + 1e-6).floor() as usize;
     let near_wall = (cfg.absorb_m / map.resolution_m).max(cfg.keep_cells);
     let (w, h) = (map.width as usize, map.height as usize);
+    let res = map.resolution_m;
+    let to_m = |i: usize| {
+        [
+            map.origin_x_m + ((i % w) as f64 + 0.5) * res,
+            map.origin_y_m + ((i / w) as f64 + 0.5) * res,
+        ]
+    };
     let mut seen = vec![false; w * h];
     let mut stack = Vec::new();
-    let mut cluster = Vec::new();
+    let mut clusters: Vec<Vec<usize>> = Vec::new();
     for start in 0..w * h {
         if seen[start] || map.data.get(start).is_none_or(|v| *v < cfg.occupied_value) {
             continue;
         }
-        cluster.clear();
+        let mut cluster = Vec::new();
         stack.push(start);
         seen[start] = true;
         while let Some(i) = stack.pop() {
@@ -543,44 +552,59 @@ fn remove_specks(
                 }
             }
         }
+        clusters.push(cluster);
+    }
+    let on_a_wall = |cluster: &[usize]| {
+        cluster.iter().any(|&i| {
+            let c = [(i % w) as f64 + 0.5, (i / w) as f64 + 0.5];
+            walls.iter().any(|sg| dist_to_segment(c, sg.a, sg.b) <= near_wall)
+        })
+    };
+    // Images first: what they are images of, and the plates they are seen behind, are real reflectors, and
+    // a speck that is one stays.
+    let mut reflectors: Vec<[f64; 2]> = Vec::new();
+    let mut remove = vec![false; clusters.len()];
+    for (cluster, gone) in clusters.iter().zip(remove.iter_mut()) {
+        if cluster.len() <= max_cells || on_a_wall(cluster) {
+            continue;
+        }
+        let n = cluster.len() as f64;
+        let mean = cluster.iter().fold([0.0, 0.0], |acc, &i| {
+            let p = to_m(i);
+            [acc[0] + p[0] / n, acc[1] + p[1] / n]
+        });
+        let mut pts = vec![mean];
+        if let (Some(&first), Some(&last)) = (cluster.first(), cluster.iter().max()) {
+            pts.push(to_m(first));
+            pts.push(to_m(last));
+        }
+        *gone = seen_only_as_an_image(before, &pts, observers_m, cfg, Some(&mut reflectors));
+    }
+    let reflector_m = before.grow_m + res;
+    for (cluster, gone) in clusters.iter().zip(remove.iter_mut()) {
+        if *gone || cluster.len() > max_cells || on_a_wall(cluster) {
+            continue;
+        }
         let strongest = cluster
             .iter()
             .filter_map(|&i| map.data.get(i))
             .max()
             .copied()
             .unwrap_or(0);
-        let on_a_wall = || {
+        let reflector = || {
             cluster.iter().any(|&i| {
-                let c = [(i % w) as f64 + 0.5, (i / w) as f64 + 0.5];
-                walls.iter().any(|sg| dist_to_segment(c, sg.a, sg.b) <= near_wall)
+                let c = to_m(i);
+                reflectors
+                    .iter()
+                    .any(|r| (r[0] - c[0]).hypot(r[1] - c[1]) <= reflector_m)
             })
         };
-        let image = || {
-            let res = map.resolution_m;
-            let to_m = |i: usize| {
-                [
-                    map.origin_x_m + ((i % w) as f64 + 0.5) * res,
-                    map.origin_y_m + ((i / w) as f64 + 0.5) * res,
-                ]
-            };
-            let n = cluster.len() as f64;
-            let mean = cluster.iter().fold([0.0, 0.0], |acc, &i| {
-                let p = to_m(i);
-                [acc[0] + p[0] / n, acc[1] + p[1] / n]
-            });
-            let mut pts = vec![mean];
-            if let (Some(&first), Some(&last)) = (cluster.first(), cluster.iter().max()) {
-                pts.push(to_m(first));
-                pts.push(to_m(last));
-            }
-            seen_only_as_an_image(before, &pts, observers_m, cfg)
-        };
-        let speck = cluster.len() <= max_cells && strongest <= cfg.speck_max_value;
-        if (speck || cluster.len() > max_cells && image()) && !on_a_wall() {
-            for &i in &cluster {
-                if let Some(v) = map.data.get_mut(i) {
-                    *v = -1;
-                }
+        *gone = strongest <= cfg.speck_max_value && !reflector();
+    }
+    for (cluster, _) in clusters.iter().zip(&remove).filter(|(_, g)| **g) {
+        for &i in cluster {
+            if let Some(v) = map.data.get_mut(i) {
+                *v = -1;
             }
         }
     }
@@ -723,7 +747,9 @@ fn seen_only_as_an_image(
     points_m: &[[f64; 2]],
     observers_m: &[[f64; 2]],
     cfg: &WallConfig,
+    mut reflectors_m: Option<&mut Vec<[f64; 2]>>,
 ) -> bool {
+    let mut found: Vec<[f64; 2]> = Vec::new();
     if observers_m.is_empty() || cfg.mirror_tolerance <= 0.0 || mirrors.mask.is_empty() {
         return false;
     }
@@ -769,11 +795,13 @@ fn seen_only_as_an_image(
                     let mirrored = 2.0 * plate - dist;
                     let tol = (cfg.image_tolerance * (dist - plate)).max(IMAGE_MIN_TOLERANCE_M);
                     let n = (tol / step).ceil() as i32;
-                    let is_image = (-n..=n).any(|k| {
-                        let t = mirrored + f64::from(k) * step;
-                        occupied_at(o[0] + ux * t, o[1] + uy * t)
-                    });
-                    if is_image {
+                    let hit = (-n..=n)
+                        .map(|k| mirrored + f64::from(k) * step)
+                        .find(|t| occupied_at(o[0] + ux * t, o[1] + uy * t));
+                    if let Some(t) = hit {
+                        // The plate and the surface it mirrors are real reflectors.
+                        found.push([o[0] + ux * plate, o[1] + uy * plate]);
+                        found.push([o[0] + ux * t, o[1] + uy * t]);
                         image += 1;
                     } else {
                         other += 1;
@@ -782,7 +810,11 @@ fn seen_only_as_an_image(
             }
         }
     }
-    image > 0 && image as f64 >= cfg.image_ratio * (direct + other) as f64
+    let is = image > 0 && image as f64 >= cfg.image_ratio * (direct + other) as f64;
+    if is && let Some(out) = reflectors_m.as_deref_mut() {
+        out.extend(found);
+    }
+    is
 }
 
 /// The image test's tolerance is never below this, m (range bins, the glint's depth).
