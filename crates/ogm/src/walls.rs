@@ -747,7 +747,7 @@ fn seen_only_as_an_image(
     points_m: &[[f64; 2]],
     observers_m: &[[f64; 2]],
     cfg: &WallConfig,
-    mut reflectors_m: Option<&mut Vec<[f64; 2]>>,
+    reflectors_m: Option<&mut Vec<[f64; 2]>>,
 ) -> bool {
     let mut found: Vec<[f64; 2]> = Vec::new();
     if observers_m.is_empty() || cfg.mirror_tolerance <= 0.0 || mirrors.mask.is_empty() {
@@ -811,7 +811,7 @@ fn seen_only_as_an_image(
         }
     }
     let is = image > 0 && image as f64 >= cfg.image_ratio * (direct + other) as f64;
-    if is && let Some(out) = reflectors_m.as_deref_mut() {
+    if is && let Some(out) = reflectors_m {
         out.extend(found);
     }
     is
