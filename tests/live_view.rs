@@ -602,10 +602,16 @@ fn demo_and_listen_agree_with_no_config_file() {
             .expect("run radarmap listen");
         let stdout = String::from_utf8_lossy(&listen.stdout).into_owned();
         let stderr = String::from_utf8_lossy(&listen.stderr).into_owned();
-        if listen.status.success() {
+        // The first maps hold only the robot's footprint (a detection is mapped from its second frame on,
+        // `mapping.confirm`): wait for one with walls in it.
+        let grown = stdout
+            .lines()
+            .find_map(listen_line)
+            .is_some_and(|(_, w, h, ..)| w > 10 && h > 10);
+        if listen.status.success() && grown {
             break (stdout, stderr);
         }
-        tries.push(stderr);
+        tries.push(format!("{stdout}{stderr}"));
         if t0.elapsed() > Duration::from_secs(40) || demo.child.try_wait().expect("wait").is_some() {
             panic!("listen got no map: {tries:?}\ndemo:\n{}", demo.log());
         }
