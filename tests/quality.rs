@@ -306,3 +306,41 @@ fn the_box_keeps_its_plates_and_loses_their_mirror_images() {
         off.recall
     );
 }
+
+/// A confirmation gate that does not fit the board drops most detections: that is said, not silent.
+#[test]
+fn a_confirmation_gate_too_narrow_for_the_board_is_warned_about() {
+    let world = sim::world::World::builtin("thesis_hallway").unwrap();
+    let run = eval::generate(&world, 1).unwrap();
+    let warning = |gate_m: f64, gate_per_m: f64| {
+        let mut config = radarmap::demo::demo_config(&world, Preset::Default, 0.05);
+        config.mapping.confirm.gate_m = gate_m;
+        config.mapping.confirm.gate_per_m = gate_per_m;
+        let loaded = radarmap::demo::loaded_with_cfg(config, "test", radarmap::demo::DEMO_RADAR_CFG).unwrap();
+        let mut core = radarmap::core::Core::new(loaded.core_config()).unwrap();
+        for ev in &run.events {
+            match ev {
+                sim::offline::Event::Radar { stamp_ns, bytes, .. } => {
+                    core.step(&radarmap::core::CoreInput::Radar {
+                        stamp_ns: *stamp_ns,
+                        packet: bytes.clone(),
+                    });
+                }
+                sim::offline::Event::Imu { sample } => {
+                    core.step(&radarmap::core::CoreInput::Imu(*sample));
+                }
+            }
+        }
+        (core.confirm_warning(), core.stats())
+    };
+    let (fitting, s) = warning(0.15, 0.06);
+    assert!(fitting.is_none(), "{fitting:?}");
+    assert!(
+        s.detections_unconfirmed > 0 && s.detections_unconfirmed < s.detections_mapped,
+        "{s:?}"
+    );
+    let (narrow, s) = warning(0.001, 0.0);
+    assert!(s.detections_unconfirmed > s.detections_mapped, "{s:?}");
+    let w = narrow.expect("a warning");
+    assert!(w.contains("mapping.confirm") && w.contains("gate_m"), "{w}");
+}

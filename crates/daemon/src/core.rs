@@ -481,9 +481,9 @@ pub struct Core {
     swept: ogm::SweptArea,
     /// The last frames' mapped candidates (`mapping.confirm`).
     confirmer: ogm::FrameConfirmer,
-    /// This frame's candidates for mapping: (index of the detection, map xy, range), and their verdicts.
-    candidates: Vec<(usize, [f64; 2], f64)>,
-    candidate_xy: Vec<([f64; 2], f64)>,
+    /// This frame's candidates for mapping: their detections' indices, (map xy, range), and the verdicts.
+    candidate_index: Vec<usize>,
+    candidates: Vec<([f64; 2], f64)>,
     confirmed: Vec<bool>,
     /// Frame number and cycle counter of the previous accepted radar frame (integrity).
     headers: awr1843::integrity::HeaderContinuity,
@@ -546,8 +546,8 @@ impl Core {
             points_xy: Vec::new(),
             swept,
             confirmer,
+            candidate_index: Vec::new(),
             candidates: Vec::new(),
-            candidate_xy: Vec::new(),
             confirmed: Vec::new(),
             headers,
             observers: Vec::new(),
@@ -610,7 +610,9 @@ impl Core {
         let (dropped, mapped) = (self.stats.detections_unconfirmed, self.stats.detections_mapped);
         (self.cfg.mapping.confirm.frames > 0 && dropped > 100 && dropped > mapped).then(|| {
             format!(
-                "{dropped} of {} detections were not mapped because no detection of the {} frames before lay                  within {:.2} m + {:.0} % of their range (mapping.confirm): the points or the pose jump more than                  that between frames; widen mapping.confirm.gate_m, or set frames = 0",
+                "{dropped} of {} detections were not mapped because no detection of the {} frames before lay \
+                 within {:.2} m + {:.0} % of their range (mapping.confirm): the points or the pose jump more \
+                 than that between frames; widen mapping.confirm.gate_m, or set frames = 0",
                 dropped + mapped,
                 self.cfg.mapping.confirm.frames,
                 self.cfg.mapping.confirm.gate_m,
@@ -913,6 +915,7 @@ impl Core {
             self.hits.clear();
             self.movers.clear();
             self.points_xy.clear();
+            self.candidate_index.clear();
             self.candidates.clear();
             let (cs, ss) = (sensor_pose.yaw_rad.cos(), sensor_pose.yaw_rad.sin());
             for (i, d) in detections.iter().enumerate() {
@@ -950,13 +953,16 @@ impl Core {
                     self.stats.detections_in_footprint += 1;
                     continue;
                 }
-                self.candidates.push((i, [px, py], f64::from(range_xy)));
+                self.candidate_index.push(i);
+                self.candidates.push(([px, py], f64::from(range_xy)));
             }
-            self.candidate_xy.clear();
-            self.candidate_xy
-                .extend(self.candidates.iter().map(|&(_, xy, r)| (xy, r)));
-            self.confirmer.confirm(t, &self.candidate_xy, &mut self.confirmed);
-            for (&(i, [px, py], _), &ok) in self.candidates.iter().zip(&self.confirmed) {
+            self.confirmer.confirm(t, &self.candidates, &mut self.confirmed);
+            for ((&i, &([px, py], range_xy)), &ok) in self
+                .candidate_index
+                .iter()
+                .zip(&self.candidates)
+                .zip(&self.confirmed)
+            {
                 if !ok {
                     self.stats.detections_unconfirmed += 1;
                     continue;
@@ -968,10 +974,8 @@ impl Core {
                     *flag = true;
                 }
                 match m.sensor_model {
-                    SensorModel::Radar => {
-                        let range_xy = (d.x_m * d.x_m + d.y_m * d.y_m).sqrt();
-                        self.hits.push(radar_hit(d, range_xy))
-                    }
+                    // (f32 -> f64 -> f32 is exact)
+                    SensorModel::Radar => self.hits.push(radar_hit(d, range_xy as f32)),
                     SensorModel::Octomap => self.points_xy.push([px as f32, py as f32]),
                 }
             }

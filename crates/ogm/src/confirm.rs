@@ -123,11 +123,6 @@ impl FrameConfirmer {
         })
     }
 
-    /// Whether confirmation is on.
-    pub fn enabled(&self) -> bool {
-        self.cfg.frames > 0
-    }
-
     /// For each candidate `(map xy, range from the radar)` of the frame at `stamp_ns`, whether a detection
     /// of the previous frames lies within its gate (all `true` when off); then remembers this frame's
     /// candidates, confirmed or not (a target's first frame confirms its second).
@@ -171,11 +166,6 @@ impl FrameConfirmer {
         pts.sort_by(|a, b| a[0].total_cmp(&b[0]));
         self.recent.push_back((stamp_ns, pts));
     }
-
-    /// Forgets the remembered frames.
-    pub fn reset(&mut self) {
-        self.recent.clear();
-    }
 }
 
 #[cfg(test)]
@@ -190,7 +180,6 @@ mod tests {
         let mut ok = Vec::new();
         c.confirm(0, &[([1.0, 0.0], 1.0), ([3.0, 1.0], 3.2)], &mut ok);
         assert_eq!(ok, [true, true]);
-        assert!(!c.enabled());
     }
 
     #[test]
