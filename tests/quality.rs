@@ -344,3 +344,52 @@ fn a_confirmation_gate_too_narrow_for_the_board_is_warned_about() {
     let w = narrow.expect("a warning");
     assert!(w.contains("mapping.confirm") && w.contains("gate_m"), "{w}");
 }
+
+/// The long corridor (16 m out and back) with an IMU whose heading drifts by 2°/min and a nominal radar:
+/// the walls' directions (`mapping.wall_heading`) measure the heading against the first walls, so the
+/// estimate's heading error in the second half of the run is smaller with them than with the scan match
+/// alone (which follows the walls it drew with the drifted heading).
+#[test]
+fn the_walls_directions_take_out_an_imu_heading_drift() {
+    let world = sim::world::World::builtin("long_corridor").unwrap();
+    let opts = sim::offline::OfflineOptions {
+        seed: 1,
+        cfg_text: radarmap::demo::DEMO_RADAR_CFG.to_string(),
+        imu_errors: sim::robot::ImuErrors {
+            drift_rps: (2.0f64 / 60.0).to_radians(),
+            ..sim::robot::ImuErrors::default()
+        },
+        ..sim::offline::OfflineOptions::default()
+    };
+    let run = sim::offline::generate(&world, &opts).unwrap();
+    let end_s = run.truth.last().map_or(0.0, |p| p.t_s);
+    let heading_error_deg = |enabled: bool| {
+        let mut config = radarmap::demo::demo_config(&world, Preset::Default, 0.05);
+        config.mapping.wall_heading.enabled = enabled;
+        let m = eval::map_run_with(&run, config, radarmap::demo::DEMO_RADAR_CFG).unwrap();
+        let errors: Vec<f64> = m
+            .estimate
+            .iter()
+            .filter(|e| e.t_s > 0.5 * end_s)
+            .filter_map(|e| {
+                let t = sim::score::truth_at(&run.truth, e.t_s)?;
+                let d = (e.yaw_rad - t.yaw_rad + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+                    - std::f64::consts::PI;
+                Some(d.to_degrees().abs())
+            })
+            .collect();
+        let mean = errors.iter().sum::<f64>() / errors.len().max(1) as f64;
+        (mean, m.stats.wall_heading_fused, m.wall_heading)
+    };
+    let (on_deg, fused, stats) = heading_error_deg(true);
+    let (off_deg, off_fused, _) = heading_error_deg(false);
+    eprintln!(
+        "mean |heading error| in the second half: on {on_deg:.3}° ({fused} fused, {stats:?}), off {off_deg:.3}°"
+    );
+    assert_eq!(off_fused, 0);
+    assert!(fused >= 20, "only {fused} wall-heading fixes fused: {stats:?}");
+    assert!(
+        on_deg < 0.7 * off_deg,
+        "heading error with the walls' directions {on_deg:.3}° not well under without {off_deg:.3}°"
+    );
+}

@@ -275,6 +275,7 @@ fn the_replay_command_writes_pgm_yaml_png() {
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
     let stdout = String::from_utf8_lossy(&run.stdout);
     assert!(stdout.contains("120 radar frames"), "{stdout}");
+    assert!(stdout.contains("replay: wall heading: "), "{stdout}");
     let expect = tempfile::tempdir().unwrap();
     let files = record::write_map_files(&live.map_array(), &expect.path().join("map.pgm")).unwrap();
     for (f, ext) in files.iter().zip(["pgm", "yaml", "png"]) {
@@ -295,6 +296,7 @@ fn the_replay_command_writes_pgm_yaml_png() {
         .unwrap();
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
     assert_ne!(std::fs::read(&thesis).unwrap(), std::fs::read(&pgm).unwrap());
+    assert!(String::from_utf8_lossy(&run.stdout).contains("replay: wall heading off"));
     // --from-snapshots writes the last recorded grid.
     let snap = out.path().join("snap.pgm");
     let run = std::process::Command::new(radarmap_tests::radarmap_bin())

@@ -28,6 +28,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         m.imu.drift_rps.to_degrees() * 60.0,
         r.boresight_correction_rad.to_degrees()
     );
+    println!(
+        "wall heading: {:?}; fused {} rejected {}",
+        r.wall_heading, r.stats.wall_heading_fused, r.stats.wall_heading_rejected
+    );
     let mut next = 0.0;
     for e in &r.estimate {
         if e.t_s < next {

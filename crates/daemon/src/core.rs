@@ -104,6 +104,10 @@ pub struct MappingConfig {
     pub scan_match: ogm::ScanMatchConfig,
     /// Straight walls fitted to the exported map (off in the thesis preset).
     pub walls: ogm::WallConfig,
+    /// The walls' directions as a heading reference (`ogm::WallHeading`): the mapped detections' sharpest
+    /// direction, against the one of the first walls seen (modulo 90°), is fused into the filter as a
+    /// map yaw, so a drifting IMU does not bend a long corridor. Off in the thesis preset.
+    pub wall_heading: ogm::WallHeadingConfig,
 }
 
 impl Default for MappingConfig {
@@ -123,6 +127,7 @@ impl Default for MappingConfig {
             confirm: ogm::ConfirmConfig::default(),
             scan_match: ogm::ScanMatchConfig::default(),
             walls: ogm::WallConfig::default(),
+            wall_heading: ogm::WallHeadingConfig::default(),
         }
     }
 }
@@ -246,6 +251,8 @@ pub enum CoreError {
     Centroids(#[from] ogm::CentroidsError),
     #[error("mapping.confirm: {0}")]
     Confirm(#[from] ogm::ConfirmConfigError),
+    #[error("mapping.wall_heading: {0}")]
+    WallHeading(#[from] ogm::WallHeadingConfigError),
 }
 
 /// What one radar frame did.
@@ -457,6 +464,10 @@ pub struct CoreStats {
     pub scan_match_fused: u64,
     /// Frames with a velocity whose match found nothing (too few detections, an empty map) or was gated out.
     pub scan_match_skipped: u64,
+    /// Heading measurements from the walls' directions fused into the filter (`mapping.wall_heading`).
+    pub wall_heading_fused: u64,
+    /// Heading measurements from the walls' directions the filter's gate refused.
+    pub wall_heading_rejected: u64,
 }
 
 /// The core: estimator, filter and grid.
@@ -485,6 +496,10 @@ pub struct Core {
     candidate_index: Vec<usize>,
     candidates: Vec<([f64; 2], f64)>,
     confirmed: Vec<bool>,
+    /// The walls' directions as a heading reference (`mapping.wall_heading`), and this frame's confirmed
+    /// candidates for it.
+    wall_heading: ogm::WallHeading,
+    heading_points: Vec<([f64; 2], f64)>,
     /// Frame number and cycle counter of the previous accepted radar frame (integrity).
     headers: awr1843::integrity::HeaderContinuity,
     /// Where the radar mapped from: a position every `OBSERVER_STEP_M` (the wall fit tells mirror ghosts
@@ -492,6 +507,11 @@ pub struct Core {
     observers: Vec<[f64; 2]>,
     /// Measurement time of the last scan-to-map match.
     last_match_ns: Option<u64>,
+    /// The mount yaw the map around the robot was drawn with: the mount in use, low-passed over
+    /// `boresight.map_memory_s` (and when it was last updated). A scan matched against cells drawn before a
+    /// boresight correction gives the sensor's yaw in their frame; the robot's is that less their mount.
+    map_mount: Option<(u64, f64)>,
+
     /// Where in their cells the mapped detections fell (sub-cell wall fits).
     centroids: ogm::HitCentroids,
     /// The rejection watch (a WARN when over 10 % of a 5 s window is rejected).
@@ -528,6 +548,7 @@ impl Core {
         let centroids = ogm::HitCentroids::new(grid.resolution_m())?;
         let swept = ogm::SweptArea::new(grid.resolution_m());
         let confirmer = ogm::FrameConfirmer::new(cfg.mapping.confirm)?;
+        let wall_heading = ogm::WallHeading::new(cfg.mapping.wall_heading)?;
         let headers =
             awr1843::integrity::HeaderContinuity::new(cfg.quantisation.map_or(0.0, |q| q.frame_period_s));
         Ok(Self {
@@ -549,9 +570,12 @@ impl Core {
             candidate_index: Vec::new(),
             candidates: Vec::new(),
             confirmed: Vec::new(),
+            wall_heading,
+            heading_points: Vec::new(),
             headers,
             observers: Vec::new(),
             last_match_ns: None,
+            map_mount: None,
             centroids,
             reject_window: RejectWindow::default(),
             reject_warnings: Vec::new(),
@@ -598,6 +622,11 @@ impl Core {
         self.stats
     }
 
+    /// The walls' directions as a heading reference: its anchors and what its windows did.
+    pub fn wall_heading(&self) -> &ogm::WallHeading {
+        &self.wall_heading
+    }
+
     /// The online boresight-yaw estimate (its correction is added to the configured mount's yaw).
     pub fn boresight(&self) -> &ekf::BoresightEstimator {
         &self.boresight
@@ -623,6 +652,27 @@ impl Core {
 
     /// One line on the boresight estimate, for summaries: the correction, its σ and the frames it used, or
     /// why there is none.
+    /// One line on the walls' directions as a heading reference, for summaries: the measurements fused and
+    /// refused, and why the other windows measured nothing.
+    pub fn wall_heading_summary(&self) -> String {
+        let h = &self.wall_heading;
+        if !h.config().enabled {
+            return "wall heading off".into();
+        }
+        let s = h.stats();
+        format!(
+            "wall heading: {} fused, {} refused by the filter, from {} windows ({} with too few detections, {} \
+             without a straight wall, {} settling a new direction; {} direction(s) held)",
+            self.stats.wall_heading_fused,
+            self.stats.wall_heading_rejected,
+            s.windows,
+            s.too_few_points,
+            s.no_wall,
+            s.settling,
+            h.anchors_rad().len()
+        )
+    }
+
     pub fn boresight_summary(&self) -> String {
         let b = &self.boresight;
         if !b.config().enabled {
@@ -796,8 +846,10 @@ impl Core {
             self.stats.scan_match_skipped += 1;
             return;
         };
-        // Back from the sensor to the robot: yaw first, then the lever arm.
-        let yaw = ekf::wrap_angle_rad(found.pose.yaw_rad - self.mount.yaw_rad);
+        // Back from the sensor to the robot: yaw first (less the mount the map was drawn with), then the
+        // lever arm.
+        let map_mount_yaw = self.map_mount.map_or(self.mount.yaw_rad, |(_, m)| m);
+        let yaw = ekf::wrap_angle_rad(found.pose.yaw_rad - map_mount_yaw);
         let (c, s) = (yaw.cos(), yaw.sin());
         let robot = [
             found.pose.x_m - (c * self.mount.x_m - s * self.mount.y_m),
@@ -957,6 +1009,7 @@ impl Core {
                 self.candidates.push(([px, py], f64::from(range_xy)));
             }
             self.confirmer.confirm(t, &self.candidates, &mut self.confirmed);
+            self.heading_points.clear();
             for ((&i, &([px, py], range_xy)), &ok) in self
                 .candidate_index
                 .iter()
@@ -970,6 +1023,7 @@ impl Core {
                 let Some(d) = detections.get(i) else {
                     continue;
                 };
+                self.heading_points.push(([px, py], range_xy));
                 if let Some(flag) = report.mapped.get_mut(i) {
                     *flag = true;
                 }
@@ -1024,6 +1078,26 @@ impl Core {
             }
             report.sensor_pose = Some(sensor_pose);
             report.insert = Some(stats);
+            self.map_mount = Some(match self.map_mount {
+                Some((t0, m)) if t >= t0 && self.cfg.boresight.map_memory_s > 0.0 => {
+                    let a = (((t - t0) as f64 * 1e-9) / self.cfg.boresight.map_memory_s).min(1.0);
+                    (t, m + a * (self.mount.yaw_rad - m))
+                }
+                _ => (t, self.mount.yaw_rad),
+            });
+            // The walls' direction against the first walls': a yaw in the map frame, for the filter.
+            if let Some(fix) = self
+                .wall_heading
+                .observe(t, &self.heading_points, self.mount.yaw_rad)
+            {
+                let yaw = ekf::wrap_angle_rad(body.yaw_rad + fix.correction_rad);
+                match self.ekf.update_map_yaw(t, yaw, fix.sigma_rad * fix.sigma_rad) {
+                    Ok(ekf::UpdateOutcome::Applied { .. } | ekf::UpdateOutcome::Forced { .. }) => {
+                        self.stats.wall_heading_fused += 1
+                    }
+                    _ => self.stats.wall_heading_rejected += 1,
+                }
+            }
         }
         report.detections = detections;
         report.ego = ego;

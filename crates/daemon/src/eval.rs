@@ -233,6 +233,10 @@ pub struct MapRun {
     pub radar_cpu_ns: u64,
     /// The boresight-yaw correction the core ended with, rad (0 when its estimate is off).
     pub boresight_correction_rad: f64,
+    /// The core's counters at the end.
+    pub stats: crate::core::CoreStats,
+    /// What the wall-direction heading reference's windows did.
+    pub wall_heading: ogm::WallHeadingStats,
 }
 
 /// Replays an offline run into a fresh core built for `world`, `preset` and `resolution_m`.
@@ -302,6 +306,8 @@ pub fn map_run_with(
         radar_rejected: core.stats().radar_rejected,
         radar_cpu_ns,
         boresight_correction_rad: core.boresight().correction_rad(),
+        stats: core.stats(),
+        wall_heading: core.wall_heading().stats(),
     })
 }
 

@@ -136,6 +136,7 @@ pub fn run(args: &ReplayArgs) -> Result<(), ReplayError> {
             .join(", ")
     );
     println!("replay: {}", core.boresight_summary());
+    println!("replay: {}", core.wall_heading_summary());
     if let Some(w) = core.confirm_warning() {
         eprintln!("radarmap replay: WARN {w}");
     }

@@ -126,6 +126,7 @@ pub fn run(args: &RunArgs) -> Result<(), RunCmdError> {
         known_cells = summary.core.grid().known_cell_count(),
         recording = summary.recording.as_deref().unwrap_or("off"),
         boresight = %summary.core.boresight_summary(),
+        wall_heading = %summary.core.wall_heading_summary(),
         "radarmap stopped"
     );
     tracing::info!(

@@ -71,6 +71,13 @@ pub struct BoresightConfig {
     /// cancel when they are all on one side: a wall close on one side read 0.9° of bias that was not there.
     /// 0 uses every frame. Default 0.25.
     pub min_side_fraction: f64,
+    /// How long the map remembers the mount yaw it was drawn with, s (for the caller: a scan matched
+    /// against cells drawn before the correction moved gives the sensor's yaw in their frame, and the
+    /// robot's yaw is that less *their* mount yaw, not the corrected one; radarmap low-passes the mount yaw
+    /// over this time). 0: the corrected mount at once. Default 0: 10 s (about the time a cell stays within
+    /// 4 m of a robot driving by it) gained 0.03 on the L corridor and the lab and lost as much on the glass
+    /// room and the hallway's worst models, on the sensor-model ensemble (crates/daemon/NOTES.md).
+    pub map_memory_s: f64,
 }
 
 impl Default for BoresightConfig {
@@ -84,6 +91,7 @@ impl Default for BoresightConfig {
             prior_sigma_rad: 0.0175,
             min_frame_sigma_rad: 0.0349,
             min_side_fraction: 0.25,
+            map_memory_s: 0.0,
         }
     }
 }
@@ -112,6 +120,12 @@ impl BoresightConfig {
                     reason: "must be finite and > 0",
                 });
             }
+        }
+        if !(self.map_memory_s.is_finite() && (0.0..=600.0).contains(&self.map_memory_s)) {
+            return Err(BoresightError::InvalidConfig {
+                field: "map_memory_s",
+                reason: "must be in [0, 600]",
+            });
         }
         if !(0.0..=0.5).contains(&self.min_side_fraction) {
             return Err(BoresightError::InvalidConfig {

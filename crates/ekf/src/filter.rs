@@ -117,6 +117,8 @@ pub struct EkfConfig {
     pub yaw_rate_gate_chi2: f64,
     /// Chi-square gate (3 DOF) of map-pose updates. Default 16.27 (99.9 %).
     pub pose_gate_chi2: f64,
+    /// Chi-square gate (1 DOF) of map-yaw updates. Default 10.83 (99.9 %).
+    pub map_yaw_gate_chi2: f64,
     /// A source gated out without a break for this long is force-accepted once, seconds; 0 never forces.
     /// Default 1.0.
     pub gate_lockout_s: f64,
@@ -176,6 +178,7 @@ impl Default for EkfConfig {
             yaw_gate_chi2: 10.83,
             yaw_rate_gate_chi2: 10.83,
             pose_gate_chi2: 16.27,
+            map_yaw_gate_chi2: 10.83,
             gate_lockout_s: 1.0,
             out_of_order_window_ns: 200_000_000,
             late_correct_only: false,
@@ -218,6 +221,7 @@ impl EkfConfig {
             yaw_gate_chi2: 10.83,
             yaw_rate_gate_chi2: 10.83,
             pose_gate_chi2: 16.27,
+            map_yaw_gate_chi2: 10.83,
             gate_lockout_s: 0.0,
             out_of_order_window_ns: 0,
             late_correct_only: true,
@@ -269,6 +273,7 @@ impl EkfConfig {
             ("yaw_gate_chi2", self.yaw_gate_chi2),
             ("yaw_rate_gate_chi2", self.yaw_rate_gate_chi2),
             ("pose_gate_chi2", self.pose_gate_chi2),
+            ("map_yaw_gate_chi2", self.map_yaw_gate_chi2),
         ];
         for (field, v) in gates {
             if !(v.is_finite() && v > 0.0) {
@@ -424,6 +429,9 @@ pub struct EkfStats {
     /// Map-pose updates (scan matching).
     #[serde(default)]
     pub pose: SourceStats,
+    /// Map-yaw updates (the walls' directions).
+    #[serde(default)]
+    pub map_yaw: SourceStats,
     /// Late measurements applied by re-running the history.
     pub out_of_order: u64,
     /// Measurements refused as older than the window.
@@ -465,6 +473,7 @@ enum Event {
     Yaw { yaw_rad: f64, var: f64 },
     YawRate { rate_rps: f64, var: f64 },
     Pose { pose: [f64; 3], cov: [[f64; 3]; 3] },
+    MapYaw { yaw_rad: f64, var: f64 },
 }
 
 #[derive(Debug, Clone, Copy, Default)]
@@ -475,6 +484,7 @@ struct Counters {
     yaw: SourceStats,
     yaw_rate: SourceStats,
     pose: SourceStats,
+    map_yaw: SourceStats,
 }
 
 /// Everything a re-run must restore.
@@ -487,7 +497,7 @@ struct Snapshot {
     frame: FrameWindow,
     counters: Counters,
     /// Start of the current run of gate rejections per source (body velocity, yaw, yaw rate).
-    reject_since_ns: [Option<u64>; 4],
+    reject_since_ns: [Option<u64>; 5],
 }
 
 /// The absolute yaws averaged into the map frame's offset so far, each against the state's yaw without
@@ -530,6 +540,7 @@ const SRC_BODY: usize = 0;
 const SRC_YAW: usize = 1;
 const SRC_RATE: usize = 2;
 const SRC_POSE: usize = 3;
+const SRC_MAP_YAW: usize = 4;
 
 impl Ekf {
     /// A filter at the map origin, at rest, with the initial covariance of `cfg`. Its time starts at the first
@@ -557,7 +568,7 @@ impl Ekf {
                 yaw_offset_rad: None,
                 frame: FrameWindow::default(),
                 counters: Counters::default(),
-                reject_since_ns: [None; 4],
+                reject_since_ns: [None; 5],
             },
             history,
             out_of_order: 0,
@@ -632,6 +643,7 @@ impl Ekf {
             yaw: c.yaw,
             yaw_rate: c.yaw_rate,
             pose: c.pose,
+            map_yaw: c.map_yaw,
             out_of_order: self.out_of_order,
             too_old: self.too_old,
             late_corrections: self.late_corrections,
@@ -806,6 +818,35 @@ impl Ekf {
             });
         }
         self.submit(U, stamp_ns, Event::Pose { pose, cov })
+    }
+
+    /// Fuse a yaw in the map frame (radians, e.g. from the walls' directions against those mapped before)
+    /// with its variance (rad²). Unlike [`Ekf::update_yaw`] it measures the state's yaw itself, not the IMU's
+    /// (no offset, no drift), so it corrects the IMU's drift. The innovation is wrapped across ±π; it is gated
+    /// with `map_yaw_gate_chi2` (1 degree of freedom).
+    pub fn update_map_yaw(
+        &mut self,
+        stamp_ns: u64,
+        yaw_rad: f64,
+        var_rad2: f64,
+    ) -> Result<UpdateOutcome, EkfError> {
+        const U: &str = "map_yaw";
+        if !yaw_rad.is_finite() {
+            return Err(EkfError::InvalidMeasurement {
+                update: U,
+                field: "yaw_rad",
+                reason: "not finite",
+            });
+        }
+        if !var_rad2.is_finite() {
+            return Err(EkfError::InvalidMeasurement {
+                update: U,
+                field: "var_rad2",
+                reason: "not finite",
+            });
+        }
+        let var = var_rad2.abs().max(self.cfg.min_variance);
+        self.submit(U, stamp_ns, Event::MapYaw { yaw_rad, var })
     }
 
     /// Fuse a gyro yaw rate (rad/s, counter-clockwise positive, body z) with its variance ((rad/s)²). It
@@ -988,6 +1029,18 @@ impl Ekf {
                 let r = SMatrix::<f64, 3, 3>::from_fn(|i, j| cov[i][j]);
                 let yaw_before = self.s.x[IYAW];
                 let out = self.gated_update(SRC_POSE, stamp_ns, &h, &y, &r, self.cfg.pose_gate_chi2);
+                if self.s.yaw_offset_rad.is_none() {
+                    self.s.frame.pose_shift_rad += wrap_angle_rad(self.s.x[IYAW] - yaw_before);
+                }
+                out
+            }
+            Event::MapYaw { yaw_rad, var } => {
+                let mut h = SMatrix::<f64, 1, STATE_DIM>::zeros();
+                h[(0, IYAW)] = 1.0;
+                let y = SVector::<f64, 1>::new(wrap_angle_rad(yaw_rad - self.s.x[IYAW]));
+                let r = SMatrix::<f64, 1, 1>::new(var);
+                let yaw_before = self.s.x[IYAW];
+                let out = self.gated_update(SRC_MAP_YAW, stamp_ns, &h, &y, &r, self.cfg.map_yaw_gate_chi2);
                 if self.s.yaw_offset_rad.is_none() {
                     self.s.frame.pose_shift_rad += wrap_angle_rad(self.s.x[IYAW] - yaw_before);
                 }
@@ -1188,6 +1241,7 @@ impl Ekf {
             SRC_BODY => &mut self.s.counters.body_velocity,
             SRC_YAW => &mut self.s.counters.yaw,
             SRC_POSE => &mut self.s.counters.pose,
+            SRC_MAP_YAW => &mut self.s.counters.map_yaw,
             _ => &mut self.s.counters.yaw_rate,
         }
     }

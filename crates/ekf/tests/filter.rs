@@ -927,3 +927,47 @@ fn the_imu_heading_drift_is_taken_out_by_map_poses_and_turns_stay_with_the_imu()
         err.to_degrees()
     );
 }
+
+/// A map yaw (the walls' direction, σ 0.5° every 1.5 s) takes out a 2°/min IMU drift as the map pose does,
+/// leaves the position alone, and counts as its own source; a non-finite one is refused by name.
+#[test]
+fn a_map_yaw_takes_out_the_imu_drift_and_leaves_the_position() {
+    let drift_rps = (2.0f64 / 60.0).to_radians();
+    let mut ekf = Ekf::new(EkfConfig {
+        yaw_frame_window_s: 0.0,
+        ..EkfConfig::default()
+    })
+    .unwrap();
+    ekf.update_yaw(0, 0.0, 3e-4).unwrap();
+    for k in 1..=12_000u64 {
+        let t = k * IMU_DT_NS;
+        let t_s = t as f64 * 1e-9;
+        ekf.predict_to(t);
+        ekf.update_yaw_rate(t, drift_rps, 1e-4).unwrap();
+        ekf.update_yaw(t, drift_rps * t_s, 3e-4).unwrap();
+        if k % 150 == 0 {
+            let before = ekf.pose();
+            ekf.update_map_yaw(t, 0.0, 0.5f64.to_radians().powi(2)).unwrap();
+            let after = ekf.pose();
+            assert_eq!((before.x_m, before.y_m), (after.x_m, after.y_m));
+        }
+    }
+    let imu_drift_rad = drift_rps * 120.0;
+    let yaw = ekf.state().yaw_rad;
+    assert!(
+        yaw.abs() < 0.25 * imu_drift_rad,
+        "the yaw is {:.2}° off the walls'",
+        yaw.to_degrees()
+    );
+    assert!((ekf.state().imu_yaw_drift_rad - imu_drift_rad).abs() < 0.25 * imu_drift_rad);
+    let stats = ekf.stats();
+    assert_eq!(
+        stats.map_yaw.applied + stats.map_yaw.forced + stats.map_yaw.rejected,
+        80
+    );
+    assert_eq!(stats.pose.applied, 0);
+    let e = ekf
+        .update_map_yaw(12_001 * IMU_DT_NS, f64::NAN, 1e-4)
+        .unwrap_err();
+    assert!(e.to_string().contains("yaw_rad"), "{e}");
+}

@@ -158,5 +158,45 @@ fn bench(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, bench);
+/// One wall-heading window (1.5 s at 15 Hz, 40 detections a frame on a corridor's two walls and 8 of clutter)
+/// evaluated against a settled anchor: what the core pays every 1.5 s.
+fn bench_wall_heading(c: &mut Criterion) {
+    let frame = |k: u32| -> Vec<([f64; 2], f64)> {
+        (0..48u32)
+            .map(|i| {
+                let h = (k.wrapping_mul(2_654_435_761) ^ i.wrapping_mul(40_503)) % 1000;
+                let u = f64::from(h) / 1000.0;
+                if i < 40 {
+                    let y = if i % 2 == 0 { 1.0 } else { -1.0 };
+                    ([0.02 * f64::from(k) + 4.0 * u, y + 0.04 * (u - 0.5)], 3.0)
+                } else {
+                    ([4.0 * u, 2.0 * u - 1.0], 2.0)
+                }
+            })
+            .collect()
+    };
+    let mut h = ogm::WallHeading::new(ogm::WallHeadingConfig {
+        settle_s: 0.0,
+        ..ogm::WallHeadingConfig::default()
+    })
+    .expect("config");
+    // open and settle the anchor
+    for k in 0..30u32 {
+        h.observe(u64::from(k) * 66_666_667, &frame(k), 0.0);
+    }
+    let frames: Vec<_> = (0..23u32).map(frame).collect();
+    let mut t_ns = 30 * 66_666_667u64;
+    c.bench_function("wall_heading_window_1104_points", |b| {
+        b.iter(|| {
+            let mut fix = None;
+            for f in &frames {
+                t_ns += 66_666_667;
+                fix = fix.or(h.observe(t_ns, f, 0.0));
+            }
+            fix
+        })
+    });
+}
+
+criterion_group!(benches, bench, bench_wall_heading);
 criterion_main!(benches);

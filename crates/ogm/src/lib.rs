@@ -24,6 +24,9 @@
 //! * Frame-to-frame confirmation ([`FrameConfirmer`], [`ConfirmConfig`]): a detection is mapped only when
 //!   one of the previous frames had one near it (a CFAR false alarm is not there again; its ray would
 //!   clear cells through the walls).
+//! * The walls' directions as a heading reference ([`WallHeading`], [`WallHeadingConfig`]): the sharpest
+//!   direction of a window's mapped detections (modulo 90°) against the one the first walls gave; the
+//!   estimator fuses the difference as a map yaw, so a drifting IMU does not bend a long corridor.
 //! * Exports: [`OccupancyArray`] (ROS `OccupancyGrid` convention), map_saver PGM + YAML ([`save_map`],
 //!   ROS1 exact or nav2), PNG ([`save_png`]), and a loader with map_server semantics ([`load_map`]).
 //!
@@ -60,6 +63,7 @@ mod dda;
 mod export;
 mod footprint;
 mod grid;
+mod heading;
 mod matching;
 mod radar;
 pub mod scanlog;
@@ -82,6 +86,7 @@ pub use grid::{
     CellBounds, CellState, InsertStats, KnownCell, LogOddsParams, MAX_ABS_COORD_M, OccupancyGrid,
     TILE_SIDE_CELLS,
 };
+pub use heading::{HeadingFix, WallHeading, WallHeadingConfig, WallHeadingConfigError, WallHeadingStats};
 pub use matching::{ScanMatch, ScanMatchConfig, ScanMatchConfigError};
 pub use radar::{Pose2, RadarHit};
 pub use walls::{

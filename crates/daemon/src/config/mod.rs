@@ -382,6 +382,7 @@ impl Config {
             c.mapping.walls.enabled = false;
             c.mapping.footprint_radius_m = 0.0;
             c.mapping.confirm = ogm::ConfirmConfig::off();
+            c.mapping.wall_heading = ogm::WallHeadingConfig::off();
         }
         c
     }
@@ -790,6 +791,10 @@ fn validate(c: &Config) -> Result<(), (String, String)> {
         .walls
         .validate()
         .map_err(|e| prefixed("mapping.walls", &e.to_string()))?;
+    c.mapping
+        .wall_heading
+        .validate()
+        .map_err(|e| prefixed("mapping.wall_heading", &e.to_string()))?;
     c.control
         .validate()
         .map_err(|e| prefixed("control", &e.to_string()))?;
