@@ -751,21 +751,7 @@ impl Ekf {
         var_rad2: f64,
     ) -> Result<UpdateOutcome, EkfError> {
         const U: &str = "yaw";
-        if !yaw_rad.is_finite() {
-            return Err(EkfError::InvalidMeasurement {
-                update: U,
-                field: "yaw_rad",
-                reason: "not finite",
-            });
-        }
-        if !var_rad2.is_finite() {
-            return Err(EkfError::InvalidMeasurement {
-                update: U,
-                field: "var_rad2",
-                reason: "not finite",
-            });
-        }
-        let var = var_rad2.abs().max(self.cfg.min_variance);
+        let var = self.checked_yaw(U, yaw_rad, var_rad2)?;
         self.submit(U, stamp_ns, Event::Yaw { yaw_rad, var })
     }
 
@@ -831,22 +817,22 @@ impl Ekf {
         var_rad2: f64,
     ) -> Result<UpdateOutcome, EkfError> {
         const U: &str = "map_yaw";
-        if !yaw_rad.is_finite() {
-            return Err(EkfError::InvalidMeasurement {
-                update: U,
-                field: "yaw_rad",
-                reason: "not finite",
-            });
-        }
-        if !var_rad2.is_finite() {
-            return Err(EkfError::InvalidMeasurement {
-                update: U,
-                field: "var_rad2",
-                reason: "not finite",
-            });
-        }
-        let var = var_rad2.abs().max(self.cfg.min_variance);
+        let var = self.checked_yaw(U, yaw_rad, var_rad2)?;
         self.submit(U, stamp_ns, Event::MapYaw { yaw_rad, var })
+    }
+
+    /// A yaw measurement's checks (both finite) and its variance, by absolute value, floored.
+    fn checked_yaw(&self, update: &'static str, yaw_rad: f64, var_rad2: f64) -> Result<f64, EkfError> {
+        for (field, v) in [("yaw_rad", yaw_rad), ("var_rad2", var_rad2)] {
+            if !v.is_finite() {
+                return Err(EkfError::InvalidMeasurement {
+                    update,
+                    field,
+                    reason: "not finite",
+                });
+            }
+        }
+        Ok(var_rad2.abs().max(self.cfg.min_variance))
     }
 
     /// Fuse a gyro yaw rate (rad/s, counter-clockwise positive, body z) with its variance ((rad/s)²). It

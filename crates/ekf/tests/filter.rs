@@ -854,6 +854,26 @@ fn a_map_pose_inside_the_frame_window_does_not_move_the_frame() {
     assert!(ekf.state().yaw_rad.abs() < 1e-3, "{:?}", ekf.state());
 }
 
+/// Two minutes at the IMU rate (100 Hz) of a robot standing still whose IMU heading drifts by `drift_rps`
+/// (its yaw and its gyro both), with `each(ekf, k, t)` after every sample.
+fn drifting_imu(cfg: EkfConfig, drift_rps: f64, mut each: impl FnMut(&mut Ekf, u64, u64)) -> Ekf {
+    let mut ekf = Ekf::new(EkfConfig {
+        yaw_frame_window_s: 0.0,
+        ..cfg
+    })
+    .unwrap();
+    ekf.update_yaw(0, 0.0, 3e-4).unwrap();
+    for k in 1..=12_000u64 {
+        let t = k * IMU_DT_NS;
+        let t_s = t as f64 * 1e-9;
+        ekf.predict_to(t);
+        ekf.update_yaw_rate(t, drift_rps, 1e-4).unwrap();
+        ekf.update_yaw(t, drift_rps * t_s, 3e-4).unwrap();
+        each(&mut ekf, k, t);
+    }
+    ekf
+}
+
 /// The IMU's heading drifts by 2°/min while a map-pose source (a scan match, σ 0.5°, 2 Hz) sees the true
 /// heading: after two minutes the filter's yaw follows the map pose and the drift state holds the IMU's
 /// drift; with the drift state off the yaw is pulled along by the IMU. A 90° turn in place over 3 s with no
@@ -862,18 +882,7 @@ fn a_map_pose_inside_the_frame_window_does_not_move_the_frame() {
 fn the_imu_heading_drift_is_taken_out_by_map_poses_and_turns_stay_with_the_imu() {
     let drift_rps = (2.0f64 / 60.0).to_radians();
     let run = |cfg: EkfConfig| {
-        let mut ekf = Ekf::new(EkfConfig {
-            yaw_frame_window_s: 0.0,
-            ..cfg
-        })
-        .unwrap();
-        ekf.update_yaw(0, 0.0, 3e-4).unwrap();
-        for k in 1..=12_000u64 {
-            let t = k * IMU_DT_NS;
-            let t_s = t as f64 * 1e-9;
-            ekf.predict_to(t);
-            ekf.update_yaw_rate(t, drift_rps, 1e-4).unwrap();
-            ekf.update_yaw(t, drift_rps * t_s, 3e-4).unwrap();
+        drifting_imu(cfg, drift_rps, |ekf, k, t| {
             if k % 50 == 0 {
                 let p = ekf.pose();
                 let var = 0.5f64.to_radians().powi(2);
@@ -884,8 +893,7 @@ fn the_imu_heading_drift_is_taken_out_by_map_poses_and_turns_stay_with_the_imu()
                 )
                 .unwrap();
             }
-        }
-        ekf
+        })
     };
     let with = run(EkfConfig::default());
     let without = run(EkfConfig {
@@ -933,25 +941,14 @@ fn the_imu_heading_drift_is_taken_out_by_map_poses_and_turns_stay_with_the_imu()
 #[test]
 fn a_map_yaw_takes_out_the_imu_drift_and_leaves_the_position() {
     let drift_rps = (2.0f64 / 60.0).to_radians();
-    let mut ekf = Ekf::new(EkfConfig {
-        yaw_frame_window_s: 0.0,
-        ..EkfConfig::default()
-    })
-    .unwrap();
-    ekf.update_yaw(0, 0.0, 3e-4).unwrap();
-    for k in 1..=12_000u64 {
-        let t = k * IMU_DT_NS;
-        let t_s = t as f64 * 1e-9;
-        ekf.predict_to(t);
-        ekf.update_yaw_rate(t, drift_rps, 1e-4).unwrap();
-        ekf.update_yaw(t, drift_rps * t_s, 3e-4).unwrap();
+    let mut ekf = drifting_imu(EkfConfig::default(), drift_rps, |ekf, k, t| {
         if k % 150 == 0 {
             let before = ekf.pose();
             ekf.update_map_yaw(t, 0.0, 0.5f64.to_radians().powi(2)).unwrap();
             let after = ekf.pose();
             assert_eq!((before.x_m, before.y_m), (after.x_m, after.y_m));
         }
-    }
+    });
     let imu_drift_rad = drift_rps * 120.0;
     let yaw = ekf.state().yaw_rad;
     assert!(
