@@ -393,3 +393,61 @@ fn the_walls_directions_take_out_an_imu_heading_drift() {
         "heading error with the walls' directions {on_deg:.3}° not well under without {off_deg:.3}°"
     );
 }
+
+/// A real capture (`dynmer1`: a static AWR1843, SDK 3.6, a person walking in front of it): the radar does not
+/// turn, so whatever straight structure its static detections show, the walls' directions must not read a
+/// heading change from it. (Its 13 windows show none: no direction reaches even 1.2 times the median
+/// sharpness, so this holds the rule's silence on a real board, not its accuracy.) Its static detections (|Doppler| within 1.5 bins, 5 m) are fed in the sensor frame,
+/// as a robot standing still would map them.
+#[test]
+fn a_static_real_radar_reads_no_heading_change_from_its_walls() {
+    let Some(dir) = radarmap_tests::shared_dir("fixtures/awr1843") else {
+        return;
+    };
+    let bytes = std::fs::read(dir.join("dynmer1.dat")).unwrap();
+    let cfg_text = std::fs::read_to_string(dir.join("dynmer1.cfg")).unwrap();
+    let params = awr1843::cfg::parse(&cfg_text).unwrap().params().unwrap();
+    let max_doppler_mps = 1.5 * params.velocity_resolution_mps;
+    let mut frames: Vec<Vec<([f64; 2], f64)>> = Vec::new();
+    let mut decoder = awr1843::FrameDecoder::new(awr1843::DecoderConfig::default());
+    decoder.decode_all(&bytes, |f| {
+        if let Ok(f) = f {
+            frames.push(
+                f.detections()
+                    .filter(|d| f64::from(d.doppler_mps).abs() <= max_doppler_mps)
+                    .map(|d| {
+                        // TI sensor frame (y forward, x right) to the map's (x forward, y left)
+                        let (x, y) = (f64::from(d.y_m), -f64::from(d.x_m));
+                        ([x, y], x.hypot(y))
+                    })
+                    .collect(),
+            );
+        }
+    });
+    assert!(frames.len() >= 190, "{} frames", frames.len());
+    let mut h = ogm::WallHeading::new(ogm::WallHeadingConfig {
+        settle_s: 3.0,
+        ..ogm::WallHeadingConfig::default()
+    })
+    .unwrap();
+    // 100 ms frames (dynmer1.cfg)
+    let fixes: Vec<ogm::HeadingFix> = frames
+        .iter()
+        .enumerate()
+        .filter_map(|(k, f)| h.observe(k as u64 * 100_000_000, f, 0.0))
+        .collect();
+    let corrections: Vec<f64> = fixes.iter().map(|f| f.correction_rad.to_degrees()).collect();
+    eprintln!(
+        "dynmer1: {:?}, anchors {:?}, corrections {corrections:.3?} deg",
+        h.stats(),
+        h.anchors_rad()
+    );
+    assert!(h.stats().windows >= 10, "{:?}", h.stats());
+    for f in &fixes {
+        assert!(
+            f.correction_rad.abs() < 0.3f64.to_radians(),
+            "a static radar read a heading change of {:.3}°: {f:?}",
+            f.correction_rad.to_degrees()
+        );
+    }
+}
