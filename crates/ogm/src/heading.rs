@@ -58,6 +58,9 @@
 
 use std::f64::consts::FRAC_PI_2;
 
+/// A window holds at most this many detections (about 20 s of a full 1.5 s window at 15 Hz).
+const MAX_WINDOW_POINTS: usize = 20_000;
+
 /// Parameters of [`WallHeading`].
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -326,7 +329,8 @@ impl WallHeading {
                 .filter(|(p, r)| *r <= max_r && p[0].is_finite() && p[1].is_finite())
                 .map(|(p, _)| *p),
         );
-        if (stamp_ns - start) as f64 * 1e-9 < self.cfg.window_s {
+        // (a window also closes when it is full: a stamp that stops advancing must not grow it without bound)
+        if (stamp_ns - start) as f64 * 1e-9 < self.cfg.window_s && self.points.len() < MAX_WINDOW_POINTS {
             return None;
         }
         let fix = self.evaluate(stamp_ns, turn_rad);
@@ -653,6 +657,17 @@ mod tests {
         }
         assert!(h.stats().windows > 0);
         assert_eq!(h.stats().too_few_points, h.stats().windows);
+    }
+
+    #[test]
+    fn a_stamp_that_stops_advancing_closes_full_windows() {
+        let mut h = WallHeading::new(WallHeadingConfig::default()).unwrap();
+        let frame = corridor(0.0, 0.0, 0.02);
+        for _ in 0..1000 {
+            h.observe(5_000_000_000, &frame, 0.0);
+        }
+        assert!(h.points.len() < MAX_WINDOW_POINTS);
+        assert_eq!(h.stats().windows, (1000 * frame.len() / MAX_WINDOW_POINTS) as u64);
     }
 
     #[test]
