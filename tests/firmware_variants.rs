@@ -64,7 +64,7 @@ fn every_variant_of_the_shipped_cfg_maps_the_world_with_no_frame_rejected() {
         );
         let m = eval::map_run_cfg(&world, &run, Preset::Default, 0.05, cfg).unwrap();
         assert!(m.radar_frames >= 200, "{name}: {} frames", m.radar_frames);
-        assert_eq!(m.radar_rejected, 0, "{name}: frames rejected");
+        assert_eq!(m.stats.radar_rejected, 0, "{name}: frames rejected");
         // Scored over what the robot drove in those frames.
         let truth_end = run
             .events

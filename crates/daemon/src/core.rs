@@ -511,7 +511,6 @@ pub struct Core {
     /// `boresight.map_memory_s` (and when it was last updated). A scan matched against cells drawn before a
     /// boresight correction gives the sensor's yaw in their frame; the robot's is that less their mount.
     map_mount: Option<(u64, f64)>,
-
     /// Where in their cells the mapped detections fell (sub-cell wall fits).
     centroids: ogm::HitCentroids,
     /// The rejection watch (a WARN when over 10 % of a 5 s window is rejected).
@@ -650,8 +649,6 @@ impl Core {
         })
     }
 
-    /// One line on the boresight estimate, for summaries: the correction, its σ and the frames it used, or
-    /// why there is none.
     /// One line on the walls' directions as a heading reference, for summaries: the measurements fused and
     /// refused, and why the other windows measured nothing.
     pub fn wall_heading_summary(&self) -> String {
@@ -673,6 +670,8 @@ impl Core {
         )
     }
 
+    /// One line on the boresight estimate, for summaries: the correction, its σ and the frames it used, or
+    /// why there is none.
     pub fn boresight_summary(&self) -> String {
         let b = &self.boresight;
         if !b.config().enabled {

@@ -225,10 +225,8 @@ pub struct MapRun {
     pub map: ogm::OccupancyArray,
     /// The estimated trajectory on the sim clock.
     pub estimate: Vec<sim::truth::TimedPose>,
-    /// Radar frames stepped.
+    /// Radar frames stepped (of those, `stats.radar_rejected` were rejected: decoding or integrity).
     pub radar_frames: u64,
-    /// Of those, frames the core rejected (decoding or integrity).
-    pub radar_rejected: u64,
     /// Total thread CPU time of the radar steps, ns.
     pub radar_cpu_ns: u64,
     /// The boresight-yaw correction the core ended with, rad (0 when its estimate is off).
@@ -303,7 +301,6 @@ pub fn map_run_with(
         map: core.map_array(),
         estimate,
         radar_frames,
-        radar_rejected: core.stats().radar_rejected,
         radar_cpu_ns,
         boresight_correction_rad: core.boresight().correction_rad(),
         stats: core.stats(),
@@ -382,7 +379,7 @@ impl Acc {
         self.drift += sc.final_drift_ratio.unwrap_or(0.0);
         self.cpu_ns += m.radar_cpu_ns as f64;
         self.frames += m.radar_frames as f64;
-        self.rejected += m.radar_rejected as f64;
+        self.rejected += m.stats.radar_rejected as f64;
     }
 
     fn merge(&mut self, o: &Acc) {
