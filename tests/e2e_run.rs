@@ -220,6 +220,72 @@ fn radarmap_score_rates_the_true_map_perfect_and_an_empty_one_zero() {
     assert!(!out.status.success() && err.contains("missing.yaml"), "{err}");
 }
 
+/// Counts the pixels of each colour of an RGB PNG.
+fn colour_counts(path: &Path) -> std::collections::HashMap<[u8; 3], usize> {
+    let decoder = png::Decoder::new(std::io::BufReader::new(
+        std::fs::File::open(path).expect("open png"),
+    ));
+    let mut reader = decoder.read_info().expect("png header");
+    let mut buf = vec![0; reader.output_buffer_size().expect("size")];
+    let info = reader.next_frame(&mut buf).expect("png frame");
+    assert_eq!(info.color_type, png::ColorType::Rgb);
+    let mut counts = std::collections::HashMap::new();
+    for px in buf[..info.buffer_size()].chunks_exact(3) {
+        *counts.entry([px[0], px[1], px[2]]).or_insert(0) += 1;
+    }
+    counts
+}
+
+#[test]
+fn radarmap_score_draws_what_it_counted() {
+    const MATCHED: [u8; 3] = [0, 0, 0];
+    const MISSED: [u8; 3] = [30, 80, 255];
+    const CALLED_FREE: [u8; 3] = [255, 140, 0];
+    const UNMATCHED: [u8; 3] = [230, 30, 30];
+    let dir = tempfile::tempdir().expect("tempdir");
+    let world = World::builtin("thesis_box").expect("world");
+    let planned = sim::score::planned_trajectory(&world);
+    let truth = sim::score::truth_array(&world, &planned, 0.05, &ScoreOptions::default().visibility);
+    let picture = |map: &ogm::OccupancyArray, name: &str| {
+        let stem = dir.path().join(name);
+        radarmap::demo::write_map(map, &stem).expect("write");
+        let png = dir.path().join(format!("{name}.score.png"));
+        let out = Command::new(radarmap_tests::radarmap_bin())
+            .arg("score")
+            .arg(stem.with_extension("yaml"))
+            .args(["--world", "thesis_box", "--json", "--picture"])
+            .arg(&png)
+            .output()
+            .expect("radarmap score");
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+        (v, colour_counts(&png))
+    };
+    // The true map: every wall matched, nothing missed.
+    let (v, c) = picture(&truth, "truth");
+    assert!(v["scores"]["f1"].as_f64().expect("f1") > 0.99, "{v}");
+    assert!(c.get(&MATCHED).copied().unwrap_or(0) > 100, "{c:?}");
+    assert_eq!(c.get(&MISSED), None, "{c:?}");
+    assert_eq!(c.get(&UNMATCHED), None, "{c:?}");
+    // All free: every observable wall is drawn as called free, none as matched.
+    let mut empty = truth.clone();
+    empty.data.iter_mut().for_each(|v| *v = 0);
+    let (_, c) = picture(&empty, "empty");
+    assert_eq!(c.get(&MATCHED), None, "{c:?}");
+    assert!(c.get(&CALLED_FREE).copied().unwrap_or(0) > 100, "{c:?}");
+    // The true map moved by 20 cm: its walls are unmatched occupied cells, and the true ones missed.
+    let mut moved = truth.clone();
+    moved.origin_x_m += 0.2;
+    moved.data.iter_mut().for_each(|v| {
+        if *v == 0 {
+            *v = -1
+        }
+    });
+    let (_, c) = picture(&moved, "moved");
+    assert!(c.get(&UNMATCHED).copied().unwrap_or(0) > 100, "{c:?}");
+    assert!(c.get(&MISSED).copied().unwrap_or(0) > 100, "{c:?}");
+}
+
 /// Measurements, not a check (`cargo test -p radarmap --test e2e_run -- --ignored --nocapture`): a 60 s
 /// `radarmap run` on thesis_hallway with shared memory on, under `/usr/bin/time -v`. Prints the daemon's
 /// `measurements` line (CPU per radar frame and IMU sample, frame-to-published-map latency), its peak RSS

@@ -394,6 +394,45 @@ fn the_walls_directions_take_out_an_imu_heading_drift() {
     );
 }
 
+/// `eval::map_run_from_truth` maps every frame from the true pose (what the developer tools use to tell the
+/// mapper's errors from the pose's): with an IMU that drifts 3°/min, the map drawn from the estimate loses F1
+/// that the same detections placed by the true pose keep.
+#[test]
+fn the_true_pose_map_separates_the_mappers_errors_from_the_poses() {
+    let world = sim::world::World::builtin("l_corridor").unwrap();
+    let opts = sim::offline::OfflineOptions {
+        seed: 1,
+        cfg_text: radarmap::demo::DEMO_RADAR_CFG.to_string(),
+        imu_errors: sim::robot::ImuErrors {
+            drift_rps: (3.0f64 / 60.0).to_radians(),
+            ..sim::robot::ImuErrors::default()
+        },
+        ..sim::offline::OfflineOptions::default()
+    };
+    let run = sim::offline::generate(&world, &opts).unwrap();
+    let config = || radarmap::demo::demo_config(&world, Preset::Default, 0.05);
+    let score = |m: &eval::MapRun| {
+        sim::score::score_run(&m.map, &world, &run.truth, Some(&m.estimate), &Default::default()).unwrap()
+    };
+    let estimated = eval::map_run_with(&run, config(), radarmap::demo::DEMO_RADAR_CFG).unwrap();
+    let from_truth = eval::map_run_from_truth(&run, config(), radarmap::demo::DEMO_RADAR_CFG).unwrap();
+    let (e, t) = (score(&estimated), score(&from_truth));
+    eprintln!(
+        "F1 from the estimate {:.3} (ATE {:.3} m), from the true pose {:.3}",
+        e.f1,
+        e.ate_rmse_m.unwrap_or(0.0),
+        t.f1
+    );
+    assert_eq!(estimated.radar_frames, from_truth.radar_frames);
+    assert!(t.f1 > 0.9, "the true pose's map scores {:.3}", t.f1);
+    assert!(
+        t.f1 > e.f1 + 0.02,
+        "true pose {:.3} not above the estimate's {:.3}",
+        t.f1,
+        e.f1
+    );
+}
+
 /// A real capture (`dynmer1`: a static AWR1843, SDK 3.6, a person walking in front of it): the radar does not
 /// turn, so whatever straight structure its static detections show, the walls' directions must not read a
 /// heading change from it. (Its 13 windows show none: no direction reaches even 1.2 times the median

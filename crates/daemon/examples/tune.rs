@@ -8,7 +8,9 @@
 //! printed beside the mean. `TUNE_ABLATE=mirror,second_trip,floor,false_alarm,angle,range,bias,imu,imu_drift,
 //! imu_scale` removes
 //! those error sources from every member before generating (which one makes a world's failure).
-//! `TUNE_PNG=DIR` writes each run's map to `DIR/WORLD_mK.png`.
+//! `TUNE_TRUTH_POSE=1` maps every frame from the true pose (what the mapper alone loses).
+//! `TUNE_PNG=DIR` writes each run's map to `DIR/WORLD_mK.png` and what the scorer counted in it to
+//! `DIR/WORLD_mK.score.png` (`sim::score::score_picture`'s colours).
 use radarmap::config::{Config, Preset};
 use radarmap::demo::{DEMO_RADAR_CFG, demo_config};
 use radarmap::eval::{generate_with_cfg, map_run_with};
@@ -105,11 +107,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 let mut v = serde_json::to_value(demo_config(&world, preset, res))?;
                 radarmap::config::merge_json(&mut v, over.clone());
                 let config: Config = serde_json::from_value(v)?;
-                let m = map_run_with(run, config, &cfg_text)?;
+                let m = if std::env::var_os("TUNE_TRUTH_POSE").is_some() {
+                    radarmap::eval::map_run_from_truth(run, config, &cfg_text)?
+                } else {
+                    map_run_with(run, config, &cfg_text)?
+                };
                 let sc = sim::score::score_run(&m.map, &world, &run.truth, Some(&m.estimate), &opts)?;
                 if let Ok(dir) = std::env::var("TUNE_PNG") {
                     let path = std::path::Path::new(&dir).join(format!("{world_name}_m{k}.png"));
                     radarmap::eval::write_side_by_side(&[&m.map], &path)?;
+                    let pic = sim::score::score_picture(&m.map, &world, &run.truth, &opts, 6)?;
+                    std::fs::write(path.with_extension("score.png"), pic)?;
                 }
                 let bias_rad = if *k == 0 {
                     0.0

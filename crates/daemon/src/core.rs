@@ -511,6 +511,9 @@ pub struct Core {
     /// `boresight.map_memory_s` (and when it was last updated). A scan matched against cells drawn before a
     /// boresight correction gives the sensor's yaw in their frame; the robot's is that less their mount.
     map_mount: Option<(u64, f64)>,
+    /// A robot pose to map the next radar frame from instead of the estimate's (developer tools: the map a
+    /// perfect pose would give, [`Core::map_next_frame_from`]).
+    mapping_pose_override: Option<ekf::Pose2>,
     /// Where in their cells the mapped detections fell (sub-cell wall fits).
     centroids: ogm::HitCentroids,
     /// The rejection watch (a WARN when over 10 % of a 5 s window is rejected).
@@ -575,6 +578,7 @@ impl Core {
             observers: Vec::new(),
             last_match_ns: None,
             map_mount: None,
+            mapping_pose_override: None,
             centroids,
             reject_window: RejectWindow::default(),
             reject_warnings: Vec::new(),
@@ -802,6 +806,14 @@ impl Core {
         }
     }
 
+    /// Maps the next radar frame from `pose` (the robot's, map frame) rather than from the estimate (that
+    /// frame only, whether it is mapped or not); the filter is not told. For developer tools that separate the mapper's errors from the pose's (the map
+    /// the true trajectory gives); the daemon never calls it.
+    #[doc(hidden)]
+    pub fn map_next_frame_from(&mut self, pose: ekf::Pose2) {
+        self.mapping_pose_override = Some(pose);
+    }
+
     /// The sensor pose of a robot pose (the mount's lever arm and yaw).
     fn sensor_pose_of(&self, pose: ekf::Pose2) -> ogm::Pose2 {
         let (c, s) = (pose.yaw_rad.cos(), pose.yaw_rad.sin());
@@ -864,6 +876,8 @@ impl Core {
     }
 
     fn step_radar(&mut self, stamp_ns: u64, packet: &[u8]) -> StepReport {
+        // (for this frame only, mapped or not)
+        let pose_override = self.mapping_pose_override.take();
         let frame = match FrameView::parse(packet, self.cfg.max_packet_len) {
             Ok(f) => f,
             Err(e) => {
@@ -954,7 +968,7 @@ impl Core {
         let m = &self.cfg.mapping;
         let elevation = self.cfg.quantisation.is_some_and(|q| q.elevation);
         if have_velocity || m.map_without_velocity {
-            let body = self.ekf.pose();
+            let body = pose_override.unwrap_or_else(|| self.ekf.pose());
             let sensor_pose = self.sensor_pose_of(body);
             let footprint = (m.footprint_radius_m > 0.0).then(|| {
                 self.swept.sweep(body.x_m, body.y_m, m.footprint_radius_m);

@@ -265,13 +265,45 @@ pub fn map_run_with(
     config: crate::config::Config,
     radar_cfg_text: &str,
 ) -> Result<MapRun, EvalError> {
+    map_run_inner(run, config, radar_cfg_text, false)
+}
+
+/// [`map_run_with`], but every frame is mapped from the true robot pose (the filter still runs, and its
+/// estimate is what `estimate` holds): the map a perfect pose would give with this radar, which tells the
+/// mapper's errors from the pose's (developer tools).
+pub fn map_run_from_truth(
+    run: &sim::offline::OfflineRun,
+    config: crate::config::Config,
+    radar_cfg_text: &str,
+) -> Result<MapRun, EvalError> {
+    map_run_inner(run, config, radar_cfg_text, true)
+}
+
+fn map_run_inner(
+    run: &sim::offline::OfflineRun,
+    config: crate::config::Config,
+    radar_cfg_text: &str,
+    from_truth: bool,
+) -> Result<MapRun, EvalError> {
     let loaded = crate::demo::loaded_with_cfg(config, "eval", radar_cfg_text)?;
-    let mut core = Core::new(loaded.core_config())?;
+    let core_config = loaded.core_config();
+    let latency_ns = core_config.radar_latency_ns;
+    let mut core = Core::new(core_config)?;
     let mut estimate = Vec::new();
     let (mut radar_frames, mut radar_cpu_ns) = (0u64, 0u64);
     for ev in &run.events {
         match ev {
             sim::offline::Event::Radar { stamp_ns, bytes, .. } => {
+                if from_truth {
+                    let t_s = stamp_ns.saturating_sub(latency_ns) as f64 / 1e9;
+                    if let Some(p) = sim::score::truth_at(&run.truth, t_s) {
+                        core.map_next_frame_from(ekf::Pose2 {
+                            x_m: p.x_m,
+                            y_m: p.y_m,
+                            yaw_rad: p.yaw_rad,
+                        });
+                    }
+                }
                 let input = CoreInput::Radar {
                     stamp_ns: *stamp_ns,
                     packet: bytes.clone(),

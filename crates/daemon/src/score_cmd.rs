@@ -1,4 +1,4 @@
-//! `radarmap score MAP.yaml --world NAME [--json]`: scores a saved map (map_server YAML + PGM/PNG, as
+//! `radarmap score MAP.yaml --world NAME [--json] [--picture OUT.png]`: scores a saved map (map_server YAML + PGM/PNG, as
 //! `radarmap run --save-map`, `radarmap replay` and `radarmap demo` write them) against a simulated world's
 //! ground truth with `sim::score`.
 
@@ -26,6 +26,10 @@ pub struct ScoreArgs {
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
+    /// Also write what the scores counted as a PNG: matched occupied cells black, unmatched red (ghosts
+    /// magenta), missed observable walls blue, walls called free orange.
+    #[arg(long)]
+    pub picture: Option<PathBuf>,
 }
 
 /// Errors of `radarmap score`.
@@ -42,6 +46,8 @@ pub enum ScoreCmdError {
     Trajectory { path: PathBuf, reason: String },
     #[error("json: {0}")]
     Json(#[from] serde_json::Error),
+    #[error("{path}: {source}")]
+    Picture { path: PathBuf, source: std::io::Error },
 }
 
 /// What `--json` prints.
@@ -97,13 +103,25 @@ pub fn score(args: &ScoreArgs) -> Result<Scores, ScoreCmdError> {
         tolerance_cells: args.tolerance_cells,
         ..ScoreOptions::default()
     };
-    sim::score::score_map_files(&args.map, &world, truth.as_deref(), &opts).map_err(|source| {
-        ScoreCmdError::Score {
-            path: args.map.clone(),
-            source,
-        }
-    })
+    let err = |source| ScoreCmdError::Score {
+        path: args.map.clone(),
+        source,
+    };
+    let Some(out) = &args.picture else {
+        return sim::score::score_map_files(&args.map, &world, truth.as_deref(), &opts).map_err(err);
+    };
+    let (scores, png) =
+        sim::score::score_map_files_with_picture(&args.map, &world, truth.as_deref(), &opts, PICTURE_SCALE)
+            .map_err(err)?;
+    std::fs::write(out, png).map_err(|source| ScoreCmdError::Picture {
+        path: out.clone(),
+        source,
+    })?;
+    Ok(scores)
 }
+
+/// Pixels per map cell of `--picture`.
+const PICTURE_SCALE: u32 = 4;
 
 /// Runs `radarmap score`.
 pub fn run(args: &ScoreArgs) -> Result<(), ScoreCmdError> {

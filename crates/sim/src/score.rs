@@ -95,6 +95,9 @@ pub enum ScoreError {
     /// The map is rotated (map_server origin yaw ≠ 0), which the scorer does not support.
     #[error("map origin yaw {0} rad is not supported (must be 0)")]
     Rotated(f64),
+    /// The scoring picture could not be encoded.
+    #[error("scoring picture: {0}")]
+    Picture(String),
 }
 
 #[derive(Clone, Copy, PartialEq, Eq)]
@@ -120,13 +123,14 @@ pub fn planned_trajectory(world: &World) -> Vec<TimedPose> {
     trajectory_in_map(world, &body)
 }
 
-/// Scores an occupancy array (map frame) against `world` observed along `truth` (map frame).
-pub fn score_map(
+/// The map's cells on the scoring grid (the map's cells extended to cover the world), the true wall mask
+/// and what was observable.
+fn scoring_cells(
     map: &ogm::OccupancyArray,
     world: &World,
     truth: &[TimedPose],
     opts: &ScoreOptions,
-) -> Result<Scores, ScoreError> {
+) -> Result<(Vec<Cell>, Mask, Observable), ScoreError> {
     let (w, h) = (map.width as usize, map.height as usize);
     if map.data.len() != w * h {
         return Err(ScoreError::Size {
@@ -164,7 +168,99 @@ pub fn score_map(
     }
     let truth_occ = truth_mask(world, geometry);
     let obs = observable(world, truth, geometry, &opts.visibility);
+    Ok((cells, truth_occ, obs))
+}
+
+/// Scores an occupancy array (map frame) against `world` observed along `truth` (map frame).
+pub fn score_map(
+    map: &ogm::OccupancyArray,
+    world: &World,
+    truth: &[TimedPose],
+    opts: &ScoreOptions,
+) -> Result<Scores, ScoreError> {
+    let (cells, truth_occ, obs) = scoring_cells(map, world, truth, opts)?;
     Ok(score_cells(&cells, &truth_occ, &obs, world, truth, opts))
+}
+
+/// What [`score_map`] counted, as an RGB PNG on the scoring grid (`scale` pixels a cell, first row = max
+/// y): occupied cells matched to a true wall in black, occupied cells in reach that match none (they cost
+/// precision) in red, ghosts among them (beyond `ghost_distance_m`) in magenta, observable wall cells with no
+/// occupied cell near (they cost recall) in blue, observable wall cells the map calls free in orange; free
+/// cells light grey, unknown mid grey, out of reach darker.
+pub fn score_picture(
+    map: &ogm::OccupancyArray,
+    world: &World,
+    truth: &[TimedPose],
+    opts: &ScoreOptions,
+    scale: u32,
+) -> Result<Vec<u8>, ScoreError> {
+    let (cells, truth_occ, obs) = scoring_cells(map, world, truth, opts)?;
+    let g = truth_occ.geometry;
+    let segs = world.segments_in_map();
+    let mut occ = Mask::new(g);
+    for (slot, c) in occ.cells.iter_mut().zip(&cells) {
+        *slot = *c == Cell::Occupied;
+    }
+    let truth_dil = truth_occ.dilate(opts.tolerance_cells);
+    let occ_dil = occ.dilate(opts.tolerance_cells);
+    let s = scale.clamp(1, 16) as usize;
+    let (w, h) = (g.width, g.height);
+    let mut img = Vec::with_capacity(w * h * s * s * 3);
+    for row in (0..h).rev() {
+        let mut line = Vec::with_capacity(w * s * 3);
+        for cx in 0..w {
+            let i = row * w + cx;
+            let at = |m: &Mask| m.cells.get(i).copied().unwrap_or(false);
+            let cell = cells.get(i).copied().unwrap_or(Cell::Unknown);
+            let in_reach = at(&obs.reach);
+            let rgb: [u8; 3] = if cell == Cell::Occupied {
+                if at(&truth_dil) {
+                    [0, 0, 0]
+                } else if !in_reach {
+                    [120, 60, 60]
+                } else if distance_to_walls(&segs, g.center(cx, row)) > opts.ghost_distance_m {
+                    [230, 0, 230]
+                } else {
+                    [230, 30, 30]
+                }
+            } else if at(&truth_occ) && at(&obs.line_of_sight) {
+                if cell == Cell::Free {
+                    [255, 140, 0]
+                } else if at(&occ_dil) {
+                    [90, 90, 90]
+                } else {
+                    [30, 80, 255]
+                }
+            } else {
+                let base: u8 = match cell {
+                    Cell::Free => 235,
+                    Cell::Unknown => 185,
+                    Cell::Occupied => 0,
+                };
+                let v = if in_reach { base } else { base.saturating_sub(40) };
+                [v, v, v]
+            };
+            for _ in 0..s {
+                line.extend_from_slice(&rgb);
+            }
+        }
+        for _ in 0..s {
+            img.extend_from_slice(&line);
+        }
+    }
+    let mut out = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut out, (w * s) as u32, (h * s) as u32);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        let mut wr = enc
+            .write_header()
+            .map_err(|e| ScoreError::Picture(e.to_string()))?;
+        wr.write_image_data(&img)
+            .map_err(|e| ScoreError::Picture(e.to_string()))?;
+        wr.finish().map_err(|e| ScoreError::Picture(e.to_string()))?;
+    }
+    Ok(out)
 }
 
 fn score_cells(
@@ -321,6 +417,32 @@ pub fn score_map_files(
         }
     };
     score_map(&map, world, truth, opts)
+}
+
+/// [`score_map_files`] and [`score_picture`] of the same map: its scores and the picture of what they counted.
+pub fn score_map_files_with_picture(
+    yaml: &Path,
+    world: &World,
+    truth: Option<&[TimedPose]>,
+    opts: &ScoreOptions,
+    scale: u32,
+) -> Result<(Scores, Vec<u8>), ScoreError> {
+    let (meta, map) = ogm::load_map(yaml)?;
+    if meta.origin[2].abs() > 1e-9 {
+        return Err(ScoreError::Rotated(meta.origin[2]));
+    }
+    let planned;
+    let truth = match truth {
+        Some(t) => t,
+        None => {
+            planned = planned_trajectory(world);
+            &planned
+        }
+    };
+    Ok((
+        score_map(&map, world, truth, opts)?,
+        score_picture(&map, world, truth, opts, scale)?,
+    ))
 }
 
 /// The ground-truth map as an occupancy array: 100 on surfaces, 0 where observable and free, −1 elsewhere.
