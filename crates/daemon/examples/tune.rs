@@ -119,7 +119,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     let pic = sim::score::score_picture(&m.map, &world, &run.truth, &opts, 6)?;
                     std::fs::write(path.with_extension("score.png"), pic)?;
                 }
-                let bias_rad = if *k == 0 {
+                let bias_ablated =
+                    std::env::var("TUNE_ABLATE").is_ok_and(|v| v.split(',').any(|w| w == "bias"));
+                let bias_rad = if *k == 0 || bias_ablated {
                     0.0
                 } else {
                     family.member(*k).radar.azimuth_bias_deg.to_radians()
