@@ -87,14 +87,18 @@ pub fn truth_png(
             img.extend_from_slice(&line);
         }
     }
+    encode_rgb(&img, w * s, h * s)
+}
+
+/// An RGB image (rows top first, 3 bytes a pixel) as PNG bytes.
+pub(crate) fn encode_rgb(img: &[u8], width: usize, height: usize) -> Result<Vec<u8>, RenderError> {
     let mut out = Vec::new();
     {
-        let mut enc = png::Encoder::new(&mut out, (w * s) as u32, (h * s) as u32);
+        let mut enc = png::Encoder::new(&mut out, width as u32, height as u32);
         enc.set_color(png::ColorType::Rgb);
         enc.set_depth(png::BitDepth::Eight);
         let mut wr = enc.write_header().map_err(|e| RenderError(e.to_string()))?;
-        wr.write_image_data(&img)
-            .map_err(|e| RenderError(e.to_string()))?;
+        wr.write_image_data(img).map_err(|e| RenderError(e.to_string()))?;
         wr.finish().map_err(|e| RenderError(e.to_string()))?;
     }
     Ok(out)

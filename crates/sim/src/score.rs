@@ -184,9 +184,10 @@ pub fn score_map(
 
 /// What [`score_map`] counted, as an RGB PNG on the scoring grid (`scale` pixels a cell, first row = max
 /// y): occupied cells matched to a true wall in black, occupied cells in reach that match none (they cost
-/// precision) in red, ghosts among them (beyond `ghost_distance_m`) in magenta, observable wall cells with no
-/// occupied cell near (they cost recall) in blue, observable wall cells the map calls free in orange; free
-/// cells light grey, unknown mid grey, out of reach darker.
+/// precision) in red, ghosts among them (beyond `ghost_distance_m`) in magenta, occupied cells out of reach
+/// (not counted) dark red; observable wall cells with no occupied cell near (they cost recall) in blue, those
+/// the map calls free in orange, those recalled by an occupied neighbour dark grey; other cells light grey
+/// when free, mid grey when unknown, darker out of reach.
 pub fn score_picture(
     map: &ogm::OccupancyArray,
     world: &World,
@@ -195,10 +196,21 @@ pub fn score_picture(
     scale: u32,
 ) -> Result<Vec<u8>, ScoreError> {
     let (cells, truth_occ, obs) = scoring_cells(map, world, truth, opts)?;
+    picture_of(&cells, &truth_occ, &obs, world, opts, scale)
+}
+
+fn picture_of(
+    cells: &[Cell],
+    truth_occ: &Mask,
+    obs: &Observable,
+    world: &World,
+    opts: &ScoreOptions,
+    scale: u32,
+) -> Result<Vec<u8>, ScoreError> {
     let g = truth_occ.geometry;
     let segs = world.segments_in_map();
     let mut occ = Mask::new(g);
-    for (slot, c) in occ.cells.iter_mut().zip(&cells) {
+    for (slot, c) in occ.cells.iter_mut().zip(cells) {
         *slot = *c == Cell::Occupied;
     }
     let truth_dil = truth_occ.dilate(opts.tolerance_cells);
@@ -248,19 +260,7 @@ pub fn score_picture(
             img.extend_from_slice(&line);
         }
     }
-    let mut out = Vec::new();
-    {
-        let mut enc = png::Encoder::new(&mut out, (w * s) as u32, (h * s) as u32);
-        enc.set_color(png::ColorType::Rgb);
-        enc.set_depth(png::BitDepth::Eight);
-        let mut wr = enc
-            .write_header()
-            .map_err(|e| ScoreError::Picture(e.to_string()))?;
-        wr.write_image_data(&img)
-            .map_err(|e| ScoreError::Picture(e.to_string()))?;
-        wr.finish().map_err(|e| ScoreError::Picture(e.to_string()))?;
-    }
-    Ok(out)
+    crate::render::encode_rgb(&img, w * s, h * s).map_err(|e| ScoreError::Picture(e.to_string()))
 }
 
 fn score_cells(
@@ -396,6 +396,20 @@ pub fn score_run(
     Ok(s)
 }
 
+/// A saved map (unrotated) and the trajectory to score it along: `truth`, or the world's planned one.
+fn load_for_scoring(
+    yaml: &Path,
+    world: &World,
+    truth: Option<&[TimedPose]>,
+) -> Result<(ogm::OccupancyArray, Vec<TimedPose>), ScoreError> {
+    let (meta, map) = ogm::load_map(yaml)?;
+    if meta.origin[2].abs() > 1e-9 {
+        return Err(ScoreError::Rotated(meta.origin[2]));
+    }
+    let truth = truth.map_or_else(|| planned_trajectory(world), <[TimedPose]>::to_vec);
+    Ok((map, truth))
+}
+
 /// Scores a map_server map (YAML + PGM/PNG) against `world`, observed along `truth` (map frame) or,
 /// when `None`, along the world's planned trajectory. For `radarmap score MAP.yaml --world NAME`.
 pub fn score_map_files(
@@ -404,19 +418,8 @@ pub fn score_map_files(
     truth: Option<&[TimedPose]>,
     opts: &ScoreOptions,
 ) -> Result<Scores, ScoreError> {
-    let (meta, map) = ogm::load_map(yaml)?;
-    if meta.origin[2].abs() > 1e-9 {
-        return Err(ScoreError::Rotated(meta.origin[2]));
-    }
-    let planned;
-    let truth = match truth {
-        Some(t) => t,
-        None => {
-            planned = planned_trajectory(world);
-            &planned
-        }
-    };
-    score_map(&map, world, truth, opts)
+    let (map, truth) = load_for_scoring(yaml, world, truth)?;
+    score_map(&map, world, &truth, opts)
 }
 
 /// [`score_map_files`] and [`score_picture`] of the same map: its scores and the picture of what they counted.
@@ -427,21 +430,11 @@ pub fn score_map_files_with_picture(
     opts: &ScoreOptions,
     scale: u32,
 ) -> Result<(Scores, Vec<u8>), ScoreError> {
-    let (meta, map) = ogm::load_map(yaml)?;
-    if meta.origin[2].abs() > 1e-9 {
-        return Err(ScoreError::Rotated(meta.origin[2]));
-    }
-    let planned;
-    let truth = match truth {
-        Some(t) => t,
-        None => {
-            planned = planned_trajectory(world);
-            &planned
-        }
-    };
+    let (map, truth) = load_for_scoring(yaml, world, truth)?;
+    let (cells, truth_occ, obs) = scoring_cells(&map, world, &truth, opts)?;
     Ok((
-        score_map(&map, world, truth, opts)?,
-        score_picture(&map, world, truth, opts, scale)?,
+        score_cells(&cells, &truth_occ, &obs, world, &truth, opts),
+        picture_of(&cells, &truth_occ, &obs, world, opts, scale)?,
     ))
 }
 
