@@ -235,7 +235,7 @@ fn picture_of(
                 } else {
                     [230, 30, 30]
                 }
-            } else if at(&truth_occ) && at(&obs.line_of_sight) {
+            } else if at(truth_occ) && at(&obs.line_of_sight) {
                 if cell == Cell::Free {
                     [255, 140, 0]
                 } else if at(&occ_dil) {
