@@ -1,6 +1,6 @@
-//! `radarmap score MAP.yaml --world NAME [--json] [--picture OUT.png]`: scores a saved map (map_server YAML + PGM/PNG, as
-//! `radarmap run --save-map`, `radarmap replay` and `radarmap demo` write them) against a simulated world's
-//! ground truth with `sim::score`.
+//! `radarmap score MAP.yaml --world NAME [--json] [--picture OUT.png]`: scores a saved map (map_server
+//! YAML + PGM/PNG, as `radarmap run --save-map`, `radarmap replay` and `radarmap demo` write them) against a
+//! simulated world's ground truth with `sim::score`, and draws what it counted (`sim::score::score_picture`).
 
 use std::path::{Path, PathBuf};
 
