@@ -345,6 +345,21 @@ fn a_confirmation_gate_too_narrow_for_the_board_is_warned_about() {
     assert!(w.contains("mapping.confirm") && w.contains("gate_m"), "{w}");
 }
 
+/// `world`'s run (seed 1, the shipped radar `.cfg`, a nominal radar) with an IMU whose heading drifts by
+/// `deg_per_min`.
+fn drifting_imu_run(world: &sim::world::World, deg_per_min: f64) -> sim::offline::OfflineRun {
+    let opts = sim::offline::OfflineOptions {
+        seed: 1,
+        cfg_text: radarmap::demo::DEMO_RADAR_CFG.to_string(),
+        imu_errors: sim::robot::ImuErrors {
+            drift_rps: (deg_per_min / 60.0).to_radians(),
+            ..sim::robot::ImuErrors::default()
+        },
+        ..sim::offline::OfflineOptions::default()
+    };
+    sim::offline::generate(world, &opts).unwrap()
+}
+
 /// The long corridor (16 m out and back) with an IMU whose heading drifts by 2°/min and a nominal radar:
 /// the walls' directions (`mapping.wall_heading`) measure the heading against the first walls, so the
 /// estimate's heading error in the second half of the run is smaller with them than with the scan match
@@ -352,16 +367,7 @@ fn a_confirmation_gate_too_narrow_for_the_board_is_warned_about() {
 #[test]
 fn the_walls_directions_take_out_an_imu_heading_drift() {
     let world = sim::world::World::builtin("long_corridor").unwrap();
-    let opts = sim::offline::OfflineOptions {
-        seed: 1,
-        cfg_text: radarmap::demo::DEMO_RADAR_CFG.to_string(),
-        imu_errors: sim::robot::ImuErrors {
-            drift_rps: (2.0f64 / 60.0).to_radians(),
-            ..sim::robot::ImuErrors::default()
-        },
-        ..sim::offline::OfflineOptions::default()
-    };
-    let run = sim::offline::generate(&world, &opts).unwrap();
+    let run = drifting_imu_run(&world, 2.0);
     let end_s = run.truth.last().map_or(0.0, |p| p.t_s);
     let heading_error_deg = |enabled: bool| {
         let mut config = radarmap::demo::demo_config(&world, Preset::Default, 0.05);
@@ -400,16 +406,7 @@ fn the_walls_directions_take_out_an_imu_heading_drift() {
 #[test]
 fn the_true_pose_map_separates_the_mappers_errors_from_the_poses() {
     let world = sim::world::World::builtin("l_corridor").unwrap();
-    let opts = sim::offline::OfflineOptions {
-        seed: 1,
-        cfg_text: radarmap::demo::DEMO_RADAR_CFG.to_string(),
-        imu_errors: sim::robot::ImuErrors {
-            drift_rps: (3.0f64 / 60.0).to_radians(),
-            ..sim::robot::ImuErrors::default()
-        },
-        ..sim::offline::OfflineOptions::default()
-    };
-    let run = sim::offline::generate(&world, &opts).unwrap();
+    let run = drifting_imu_run(&world, 3.0);
     let config = || radarmap::demo::demo_config(&world, Preset::Default, 0.05);
     let score = |m: &eval::MapRun| {
         sim::score::score_run(&m.map, &world, &run.truth, Some(&m.estimate), &Default::default()).unwrap()

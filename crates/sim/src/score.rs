@@ -18,6 +18,9 @@
 //!   error / distance travelled.
 //!
 //! A map value is occupied when ≥ 65, free when 0..=25, unknown otherwise (map_saver's thresholds).
+//!
+//! [`score_picture`] draws what these counted, cell by cell (`radarmap score --picture`): where a map loses
+//! precision and where recall.
 
 use std::path::Path;
 
