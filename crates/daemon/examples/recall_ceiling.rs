@@ -1,0 +1,208 @@
+//! What the detections themselves allow (developer tool): `recall_ceiling WORLD [MEMBERS] [MIN_HITS]`.
+//!
+//! For each sensor-model member (family 1, noise seed 1) every direct detection (`Source::Surface`) is placed
+//! with the true radar pose, and three things are printed:
+//! - **the ceiling**: cells with at least MIN_HITS (default 1) such detections are occupied, all else free, and
+//!   the scorer scores that map. Its recall bounds any map drawn from detections alone (no wall fit bridging
+//!   gaps) with a perfect pose;
+//! - **the effective angle bias**: the rotation about the radar that best explains the detections' offsets
+//!   from the wall they lie on (least squares over detections within 0.15 m of a wall's interior), overall and
+//!   by measured azimuth in 10° bins. It is what the map's walls are turned by, and it differs from the
+//!   member's `azimuth_bias_deg` by what the channel phase errors add, which depends on the angle;
+//! - **what the Doppler sees of it**: the direction error of a least-squares velocity fit over the direct
+//!   detections of the straight frames, plain and with the two sides balanced per 5° of azimuth. This is what an
+//!   online boresight estimate from the Doppler velocity can find.
+use radarmap::demo::DEMO_RADAR_CFG;
+use sim::radar::Source;
+use sim::robot::interpolate;
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let name = args.first().map(String::as_str).unwrap_or("office");
+    let members: Vec<u64> = match args.get(1) {
+        Some(s) => s.split(',').filter_map(|t| t.parse().ok()).collect(),
+        None => (1..=8).collect(),
+    };
+    let min_hits: u32 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(1);
+    let world = sim::world::World::load_named(name)?;
+    let family = sim::ensemble::SensorFamily::new(1);
+    let opts = sim::score::ScoreOptions::default();
+    let (lo, hi) = world.bounds();
+    let res = 0.05;
+    let (mut sf, mut sp, mut sr) = (0.0, 0.0, 0.0);
+    for &k in &members {
+        let m = family.member(k);
+        let varied = m.world(&world);
+        let run = sim::offline::generate(&varied, &m.offline_options(1, DEMO_RADAR_CFG))?;
+        // map frame = start pose; a box around the world's bounds in the map frame
+        let corners = [[lo[0], lo[1]], [lo[0], hi[1]], [hi[0], lo[1]], [hi[0], hi[1]]]
+            .map(|p| world.start.inverse_apply(p));
+        let minx = corners.iter().map(|p| p[0]).fold(f64::INFINITY, f64::min) - 2.0;
+        let miny = corners.iter().map(|p| p[1]).fold(f64::INFINITY, f64::min) - 2.0;
+        let maxx = corners.iter().map(|p| p[0]).fold(f64::NEG_INFINITY, f64::max) + 2.0;
+        let maxy = corners.iter().map(|p| p[1]).fold(f64::NEG_INFINITY, f64::max) + 2.0;
+        let w = ((maxx - minx) / res).ceil() as u32;
+        let h = ((maxy - miny) / res).ceil() as u32;
+        let mut hits = vec![0u32; (w * h) as usize];
+        // effective rotation of the points about the radar: e = g·δ, least squares
+        let (mut seg_sum, mut gg_sum) = (0.0, 0.0);
+        // the same by measured azimuth, 10° bins from -70°
+        let mut bins = [(0.0f64, 0.0f64, 0usize); 14];
+        let period_s = run.radar.frame_period_s.max(1e-3);
+        let (mut dir_sum, mut dir_n, mut dir_sum_mid) = (0.0, 0usize, 0.0);
+        for (frame, dets) in run.detections.iter().enumerate() {
+            let body = interpolate(&run.truth_body, frame as f64 * period_s);
+            let st = body.radar_state(&world.robot);
+            if body.omega_rps.abs() < 0.02 && body.v_mps > 0.1 {
+                let (sy, cy) = st.pose.yaw_rad.sin_cos();
+                let v = st.velocity_mps;
+                let fwd = v[0] * cy + v[1] * sy;
+                let right = v[0] * sy - v[1] * cy;
+                let truth_dir = right.atan2(fwd);
+                // Least squares of `doppler + right·sin(az) + fwd·cos(az) = 0` over the direct detections; balanced:
+                // per 5° bin of |az| the left and right sides weigh the same (the Doppler's quantisation error
+                // depends on |az| alone when driving straight, so it then cancels between the sides).
+                let fit = |balanced: bool| -> Option<f64> {
+                    let (mut a11, mut a12, mut a22, mut b1, mut b2, mut n) = (0.0, 0.0, 0.0, 0.0, 0.0, 0);
+                    let bin = |az: f64| ((az.abs().to_degrees() / 5.0) as usize).min(17);
+                    let mut counts = [[0.0f64; 2]; 18];
+                    let direct = dets.iter().filter(|d| d.source == Source::Surface);
+                    for d in direct.clone() {
+                        counts[bin(d.azimuth_rad)][usize::from(d.azimuth_rad > 0.0)] += 1.0;
+                    }
+                    for d in direct {
+                        let c = counts[bin(d.azimuth_rad)];
+                        let w = if balanced {
+                            c[0].min(c[1]) / c[usize::from(d.azimuth_rad > 0.0)].max(1.0)
+                        } else {
+                            1.0
+                        };
+                        let (ux, uy) = d.azimuth_rad.sin_cos();
+                        let (ux, uy) = (ux * w.sqrt(), uy * w.sqrt());
+                        let dd = d.doppler_mps * w.sqrt();
+                        a11 += ux * ux;
+                        a12 += ux * uy;
+                        a22 += uy * uy;
+                        b1 -= dd * ux;
+                        b2 -= dd * uy;
+                        n += 1;
+                    }
+                    let det = a11 * a22 - a12 * a12;
+                    if n < 10 || det.abs() < 1e-9 {
+                        return None;
+                    }
+                    let r = (a22 * b1 - a12 * b2) / det;
+                    let f = (a11 * b2 - a12 * b1) / det;
+                    Some(sim::world::wrap_angle(r.atan2(f) - truth_dir))
+                };
+                if let (Some(all), Some(mid)) = (fit(false), fit(true)) {
+                    dir_sum += all;
+                    dir_sum_mid += mid;
+                    dir_n += 1;
+                }
+            }
+            let (s, c) = st.pose.yaw_rad.sin_cos();
+            for d in dets {
+                if d.source != Source::Surface {
+                    continue;
+                }
+                let p = [
+                    st.pose.x_m + d.y_m * c + d.x_m * s,
+                    st.pose.y_m + d.y_m * s - d.x_m * c,
+                ];
+                if let Some((e, g)) = offset_and_gain(&world.segments, p, [st.pose.x_m, st.pose.y_m]) {
+                    seg_sum += e * g;
+                    gg_sum += g * g;
+                    let b = ((d.azimuth_rad.to_degrees() + 70.0) / 10.0).floor();
+                    if (0.0..14.0).contains(&b) {
+                        let bin = &mut bins[b as usize];
+                        bin.0 += e * g;
+                        bin.1 += g * g;
+                        bin.2 += 1;
+                    }
+                }
+                let q = world.start.inverse_apply(p);
+                let cx = ((q[0] - minx) / res).floor();
+                let cy = ((q[1] - miny) / res).floor();
+                if cx >= 0.0 && cy >= 0.0 && (cx as u32) < w && (cy as u32) < h {
+                    hits[(cy as u32 * w + cx as u32) as usize] += 1;
+                }
+            }
+        }
+        let map = ogm::OccupancyArray {
+            width: w,
+            height: h,
+            resolution_m: res,
+            origin_x_m: minx,
+            origin_y_m: miny,
+            data: hits
+                .iter()
+                .map(|&n| if n >= min_hits { 100 } else { 0 })
+                .collect(),
+        };
+        let sc = sim::score::score_map(&map, &world, &run.truth, &opts)?;
+        println!(
+            "{name} m{k}: F1 {:.3} P {:.3} R {:.3}  azimuth bias {:+.2}° effective point rotation (clockwise) {:+.2}°",
+            sc.f1,
+            sc.precision,
+            sc.recall,
+            m.radar.azimuth_bias_deg,
+            -(seg_sum / gg_sum.max(1e-12)).to_degrees()
+        );
+        let per_bin: Vec<String> = bins
+            .iter()
+            .map(|(eg, gg, n)| {
+                if *n > 200 {
+                    format!("{:+.2}", -(eg / gg).to_degrees())
+                } else {
+                    "  -  ".into()
+                }
+            })
+            .collect();
+        println!(
+            "    Doppler fit direction error (clockwise), straight frames: all points {:+.2}°, balanced {:+.2}° ({dir_n} frames)",
+            (dir_sum / dir_n.max(1) as f64).to_degrees(),
+            (dir_sum_mid / dir_n.max(1) as f64).to_degrees()
+        );
+        println!("    by azimuth -70..70 in 10°: {}", per_bin.join(" "));
+        sf += sc.f1;
+        sp += sc.precision;
+        sr += sc.recall;
+    }
+    let n = members.len().max(1) as f64;
+    println!(
+        "{name} mean: F1 {:.3} P {:.3} R {:.3} (min hits {min_hits})",
+        sf / n,
+        sp / n,
+        sr / n
+    );
+    Ok(())
+}
+
+/// The signed offset of `p` from the nearest wall (interior of the segment, within 0.15 m) and how much a CCW
+/// rotation of `p` about `o` moves it along that wall's normal per radian.
+fn offset_and_gain(segs: &[sim::world::Segment], p: [f64; 2], o: [f64; 2]) -> Option<(f64, f64)> {
+    let mut best: Option<(f64, f64, f64)> = None;
+    for s in segs {
+        let e = [s.b_m[0] - s.a_m[0], s.b_m[1] - s.a_m[1]];
+        let l = e[0].hypot(e[1]);
+        if l < 0.5 {
+            continue;
+        }
+        let t = ((p[0] - s.a_m[0]) * e[0] + (p[1] - s.a_m[1]) * e[1]) / (l * l);
+        if !(0.1..=0.9).contains(&t) {
+            continue;
+        }
+        let n = [-e[1] / l, e[0] / l];
+        let off = (p[0] - s.a_m[0]) * n[0] + (p[1] - s.a_m[1]) * n[1];
+        if off.abs() > 0.15 {
+            continue;
+        }
+        let dp = [-(p[1] - o[1]), p[0] - o[0]];
+        let g = n[0] * dp[0] + n[1] * dp[1];
+        if best.is_none_or(|b| off.abs() < b.0.abs()) {
+            best = Some((off, g, 0.0));
+        }
+    }
+    best.map(|(e, g, _)| (e, g))
+}
