@@ -12,7 +12,6 @@
 //! | 5 | yaw_rate | rad/s |
 //! | 6 | gyro_bias (gyro reads yaw_rate + gyro_bias) | rad/s |
 //! | 7 | imu_yaw_drift (the IMU's absolute yaw reads map yaw + frame offset + this) | rad |
-//! | 8 | imu_yaw_drift_rate (d/dt of imu_yaw_drift) | rad/s |
 //!
 //! **Motion model**: constant body velocity and yaw rate over a step, integrated exactly along the arc:
 //! with ψm = ψ + ω·dt/2 and k = sinc(ω·dt/2), `x += k·(v_f cos ψm - v_l sin ψm)·dt`,
@@ -51,7 +50,7 @@ use serde::{Deserialize, Serialize};
 use crate::frames::{Pose2, wrap_angle_rad};
 
 /// Number of states.
-pub const STATE_DIM: usize = 9;
+pub const STATE_DIM: usize = 8;
 /// Index of x in the state vector.
 pub const IX: usize = 0;
 /// Index of y.
@@ -68,8 +67,6 @@ pub const IWZ: usize = 5;
 pub const IBG: usize = 6;
 /// Index of the IMU heading's drift.
 pub const IYD: usize = 7;
-/// Index of the IMU heading's drift rate.
-pub const IYDR: usize = 8;
 
 type VecS = SVector<f64, STATE_DIM>;
 type MatS = SMatrix<f64, STATE_DIM, STATE_DIM>;
@@ -96,12 +93,6 @@ pub struct EkfConfig {
     /// a minute, 1° after five; chosen on the sensor ensemble over 1e-5 and 1e-4, crates/daemon/NOTES.md). 0, with `initial_imu_yaw_drift_var_rad2` 0,
     /// switches the drift state off: the IMU's heading is then taken as drift-free (the thesis preset).
     pub imu_yaw_drift_noise_rad2ps: f64,
-    /// Process noise density on the IMU heading's drift *rate* (a random walk of the rate), (rad/s)²/s.
-    /// A BNO055 fusing without its magnetometer integrates whatever gyro bias its calibration left: a steady
-    /// drift of up to 2°/min that a random walk of the drift itself always lags. The rate state carries it,
-    /// and this lets it wander as the bias does with temperature. Default 0; with
-    /// `initial_imu_yaw_drift_rate_var_rad2ps2` 0 too the rate state is off and stays 0.
-    pub imu_yaw_drift_rate_noise_rad2ps3: f64,
     /// Initial variance of x and y, m². Default 1e-6 (the map origin is the start position by definition).
     pub initial_position_var_m2: f64,
     /// Initial variance of yaw, rad². Default 1e-4 (replaced by the first absolute yaw's variance).
@@ -116,8 +107,6 @@ pub struct EkfConfig {
     /// Initial variance of the IMU heading's drift, rad². Default 0 (the first yaws define the map frame, so
     /// the drift is zero there).
     pub initial_imu_yaw_drift_var_rad2: f64,
-    /// Initial variance of the IMU heading's drift rate, (rad/s)². Default 0 (off).
-    pub initial_imu_yaw_drift_rate_var_rad2ps2: f64,
     /// Mahalanobis (chi-square) gating of every update. Default true.
     pub gating: bool,
     /// Chi-square gate (2 DOF) of body-velocity updates. Default 13.82 (99.9 %).
@@ -178,14 +167,12 @@ impl Default for EkfConfig {
             yaw_rate_noise_rad2ps3: 0.5,
             gyro_bias_noise_rad2ps3: 1e-8,
             imu_yaw_drift_noise_rad2ps: 1e-6,
-            imu_yaw_drift_rate_noise_rad2ps3: 0.0,
             initial_position_var_m2: 1e-6,
             initial_yaw_var_rad2: 1e-4,
             initial_velocity_var_m2ps2: 0.25,
             initial_yaw_rate_var_rad2ps2: 1.0,
             initial_gyro_bias_var_rad2ps2: 1e-4,
             initial_imu_yaw_drift_var_rad2: 0.0,
-            initial_imu_yaw_drift_rate_var_rad2ps2: 0.0,
             gating: true,
             body_velocity_gate_chi2: 13.82,
             yaw_gate_chi2: 10.83,
@@ -223,14 +210,12 @@ impl EkfConfig {
             yaw_rate_noise_rad2ps3: 0.02,
             gyro_bias_noise_rad2ps3: 0.0,
             imu_yaw_drift_noise_rad2ps: 0.0,
-            imu_yaw_drift_rate_noise_rad2ps3: 0.0,
             initial_position_var_m2: 1e-9,
             initial_yaw_var_rad2: 1e-9,
             initial_velocity_var_m2ps2: 1e-9,
             initial_yaw_rate_var_rad2ps2: 1e-9,
             initial_gyro_bias_var_rad2ps2: 0.0,
             initial_imu_yaw_drift_var_rad2: 0.0,
-            initial_imu_yaw_drift_rate_var_rad2ps2: 0.0,
             gating: false,
             body_velocity_gate_chi2: 13.82,
             yaw_gate_chi2: 10.83,
@@ -259,10 +244,6 @@ impl EkfConfig {
             ("yaw_rate_noise_rad2ps3", self.yaw_rate_noise_rad2ps3),
             ("gyro_bias_noise_rad2ps3", self.gyro_bias_noise_rad2ps3),
             ("imu_yaw_drift_noise_rad2ps", self.imu_yaw_drift_noise_rad2ps),
-            (
-                "imu_yaw_drift_rate_noise_rad2ps3",
-                self.imu_yaw_drift_rate_noise_rad2ps3,
-            ),
             ("initial_position_var_m2", self.initial_position_var_m2),
             ("initial_yaw_var_rad2", self.initial_yaw_var_rad2),
             ("initial_velocity_var_m2ps2", self.initial_velocity_var_m2ps2),
@@ -274,10 +255,6 @@ impl EkfConfig {
             (
                 "initial_imu_yaw_drift_var_rad2",
                 self.initial_imu_yaw_drift_var_rad2,
-            ),
-            (
-                "initial_imu_yaw_drift_rate_var_rad2ps2",
-                self.initial_imu_yaw_drift_rate_var_rad2ps2,
             ),
         ];
         for (field, v) in non_negative
@@ -355,7 +332,6 @@ impl EkfConfig {
             self.yaw_rate_noise_rad2ps3,
             self.gyro_bias_noise_rad2ps3,
             self.imu_yaw_drift_noise_rad2ps,
-            self.imu_yaw_drift_rate_noise_rad2ps3,
         ]
     }
 }
@@ -488,8 +464,6 @@ pub struct EkfState {
     pub gyro_bias_rps: f64,
     /// The IMU heading's drift since the map frame was defined, rad (IMU yaw = map yaw + offset + this).
     pub imu_yaw_drift_rad: f64,
-    /// The IMU heading's drift rate, rad/s.
-    pub imu_yaw_drift_rate_rps: f64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -582,7 +556,6 @@ impl Ekf {
             cfg.initial_yaw_rate_var_rad2ps2,
             cfg.initial_gyro_bias_var_rad2ps2,
             cfg.initial_imu_yaw_drift_var_rad2,
-            cfg.initial_imu_yaw_drift_rate_var_rad2ps2,
         ]));
         let history = VecDeque::with_capacity(cfg.history_capacity.min(4096));
         Ok(Self {
@@ -641,7 +614,6 @@ impl Ekf {
             yaw_rate_rps: x[IWZ],
             gyro_bias_rps: x[IBG],
             imu_yaw_drift_rad: x[IYD],
-            imu_yaw_drift_rate_rps: x[IYDR],
         }
     }
 
@@ -1156,7 +1128,6 @@ impl Ekf {
         x[IX] += dx;
         x[IY] += dy;
         x[IYAW] = wrap_angle_rad(yaw + wz * dt);
-        x[IYD] += x[IYDR] * dt;
 
         let mut f = MatS::identity();
         // d/dyaw
@@ -1170,7 +1141,6 @@ impl Ekf {
         f[(IX, IWZ)] = -dy * 0.5 * dt;
         f[(IY, IWZ)] = dx * 0.5 * dt;
         f[(IYAW, IWZ)] = dt;
-        f[(IYD, IYDR)] = dt;
         let mut p = f * self.s.p * f.transpose();
         for (i, q) in self.q.iter().enumerate() {
             p[(i, i)] += q * dt;

@@ -448,12 +448,9 @@ fn nees_is_within_its_95_percent_bounds() {
     // The truth here follows the process model, lateral velocity random walk included, so the
     // nonholonomic prior (a differential drive's "no sideways slip") does not hold and is off.
     // The first yaw defines the frame, so the filter's yaw variance starts at that measurement's.
-    // The drift-rate state (off by default) is on, so every state is checked.
     let cfg = EkfConfig {
         nonholonomic_lateral_sigma_mps: 0.0,
         yaw_frame_window_s: 0.0,
-        initial_imu_yaw_drift_rate_var_rad2ps2: 1e-8,
-        imu_yaw_drift_rate_noise_rad2ps3: 1e-10,
         ..EkfConfig::default()
     };
     nees_run(cfg.clone());
@@ -483,7 +480,6 @@ fn nees_run(cfg: EkfConfig) {
         cfg.yaw_rate_noise_rad2ps3,
         cfg.gyro_bias_noise_rad2ps3,
         cfg.imu_yaw_drift_noise_rad2ps,
-        cfg.imu_yaw_drift_rate_noise_rad2ps3,
     ];
     let p0 = [
         cfg.initial_position_var_m2,
@@ -494,7 +490,6 @@ fn nees_run(cfg: EkfConfig) {
         cfg.initial_yaw_rate_var_rad2ps2,
         cfg.initial_gyro_bias_var_rad2ps2,
         cfg.initial_imu_yaw_drift_var_rad2,
-        cfg.initial_imu_yaw_drift_rate_var_rad2ps2,
     ];
     for run in 0..runs {
         let mut rng = ChaCha8Rng::seed_from_u64(1000 + run);
@@ -518,7 +513,6 @@ fn nees_run(cfg: EkfConfig) {
             x[0] += sinc * (x[3] * c - x[4] * s) * dt;
             x[1] += sinc * (x[3] * s + x[4] * c) * dt;
             x[2] += x[5] * dt;
-            x[7] += x[8] * dt;
             for i in 0..STATE_DIM {
                 x[i] += (q[i] * dt).sqrt() * n.sample(&mut rng);
             }
@@ -557,7 +551,6 @@ fn nees_run(cfg: EkfConfig) {
                     x[5],
                     x[6],
                     x[7],
-                    x[8],
                 ];
                 let est = ekf.state_vector();
                 let mut e = SVector::<f64, STATE_DIM>::from_fn(|i, _| est[i] - truth[i]);
@@ -974,41 +967,4 @@ fn a_map_yaw_takes_out_the_imu_drift_and_leaves_the_position() {
         .update_map_yaw(12_001 * IMU_DT_NS, f64::NAN, 1e-4)
         .unwrap_err();
     assert!(e.to_string().contains("yaw_rad"), "{e}");
-}
-
-/// A steady 2°/min IMU drift, measured by map yaws (σ 0.5° every 1.5 s) for the first minute only: with the
-/// drift-rate state the filter keeps taking it out for the minute after, when nothing but the IMU knows the
-/// heading; with the random walk alone the IMU pulls the yaw along again. Off (the default), the state stays 0.
-#[test]
-fn a_steady_imu_drift_is_learnt_as_a_rate_and_kept_out_after_the_walls_are_gone() {
-    let drift_rps = (2.0f64 / 60.0).to_radians();
-    let run = |cfg: EkfConfig| {
-        drifting_imu(cfg, drift_rps, |ekf, k, t| {
-            if k % 150 == 0 && k <= 6000 {
-                ekf.update_map_yaw(t, 0.0, 0.5f64.to_radians().powi(2)).unwrap();
-            }
-        })
-    };
-    let with = run(EkfConfig {
-        initial_imu_yaw_drift_rate_var_rad2ps2: (2.0f64 / 60.0).to_radians().powi(2),
-        ..EkfConfig::default()
-    });
-    let without = run(EkfConfig::default());
-    let (yaw_with, yaw_without) = (with.state().yaw_rad, without.state().yaw_rad);
-    assert!(
-        yaw_with.abs() < 0.3f64.to_radians(),
-        "with the rate state the yaw is {:.2}° off after a minute without walls",
-        yaw_with.to_degrees()
-    );
-    assert!(
-        yaw_without.abs() > 1.0f64.to_radians(),
-        "without it the IMU pulls the yaw: {:.2}°",
-        yaw_without.to_degrees()
-    );
-    let rate = with.state().imu_yaw_drift_rate_rps;
-    assert!(
-        (rate - drift_rps).abs() < 0.2 * drift_rps,
-        "learnt {rate} for {drift_rps}"
-    );
-    assert_eq!(without.state().imu_yaw_drift_rate_rps, 0.0);
 }
