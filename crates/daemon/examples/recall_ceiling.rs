@@ -49,7 +49,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         // the same by measured azimuth, 10° bins from -70°
         let mut bins = [(0.0f64, 0.0f64, 0usize); 14];
         let period_s = run.radar.frame_period_s.max(1e-3);
-        let (mut dir_sum, mut dir_n, mut dir_sum_mid) = (0.0, 0usize, 0.0);
+        let (mut dir_sum, mut dir_n, mut dir_sum_balanced) = (0.0, 0usize, 0.0);
         for (frame, dets) in run.detections.iter().enumerate() {
             let body = interpolate(&run.truth_body, frame as f64 * period_s);
             let st = body.radar_state(&world.robot);
@@ -95,9 +95,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     let f = (a11 * b2 - a12 * b1) / det;
                     Some(sim::world::wrap_angle(r.atan2(f) - truth_dir))
                 };
-                if let (Some(all), Some(mid)) = (fit(false), fit(true)) {
+                if let (Some(all), Some(balanced)) = (fit(false), fit(true)) {
                     dir_sum += all;
-                    dir_sum_mid += mid;
+                    dir_sum_balanced += balanced;
                     dir_n += 1;
                 }
             }
@@ -162,7 +162,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         println!(
             "    Doppler fit direction error (clockwise), straight frames: all points {:+.2}°, balanced {:+.2}° ({dir_n} frames)",
             (dir_sum / dir_n.max(1) as f64).to_degrees(),
-            (dir_sum_mid / dir_n.max(1) as f64).to_degrees()
+            (dir_sum_balanced / dir_n.max(1) as f64).to_degrees()
         );
         println!("    by azimuth -70..70 in 10°: {}", per_bin.join(" "));
         sf += sc.f1;
@@ -182,7 +182,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 /// The signed offset of `p` from the nearest wall (interior of the segment, within 0.15 m) and how much a CCW
 /// rotation of `p` about `o` moves it along that wall's normal per radian.
 fn offset_and_gain(segs: &[sim::world::Segment], p: [f64; 2], o: [f64; 2]) -> Option<(f64, f64)> {
-    let mut best: Option<(f64, f64, f64)> = None;
+    let mut best: Option<(f64, f64)> = None;
     for s in segs {
         let e = [s.b_m[0] - s.a_m[0], s.b_m[1] - s.a_m[1]];
         let l = e[0].hypot(e[1]);
@@ -201,8 +201,8 @@ fn offset_and_gain(segs: &[sim::world::Segment], p: [f64; 2], o: [f64; 2]) -> Op
         let dp = [-(p[1] - o[1]), p[0] - o[0]];
         let g = n[0] * dp[0] + n[1] * dp[1];
         if best.is_none_or(|b| off.abs() < b.0.abs()) {
-            best = Some((off, g, 0.0));
+            best = Some((off, g));
         }
     }
-    best.map(|(e, g, _)| (e, g))
+    best
 }
