@@ -23,8 +23,9 @@
 //!    wall, or a cluster of cells touching no wall, that the sensor saw mostly behind an occupied cell that
 //!    mirrors an occupied cell onto it ([`WallConfig::image_ratio`]: the image of a glint too short to fit
 //!    as a wall, such as a metal box's short plate);
-//! 5. the walls are drawn into the map one cell thick; occupied cells within [`WallConfig::absorb_m`] of a
-//!    wall but more than [`WallConfig::keep_cells`] off its line (the beam's spread) become unknown, and so
+//! 5. the walls are drawn into the map one cell thick; occupied cells beside a wall (projecting onto it, or
+//!    within [`WallConfig::tolerance_m`] of an end) within [`WallConfig::absorb_m`] of it but more than
+//!    [`WallConfig::keep_cells`] off its line (the beam's spread) become unknown, and so
 //!    do free cells within [`WallConfig::guard_band_m`] of it;
 //! 6. small clusters that touch no wall ([`WallConfig::speck_max_area_m2`]: floor clutter, false alarms)
 //!    become unknown;
@@ -72,7 +73,9 @@ pub struct WallConfig {
     /// A wall is at least this long, m.
     pub min_length_m: f64,
     /// Occupied cells this close to a wall, but farther than `keep_cells` from its line, become unknown,
-    /// m (0 keeps them): the wall is drawn thin, not as the beam's spread around its spots.
+    /// m (0 keeps them): the wall is drawn thin, not as the beam's spread around its spots. Only cells
+    /// beside the wall count (projecting onto it, or within `tolerance_m` of an end), so a short wall
+    /// meeting it at a corner keeps its cells.
     pub absorb_m: f64,
     /// Occupied cells within this many cells of a wall's line are kept (1: the line and its neighbours).
     pub keep_cells: f64,
@@ -374,10 +377,11 @@ pub fn extract_walls_with(
         .unzip();
     // The spread around the walls: occupied cells near a wall that are on none.
     if absorb > 0.0 {
+        let end_cap = cfg.tolerance_m / res;
         for p in &pts {
             let d = segs
                 .iter()
-                .map(|sg| dist_to_segment(*p, sg.a, sg.b))
+                .map(|sg| dist_beside_segment(*p, sg.a, sg.b, end_cap))
                 .fold(f64::INFINITY, f64::min);
             if d > cfg.keep_cells && d <= absorb {
                 let (x, y) = (p[0] as usize, p[1] as usize);
@@ -1003,9 +1007,11 @@ fn extract(
                 alive[i] = false;
                 hough.vote(&mut acc, &pts[i], false);
             }
-            // The spread around the wall leaves the vote too.
+            // The spread around the wall leaves the vote too: beside it, not past its ends (a short wall
+            // meeting this one at a corner keeps its cells).
+            let end_cap = cfg.tolerance_m / res;
             for i in 0..pts.len() {
-                if alive[i] && dist_to_segment(pts[i], a, b) <= absorb {
+                if alive[i] && dist_beside_segment(pts[i], a, b, end_cap) <= absorb {
                     alive[i] = false;
                     hough.vote(&mut acc, &pts[i], false);
                 }
@@ -1126,6 +1132,26 @@ fn dist_to_segment(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
         0.0
     };
     ((p[0] - a[0] - t * dx).powi(2) + (p[1] - a[1] - t * dy).powi(2)).sqrt()
+}
+
+/// The distance from `p` to the segment measured beside it: the perpendicular distance where `p` projects
+/// onto the segment, the distance to the nearer end where that is at most `end_cap`, and infinity past that.
+/// The spread removal uses it so that a wall's spread band does not reach round its ends: a short wall meeting
+/// a long one at a corner lies within the long one's band of its end, but not beside it.
+fn dist_beside_segment(p: [f64; 2], a: [f64; 2], b: [f64; 2], end_cap: f64) -> f64 {
+    let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+    let l2 = dx * dx + dy * dy;
+    let t = if l2 > 0.0 {
+        ((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / l2
+    } else {
+        0.0
+    };
+    if (0.0..=1.0).contains(&t) {
+        ((p[0] - a[0] - t * dx).powi(2) + (p[1] - a[1] - t * dy).powi(2)).sqrt()
+    } else {
+        let d = dist_to_segment(p, a, b);
+        if d <= end_cap { d } else { f64::INFINITY }
+    }
 }
 
 #[cfg(test)]
@@ -1346,6 +1372,29 @@ mod tests {
         }
         assert_eq!(get(&out.map, 40, 35), 100);
         assert_eq!(get(&out.map, 60, 36), -1);
+    }
+
+    #[test]
+    fn a_short_wall_meeting_a_long_one_at_a_corner_survives_its_spread_band() {
+        // A 3.5 m wall along y = 10 and a 0.5 m wall up from its right end: the corner of a box. The short
+        // wall's first cells lie within absorb_m (4 cells) of the long wall's end, but not beside it.
+        let mut m = blank(90, 40, 0);
+        for x in 5..75 {
+            set(&mut m, x, 10, 100);
+        }
+        for y in 11..21 {
+            set(&mut m, 75, y, 100);
+        }
+        let out = extract_walls(&m, &WallConfig::default());
+        assert_eq!(out.walls.len(), 2, "{:?}", out.walls);
+        for y in 11..21 {
+            assert!(get(&out.map, 75, y) >= 65, "short wall at 75, {y}");
+        }
+        // Spread beside the long wall still goes, right up to its end.
+        let mut m2 = m.clone();
+        set(&mut m2, 70, 13, 80);
+        let out = extract_walls(&m2, &WallConfig::default());
+        assert_eq!(get(&out.map, 70, 13), -1);
     }
 
     #[test]
