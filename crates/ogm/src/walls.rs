@@ -17,7 +17,9 @@
 //!    put the wall a centimetre or two behind the surface, which is a whole cell at 2 cm;
 //! 3. a piece with at least [`WallConfig::min_support_m`] of occupied cells over at least
 //!    [`WallConfig::min_length_m`] is a wall (3x the support off the main axes, the strongest walls'
-//!    direction mod 90°); its cells and the spread around it leave the vote, and the next line follows;
+//!    direction mod 90°); its cells and the spread beside it leave the vote (within
+//!    [`WallConfig::absorb_m`] of its ends only the cells on its line: a short wall meeting it at a corner
+//!    keeps its first cells for its own fit), and the next line follows;
 //! 4. with the sensor positions ([`extract_walls_seen_from`]), a wall parallel behind another at once or
 //!    twice the sensor's distance in front of it is a mirror ghost: it and its cells are removed; so is a
 //!    wall, or a cluster of cells touching no wall, that the sensor saw mostly behind an occupied cell that
@@ -1007,11 +1009,19 @@ fn extract(
                 alive[i] = false;
                 hough.vote(&mut acc, &pts[i], false);
             }
-            // The spread around the wall leaves the vote too: beside it, not past its ends (a short wall
-            // meeting this one at a corner keeps its cells).
+            // The spread around the wall leaves the vote too: beside it, and within `absorb` of its ends
+            // only what is on its line, so a short wall meeting this one at a corner (whose first cells lie
+            // beside this wall's end, or past it) keeps its cells for its own fit.
             let end_cap = cfg.tolerance_m / res;
+            let len = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
             for i in 0..pts.len() {
-                if alive[i] && dist_beside_segment(pts[i], a, b, end_cap) <= absorb {
+                let t = (pts[i][0] - a[0]) * rdir[0] + (pts[i][1] - a[1]) * rdir[1];
+                let band = if t < absorb || t > len - absorb {
+                    end_cap
+                } else {
+                    absorb
+                };
+                if alive[i] && dist_beside_segment(pts[i], a, b, end_cap) <= band {
                     alive[i] = false;
                     hough.vote(&mut acc, &pts[i], false);
                 }
@@ -1389,6 +1399,20 @@ mod tests {
         assert_eq!(out.walls.len(), 2, "{:?}", out.walls);
         for y in 11..21 {
             assert!(get(&out.map, 75, y) >= 65, "short wall at 75, {y}");
+        }
+        // A long wall running two cells past the corner (its spread, or a lip): the short wall's first cells
+        // lie beside the long wall, within absorb_m of its end, and stay in the vote for their own fit.
+        let mut m1 = blank(90, 40, 0);
+        for x in 5..77 {
+            set(&mut m1, x, 10, 100);
+        }
+        for y in 11..21 {
+            set(&mut m1, 74, y, 100);
+        }
+        let out = extract_walls(&m1, &WallConfig::default());
+        assert_eq!(out.walls.len(), 2, "{:?}", out.walls);
+        for y in 11..21 {
+            assert!(get(&out.map, 74, y) >= 65, "short wall at 74, {y}");
         }
         // Spread beside the long wall still goes, right up to its end.
         let mut m2 = m.clone();
