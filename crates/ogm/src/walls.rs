@@ -1386,34 +1386,29 @@ mod tests {
 
     #[test]
     fn a_short_wall_meeting_a_long_one_at_a_corner_survives_its_spread_band() {
-        // A 3.5 m wall along y = 10 and a 0.5 m wall up from its right end: the corner of a box. The short
-        // wall's first cells lie within absorb_m (4 cells) of the long wall's end, but not beside it.
-        let mut m = blank(90, 40, 0);
-        for x in 5..75 {
-            set(&mut m, x, 10, 100);
-        }
-        for y in 11..21 {
-            set(&mut m, 75, y, 100);
-        }
-        let out = extract_walls(&m, &WallConfig::default());
-        assert_eq!(out.walls.len(), 2, "{:?}", out.walls);
-        for y in 11..21 {
-            assert!(get(&out.map, 75, y) >= 65, "short wall at 75, {y}");
-        }
-        // A long wall running two cells past the corner (its spread, or a lip): the short wall's first cells
-        // lie beside the long wall, within absorb_m of its end, and stay in the vote for their own fit.
-        let mut m1 = blank(90, 40, 0);
-        for x in 5..77 {
-            set(&mut m1, x, 10, 100);
-        }
-        for y in 11..21 {
-            set(&mut m1, 74, y, 100);
-        }
-        let out = extract_walls(&m1, &WallConfig::default());
-        assert_eq!(out.walls.len(), 2, "{:?}", out.walls);
-        for y in 11..21 {
-            assert!(get(&out.map, 74, y) >= 65, "short wall at 74, {y}");
-        }
+        // A 3.5 m wall along y = 10 ending at `long_end` and a 0.5 m wall up from it at x = `short_x`: the
+        // corner of a box. Both walls are found and the short one is drawn whole.
+        let corner = |long_end: u32, short_x: u32| {
+            let mut m = blank(90, 40, 0);
+            for x in 5..long_end {
+                set(&mut m, x, 10, 100);
+            }
+            for y in 11..21 {
+                set(&mut m, short_x, y, 100);
+            }
+            let out = extract_walls(&m, &WallConfig::default());
+            assert_eq!(out.walls.len(), 2, "{long_end} {short_x}: {:?}", out.walls);
+            for y in 11..21 {
+                assert!(get(&out.map, short_x, y) >= 65, "short wall at {short_x}, {y}");
+            }
+            m
+        };
+        // Just past the long wall's end: the short wall's first cells lie within absorb_m (4 cells) of that
+        // end, but not beside the wall.
+        let m = corner(75, 75);
+        // The long wall running two cells past the corner (its spread, or a lip): the short wall's first
+        // cells lie beside the long wall, within absorb_m of its end, and stay in the vote for their own fit.
+        corner(77, 74);
         // Spread beside the long wall still goes, right up to its end.
         let mut m2 = m.clone();
         set(&mut m2, 70, 13, 80);
