@@ -255,6 +255,9 @@ fn box_scores(
 
 /// A board whose detector runs 1 dB hotter than its `.cfg` says makes about 14 CFAR false alarms a frame.
 /// Mapped, each clears a ray through the walls; confirmed from frame to frame (`mapping.confirm`), they go.
+/// Their Doppler is noise, so most are classed moving: a mover clears the cells around it only when a mover
+/// of the frames before lay near it, or the false alarms erase the walls they fall near (F1 0.58, 18 % of
+/// the wall cells free, before movers were confirmed).
 #[test]
 fn false_alarms_of_a_hot_detector_do_not_erase_the_walls() {
     let hot = sim::radar::RadarModel {
@@ -269,6 +272,12 @@ fn false_alarms_of_a_hot_detector_do_not_erase_the_walls() {
         "F1 confirmed {:.3}, unconfirmed {:.3}",
         on.f1,
         off.f1
+    );
+    assert!(on.f1 >= 0.85, "F1 confirmed {:.3}", on.f1);
+    assert!(
+        on.free_on_wall_ratio <= 0.05,
+        "free on wall confirmed {:.3}",
+        on.free_on_wall_ratio
     );
     assert!(
         on.ghost_ratio < 0.5 * off.ghost_ratio,

@@ -454,6 +454,9 @@ pub struct CoreStats {
     /// Detections not mapped because no detection of the frames before lay near them (`mapping.confirm`:
     /// CFAR false alarms).
     pub detections_unconfirmed: u64,
+    /// Moving detections that cleared nothing because no moving detection of the frames before lay near
+    /// them (`mapping.confirm`; CFAR false alarms, whose Doppler is noise).
+    pub movers_unconfirmed: u64,
     /// IMU samples fused.
     pub imu_samples: u64,
     /// Inputs older than the previous one (applied anyway; the EKF re-runs its short history).
@@ -487,6 +490,12 @@ pub struct Core {
     hits: Vec<RadarHit>,
     /// The frame's moving detections (they clear the cells around them, see `mover_clear_radius_m`).
     movers: Vec<RadarHit>,
+    /// The last frames' moving detections (`mapping.confirm`): a mover clears only when one of them lay
+    /// near it, so a CFAR false alarm (its Doppler is noise, so it is classed moving) clears nothing.
+    mover_confirmer: ogm::FrameConfirmer,
+    /// This frame's movers in the map frame, (xy, range), and the verdicts.
+    mover_candidates: Vec<([f64; 2], f64)>,
+    mover_confirmed: Vec<bool>,
     points_xy: Vec<[f32; 2]>,
     /// Where the robot's body has been (`footprint_radius_m`).
     swept: ogm::SweptArea,
@@ -550,6 +559,7 @@ impl Core {
         let centroids = ogm::HitCentroids::new(grid.resolution_m())?;
         let swept = ogm::SweptArea::new(grid.resolution_m());
         let confirmer = ogm::FrameConfirmer::new(cfg.mapping.confirm)?;
+        let mover_confirmer = ogm::FrameConfirmer::new(cfg.mapping.confirm)?;
         let wall_heading = ogm::WallHeading::new(cfg.mapping.wall_heading)?;
         let headers =
             awr1843::integrity::HeaderContinuity::new(cfg.quantisation.map_or(0.0, |q| q.frame_period_s));
@@ -566,6 +576,9 @@ impl Core {
             points: Vec::new(),
             hits: Vec::new(),
             movers: Vec::new(),
+            mover_confirmer,
+            mover_candidates: Vec::new(),
+            mover_confirmed: Vec::new(),
             points_xy: Vec::new(),
             swept,
             confirmer,
@@ -979,6 +992,7 @@ impl Core {
             let classes = ego.as_ref().map(|v| v.classes.as_slice()).unwrap_or(&[]);
             self.hits.clear();
             self.movers.clear();
+            self.mover_candidates.clear();
             self.points_xy.clear();
             self.candidate_index.clear();
             self.candidates.clear();
@@ -991,12 +1005,19 @@ impl Core {
                     // (not "below": an SNR that does not compare passes, as it always has)
                     && d.snr_db.partial_cmp(&m.min_snr_db) != Some(std::cmp::Ordering::Less)
                     && range_xy.is_finite();
+                // Sensor frame (x forward = TI y, y left = -TI x) to map.
+                let (fx, fy) = (f64::from(d.y_m), f64::from(-d.x_m));
+                let (px, py) = (
+                    sensor_pose.x_m + cs * fx - ss * fy,
+                    sensor_pose.y_m + ss * fx + cs * fy,
+                );
                 if m.only_static && class != PointClass::Inlier {
                     if matches!(class, PointClass::Moving | PointClass::Unclassified) {
                         self.stats.detections_moving += 1;
                     }
                     if class == PointClass::Moving && usable {
                         self.movers.push(radar_hit(d, range_xy));
+                        self.mover_candidates.push(([px, py], f64::from(range_xy)));
                     }
                     continue;
                 }
@@ -1008,12 +1029,6 @@ impl Core {
                     self.stats.detections_floor += 1;
                     continue;
                 }
-                // Sensor frame (x forward = TI y, y left = -TI x) to map.
-                let (fx, fy) = (f64::from(d.y_m), f64::from(-d.x_m));
-                let (px, py) = (
-                    sensor_pose.x_m + cs * fx - ss * fy,
-                    sensor_pose.y_m + ss * fx + cs * fy,
-                );
                 if footprint.is_some() && self.swept.contains(px, py) {
                     self.stats.detections_in_footprint += 1;
                     continue;
@@ -1022,6 +1037,15 @@ impl Core {
                 self.candidates.push(([px, py], f64::from(range_xy)));
             }
             self.confirmer.confirm(t, &self.candidates, &mut self.confirmed);
+            // A mover clears only when a mover of the frames before lay near it: a CFAR false alarm's
+            // Doppler is noise, so it is classed moving, and a hot board's dozen a frame, clearing around
+            // themselves, erased the walls they fell near (the box's walls 0.58 -> 0.96 on such a board).
+            self.mover_confirmer
+                .confirm(t, &self.mover_candidates, &mut self.mover_confirmed);
+            let before = self.movers.len();
+            let mut verdicts = self.mover_confirmed.iter();
+            self.movers.retain(|_| verdicts.next().copied().unwrap_or(false));
+            self.stats.movers_unconfirmed += (before - self.movers.len()) as u64;
             self.heading_points.clear();
             for ((&i, &([px, py], range_xy)), &ok) in self
                 .candidate_index

@@ -122,6 +122,7 @@ pub fn run(args: &RunArgs) -> Result<(), RunCmdError> {
         rejected_by = %s.rejected_by.summary(),
         detections_floor = s.detections_floor,
         detections_unconfirmed = s.detections_unconfirmed,
+        movers_unconfirmed = s.movers_unconfirmed,
         imu_samples = s.imu_samples,
         known_cells = summary.core.grid().known_cell_count(),
         recording = summary.recording.as_deref().unwrap_or("off"),

@@ -8,7 +8,10 @@
 //! This matters more than its numbers suggest: a false alarm is not only a ghost cell, its ray clears every
 //! cell between the radar and it, through the walls. A board whose detector runs 1 dB hotter than its
 //! `.cfg` says makes about 14 false alarms a frame (the simulated sensor family's member 3); their rays
-//! erased the metal box's walls (F1 0.32, 0.71 with them removed).
+//! erased the metal box's walls (F1 0.32, 0.71 with them removed). Their Doppler is noise too, so most are
+//! classed moving, and a mover clears the known cells around it: the daemon runs a second confirmer over the
+//! moving detections alone (a person is there again 67 ms later, a few centimetres on), and only confirmed
+//! movers clear (that board's box 0.58 -> 0.96).
 //!
 //! On the real captures in `shared/fixtures/awr1843` (static radar `dynmer1`, 8388 zero-Doppler points) 99.4 %
 //! of the points have a neighbour within `0.15 m + 0.06 · range` in one of the two frames before; the

@@ -37,7 +37,9 @@
 //!
 //! The scan's *moving* detections go to [`OccupancyGrid::clear_around_movers`]: the known cells around a
 //! mover (one with another mover nearby, and not behind a known wall) are cleared, so a person who stood
-//! still and walks on takes their cells with them.
+//! still and walks on takes their cells with them. The caller passes only movers it trusts: the daemon
+//! confirms them from frame to frame like the static detections ([`crate::FrameConfirmer`], against the
+//! movers of the frames before), since a CFAR false alarm's Doppler is noise and it is classed moving.
 
 use crate::centroids::HitCentroids;
 use crate::config::{RadarModelConfig, logodds, probability};
