@@ -1039,7 +1039,8 @@ impl Core {
             self.confirmer.confirm(t, &self.candidates, &mut self.confirmed);
             // A mover clears only when a mover of the frames before lay near it: a CFAR false alarm's
             // Doppler is noise, so it is classed moving, and a hot board's dozen a frame, clearing around
-            // themselves, erased the walls they fell near (the box's walls 0.58 -> 0.96 on such a board).
+            // themselves, erased the walls they fell near (the box's F1 on such a board 0.58 -> 0.96,
+            // tests/quality.rs).
             self.mover_confirmer
                 .confirm(t, &self.mover_candidates, &mut self.mover_confirmed);
             let before = self.movers.len();
