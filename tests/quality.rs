@@ -232,7 +232,17 @@ fn box_scores(
     model: sim::radar::RadarModel,
     change: impl Fn(&mut radarmap::config::Config),
 ) -> sim::score::Scores {
-    let world = sim::world::World::builtin("thesis_box").unwrap();
+    world_scores("thesis_box", model, change)
+}
+
+/// `world`'s run (seed 1, the shipped radar `.cfg`, `model`) mapped with the default preset at 5 cm, changed
+/// by `change`, and scored.
+fn world_scores(
+    world: &str,
+    model: sim::radar::RadarModel,
+    change: impl Fn(&mut radarmap::config::Config),
+) -> sim::score::Scores {
+    let world = sim::world::World::builtin(world).unwrap();
     let opts = sim::offline::OfflineOptions {
         seed: 1,
         cfg_text: radarmap::demo::DEMO_RADAR_CFG.to_string(),
@@ -290,6 +300,31 @@ fn false_alarms_of_a_hot_detector_do_not_erase_the_walls() {
         "free on wall confirmed {:.3}, unconfirmed {:.3}",
         on.free_on_wall_ratio,
         off.free_on_wall_ratio
+    );
+}
+
+/// People who stood and walked on leave no trail: their detections are movers, confirmed from frame to frame
+/// like a walking person's are, and clear the cells around them. Without that clearing the people's trails
+/// are ghosts (nominal radar: 9.5 % against 0.3 %).
+#[test]
+fn confirmed_movers_still_clear_the_trails_people_leave() {
+    let model = sim::radar::RadarModel::default();
+    let on = world_scores("hallway_people", model.clone(), |_| {});
+    let off = world_scores("hallway_people", model, |c| {
+        c.mapping.radar_model.mover_clear_radius_m = 0.0
+    });
+    eprintln!("clearing {on:?}\nno clearing {off:?}");
+    assert!(
+        on.ghost_ratio < 0.5 * off.ghost_ratio,
+        "ghosts clearing {:.3}, no clearing {:.3}",
+        on.ghost_ratio,
+        off.ghost_ratio
+    );
+    assert!(
+        on.f1 > off.f1,
+        "F1 clearing {:.3}, no clearing {:.3}",
+        on.f1,
+        off.f1
     );
 }
 
