@@ -3,7 +3,7 @@
 //! one cell of: with at least 1, 2, 3 or 5 detections in a cell. A mapper cannot recall a wall that never
 //! returned a detection; a grid needs a few hits per cell to tell a wall from a false alarm.
 //!
-//! `cargo run --release -p sim --example recall_ceiling -- office 0.05 [SEEDS] [RADAR_CFG]`
+//! `cargo run --release -p sim --example detection_coverage -- office 0.05 [SEEDS] [RADAR_CFG]`
 use sim::radar::{RadarConfig, RadarSim, Source};
 use sim::robot::{ScriptOptions, interpolate, scripted_trajectory};
 use sim::truth::{Mask, Visibility, observable, trajectory_in_map, truth_mask, world_geometry};
