@@ -289,17 +289,15 @@ fn false_alarms_of_a_hot_detector_do_not_erase_the_walls() {
         "free on wall confirmed {:.3}",
         on.free_on_wall_ratio
     );
-    assert!(
-        on.ghost_ratio < 0.5 * off.ghost_ratio,
-        "ghosts confirmed {:.3}, unconfirmed {:.3}",
+    assert_below(
+        "ghosts, confirmed against half the unconfirmed",
         on.ghost_ratio,
-        off.ghost_ratio
+        0.5 * off.ghost_ratio,
     );
-    assert!(
-        on.free_on_wall_ratio < off.free_on_wall_ratio,
-        "free on wall confirmed {:.3}, unconfirmed {:.3}",
+    assert_below(
+        "free on wall, confirmed against unconfirmed",
         on.free_on_wall_ratio,
-        off.free_on_wall_ratio
+        off.free_on_wall_ratio,
     );
 }
 
@@ -314,18 +312,17 @@ fn confirmed_movers_still_clear_the_trails_people_leave() {
         c.mapping.radar_model.mover_clear_radius_m = 0.0
     });
     eprintln!("clearing {on:?}\nno clearing {off:?}");
-    assert!(
-        on.ghost_ratio < 0.5 * off.ghost_ratio,
-        "ghosts clearing {:.3}, no clearing {:.3}",
+    assert_below(
+        "ghosts, clearing against none",
         on.ghost_ratio,
-        off.ghost_ratio
+        0.5 * off.ghost_ratio,
     );
-    assert!(
-        on.f1 > off.f1,
-        "F1 clearing {:.3}, no clearing {:.3}",
-        on.f1,
-        off.f1
-    );
+    assert_below("F1, none against clearing", off.f1, on.f1);
+}
+
+/// Asserts `a < b`, printing both with `what`.
+fn assert_below(what: &str, a: f64, b: f64) {
+    assert!(a < b, "{what}: {a:.3} is not below {b:.3}");
 }
 
 /// Issue 19's box target (ghosts <= 5 %): the far plate's mirror image behind the near plate's glint goes
