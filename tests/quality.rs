@@ -301,9 +301,9 @@ fn false_alarms_of_a_hot_detector_do_not_erase_the_walls() {
     );
 }
 
-/// People who stood and walked on leave no trail: their detections are movers, confirmed from frame to frame
-/// like a walking person's are, and clear the cells around them. Without that clearing the people's trails
-/// are ghosts (nominal radar: 9.5 % against 0.3 %).
+/// People who stood and walked on leave no trail: their detections are movers that are there again a frame
+/// later, a few centimetres on, so they pass the movers' confirmation and clear the cells around them.
+/// Without that clearing the people's trails are ghosts (nominal radar: 9.5 % against 0.3 %).
 #[test]
 fn confirmed_movers_still_clear_the_trails_people_leave() {
     let model = sim::radar::RadarModel::default();

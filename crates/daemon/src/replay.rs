@@ -113,7 +113,7 @@ pub fn run(args: &ReplayArgs) -> Result<(), ReplayError> {
     }
     println!(
         "replay: {} segments, {} radar frames ({} rejected, {} without velocity), {} IMU samples, \
-         {} detections mapped ({} seen in one frame only); config: {} (preset {}); map {} x {} cells at {} m; {} bytes skipped; \
+         {} detections mapped ({} seen in one frame only, {} movers that cleared nothing); config: {} (preset {}); map {} x {} cells at {} m; {} bytes skipped; \
          {:.2} s; wrote {}",
         stats.read.segments,
         c.radar_frames,
@@ -122,6 +122,7 @@ pub fn run(args: &ReplayArgs) -> Result<(), ReplayError> {
         c.imu_samples,
         c.detections_mapped,
         c.detections_unconfirmed,
+        c.movers_unconfirmed,
         source,
         config.preset,
         map.width,
