@@ -301,6 +301,77 @@ fn false_alarms_of_a_hot_detector_do_not_erase_the_walls() {
     );
 }
 
+/// On a hot board the frame's velocity fit is now and then wrong (three false alarms for every wall
+/// detection, and RANSAC's consensus among them), and it calls that frame's wall detections moving. They lie
+/// where the walls were seen the frame before, so they pass the movers' confirmation, and they cleared the
+/// wall cells around them. The filter's velocity before the frame says they are static: they are mapped as
+/// such and clear nothing, while the false alarms that confirm by chance still clear where they are (and a
+/// wall detection whose own Doppler is two bins off, now and then).
+#[test]
+fn wall_detections_a_wrong_fit_calls_moving_clear_nothing() {
+    let world = sim::world::World::builtin("thesis_box").unwrap();
+    let opts = sim::offline::OfflineOptions {
+        seed: 1,
+        cfg_text: radarmap::demo::DEMO_RADAR_CFG.to_string(),
+        model: sim::radar::RadarModel {
+            cfar_offset_db: -1.0,
+            ..sim::radar::RadarModel::default()
+        },
+        ..sim::offline::OfflineOptions::default()
+    };
+    let run = sim::offline::generate(&world, &opts).unwrap();
+    let config = radarmap::demo::demo_config(&world, Preset::Default, 0.05);
+    let loaded = radarmap::demo::loaded_with_cfg(config, "quality", radarmap::demo::DEMO_RADAR_CFG).unwrap();
+    let mut core = radarmap::core::Core::new(loaded.core_config()).unwrap();
+    let (mut frame, mut walls_cleared, mut others_cleared) = (0usize, 0usize, 0usize);
+    for ev in &run.events {
+        match ev {
+            sim::offline::Event::Radar { stamp_ns, bytes, .. } => {
+                let report = core.step(&radarmap::core::CoreInput::Radar {
+                    stamp_ns: *stamp_ns,
+                    packet: bytes.clone(),
+                });
+                let truth = run.detections.get(frame).cloned().unwrap_or_default();
+                frame += 1;
+                let radarmap::core::StepReport::Radar(r) = report else {
+                    continue;
+                };
+                assert_eq!(r.cleared_as_mover.len(), truth.len());
+                for (cleared, d) in r.cleared_as_mover.iter().zip(&truth) {
+                    match (cleared, d.source) {
+                        (true, sim::radar::Source::Surface) => walls_cleared += 1,
+                        (true, _) => others_cleared += 1,
+                        _ => {}
+                    }
+                }
+            }
+            sim::offline::Event::Imu { sample } => {
+                core.step(&radarmap::core::CoreInput::Imu(*sample));
+            }
+        }
+    }
+    let stats = core.stats();
+    eprintln!(
+        "wall detections cleared as movers {walls_cleared}, others {others_cleared}; called moving by a wrong \
+         fit {}",
+        stats.movers_static_to_filter
+    );
+    // (48 against 342 before the filter's velocity had a say; 8 against 311 with it: a wall detection's
+    // Doppler is two bins off now and then on its own)
+    assert!(
+        walls_cleared * 20 <= others_cleared,
+        "{walls_cleared} wall detections cleared as movers, against {others_cleared} others"
+    );
+    assert!(
+        stats.movers_static_to_filter > 0,
+        "no fit was overruled: the test does not test"
+    );
+    assert!(
+        others_cleared > 0,
+        "no mover cleared at all: the test does not test"
+    );
+}
+
 /// People who stood and walked on leave no trail: their detections are movers that are there again a frame
 /// later, a few centimetres on, so they pass the movers' confirmation and clear the cells around them.
 /// Without that clearing the people's trails are ghosts (nominal radar: 9.5 % against 0.3 %).

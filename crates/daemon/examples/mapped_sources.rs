@@ -3,7 +3,9 @@
 //! Replays each sensor-model member's run (family 1, members 1..=8 or the comma list) through the core and
 //! counts, by the simulator's true source of each detection, how many the core mapped and how many of those
 //! land farther than 0.3 m from every true surface (placed with the true radar pose): what makes the ghost
-//! cells. An optional JSON override is merged into the config, as in `tune`.
+//! cells; and how many cleared the cells around them as confirmed movers (and how many of those lay within
+//! 0.3 m of a true surface, where their clearing can take a wall). An optional JSON override is merged into
+//! the config, as in `tune`.
 use radarmap::config::{Config, Preset};
 use radarmap::core::{Core, CoreInput, StepReport};
 use radarmap::demo::{DEMO_RADAR_CFG, demo_config, loaded_with_cfg};
@@ -38,6 +40,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             BTreeMap::<Source, usize>::new(),
         );
         let mut all = BTreeMap::<Source, usize>::new();
+        let (mut cleared, mut cleared_near) =
+            (BTreeMap::<Source, usize>::new(), BTreeMap::<Source, usize>::new());
         for ev in &run.events {
             match ev {
                 sim::offline::Event::Radar { stamp_ns, bytes, .. } => {
@@ -84,6 +88,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     }
                     for (i, d) in dets.iter().enumerate() {
                         *all.entry(d.source).or_default() += 1;
+                        if r.cleared_as_mover.get(i).copied().unwrap_or(false) {
+                            *cleared.entry(d.source).or_default() += 1;
+                            let p = [
+                                st.pose.x_m + d.y_m * c + d.x_m * s,
+                                st.pose.y_m + d.y_m * s - d.x_m * c,
+                            ];
+                            if distance_to_walls(&world.segments, p) <= 0.3 {
+                                *cleared_near.entry(d.source).or_default() += 1;
+                            }
+                        }
                         if !r.mapped.get(i).copied().unwrap_or(false) {
                             continue;
                         }
@@ -113,6 +127,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             })
             .collect();
         println!("m{k}: {}", list.join(", "));
+        let list: Vec<String> = cleared
+            .iter()
+            .map(|(src, n)| {
+                format!(
+                    "{src:?} {n} ({} near a wall)",
+                    cleared_near.get(src).unwrap_or(&0)
+                )
+            })
+            .collect();
+        println!("    cleared as movers: {}", list.join(", "));
     }
     Ok(())
 }

@@ -274,6 +274,8 @@ pub struct RadarReport {
     pub ekf_outcome: Option<Result<ekf::UpdateOutcome, ekf::EkfError>>,
     /// Per detection: was it put into the map.
     pub mapped: Vec<bool>,
+    /// Per detection: did it clear the cells around it as a confirmed mover.
+    pub cleared_as_mover: Vec<bool>,
     /// Pose of the radar in the map frame used for the insertion.
     pub sensor_pose: Option<ogm::Pose2>,
     /// What the grid insertion did.
@@ -457,6 +459,10 @@ pub struct CoreStats {
     /// Moving detections that cleared nothing because no moving detection of the frames before lay near
     /// them (`mapping.confirm`; CFAR false alarms, whose Doppler is noise).
     pub movers_unconfirmed: u64,
+    /// Detections the frame's velocity fit called moving whose Doppler is a static point's under the filter's
+    /// velocity before the frame (the fit was wrong, as on a hot board): mapped as static (they still need
+    /// `mapping.confirm`), and they clear nothing.
+    pub movers_static_to_filter: u64,
     /// IMU samples fused.
     pub imu_samples: u64,
     /// Inputs older than the previous one (applied anyway; the EKF re-runs its short history).
@@ -495,6 +501,8 @@ pub struct Core {
     mover_confirmer: ogm::FrameConfirmer,
     /// This frame's movers in the map frame, (xy, range), and the verdicts.
     mover_candidates: Vec<([f64; 2], f64)>,
+    /// (the detection index of each of `mover_candidates`)
+    mover_index: Vec<usize>,
     mover_confirmed: Vec<bool>,
     points_xy: Vec<[f32; 2]>,
     /// Where the robot's body has been (`footprint_radius_m`).
@@ -578,6 +586,7 @@ impl Core {
             movers: Vec::new(),
             mover_confirmer,
             mover_candidates: Vec::new(),
+            mover_index: Vec::new(),
             mover_confirmed: Vec::new(),
             points_xy: Vec::new(),
             swept,
@@ -837,6 +846,30 @@ impl Core {
         }
     }
 
+    /// Whether a detection's Doppler is not a static point's under the filter's velocity before its frame
+    /// (`velocity_radar_mps`), by more than the ego-velocity fit's inlier threshold. A frame's fit is wrong now
+    /// and then (a hot board: three CFAR false alarms for every wall detection, and RANSAC's consensus can be
+    /// among them), and the wall detections it then calls moving are where they were the frame before: they
+    /// confirmed each other as movers and cleared the wall they lie on (thesis_box's hot member: 54 wall
+    /// detections in 15 s). A walking person's Doppler is their own, and a standing one's is a static
+    /// point's under either velocity.
+    fn moves_against(&self, d: &Detection, velocity_radar_mps: [f64; 2]) -> bool {
+        let e = &self.cfg.ego_velocity;
+        let point = RadarPoint {
+            x_m: d.x_m,
+            y_m: d.y_m,
+            z_m: d.z_m,
+            doppler_mps: d.doppler_mps,
+            snr_db: d.snr_db,
+        };
+        point
+            .static_doppler_mps(velocity_radar_mps)
+            .is_none_or(|expected| {
+                (f64::from(d.doppler_mps) - expected).abs()
+                    > e.inlier_threshold_bins * e.velocity_resolution_mps
+            })
+    }
+
     /// Scan-to-map matching of the frame's static detections (those the ego-velocity fit kept), fused into
     /// the filter as a robot pose at the frame's measurement time `t`.
     fn match_and_fuse(
@@ -937,12 +970,19 @@ impl Core {
             body_velocity: None,
             ekf_outcome: None,
             mapped: vec![false; detections.len()],
+            cleared_as_mover: vec![false; detections.len()],
             sensor_pose: None,
             insert: None,
         };
 
         // Velocity into the filter, at the frame's measurement time.
         self.ekf.predict_to(t);
+        // The radar's velocity by the filter before this frame: what tells a mover from a static point when
+        // the frame's own fit is wrong (see `moves_against`).
+        let prior = self.ekf.state();
+        let prior_radar_velocity = self
+            .mount
+            .body_to_radar_velocity([prior.v_forward_mps, prior.v_lateral_mps], prior.yaw_rate_rps);
         let have_velocity = match &ego {
             Ok(v) => {
                 let yaw_rate = self.ekf.state().yaw_rate_rps;
@@ -993,12 +1033,21 @@ impl Core {
             self.hits.clear();
             self.movers.clear();
             self.mover_candidates.clear();
+            self.mover_index.clear();
             self.points_xy.clear();
             self.candidate_index.clear();
             self.candidates.clear();
             let (cs, ss) = (sensor_pose.yaw_rad.cos(), sensor_pose.yaw_rad.sin());
             for (i, d) in detections.iter().enumerate() {
-                let class = classes.get(i).copied().unwrap_or(PointClass::Unclassified);
+                let mut class = classes.get(i).copied().unwrap_or(PointClass::Unclassified);
+                if m.only_static
+                    && class == PointClass::Moving
+                    && !self.moves_against(d, prior_radar_velocity)
+                {
+                    // The frame's fit was wrong about this one: the filter's velocity says it is static.
+                    self.stats.movers_static_to_filter += 1;
+                    class = PointClass::Inlier;
+                }
                 let range_xy = (d.x_m * d.x_m + d.y_m * d.y_m).sqrt();
                 let usable = d.z_m >= m.min_z_m
                     && d.z_m <= m.max_z_m
@@ -1018,6 +1067,7 @@ impl Core {
                     if class == PointClass::Moving && usable {
                         self.movers.push(radar_hit(d, range_xy));
                         self.mover_candidates.push(([px, py], f64::from(range_xy)));
+                        self.mover_index.push(i);
                     }
                     continue;
                 }
@@ -1044,6 +1094,11 @@ impl Core {
             self.mover_confirmer
                 .confirm(t, &self.mover_candidates, &mut self.mover_confirmed);
             let before = self.movers.len();
+            for (&i, &ok) in self.mover_index.iter().zip(&self.mover_confirmed) {
+                if let Some(flag) = report.cleared_as_mover.get_mut(i) {
+                    *flag = ok;
+                }
+            }
             let mut verdicts = self.mover_confirmed.iter();
             self.movers.retain(|_| verdicts.next().copied().unwrap_or(false));
             self.stats.movers_unconfirmed += (before - self.movers.len()) as u64;

@@ -113,7 +113,7 @@ pub fn run(args: &ReplayArgs) -> Result<(), ReplayError> {
     }
     println!(
         "replay: {} segments, {} radar frames ({} rejected, {} without velocity), {} IMU samples, \
-         {} detections mapped ({} seen in one frame only, {} movers that cleared nothing); config: {} (preset {}); map {} x {} cells at {} m; {} bytes skipped; \
+         {} detections mapped ({} seen in one frame only, {} movers that cleared nothing, {} called moving by a wrong fit); config: {} (preset {}); map {} x {} cells at {} m; {} bytes skipped; \
          {:.2} s; wrote {}",
         stats.read.segments,
         c.radar_frames,
@@ -123,6 +123,7 @@ pub fn run(args: &ReplayArgs) -> Result<(), ReplayError> {
         c.detections_mapped,
         c.detections_unconfirmed,
         c.movers_unconfirmed,
+        c.movers_static_to_filter,
         source,
         config.preset,
         map.width,

@@ -123,6 +123,7 @@ pub fn run(args: &RunArgs) -> Result<(), RunCmdError> {
         detections_floor = s.detections_floor,
         detections_unconfirmed = s.detections_unconfirmed,
         movers_unconfirmed = s.movers_unconfirmed,
+        movers_static_to_filter = s.movers_static_to_filter,
         imu_samples = s.imu_samples,
         known_cells = summary.core.grid().known_cell_count(),
         recording = summary.recording.as_deref().unwrap_or("off"),

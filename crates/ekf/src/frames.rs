@@ -52,6 +52,16 @@ impl RadarPoint {
     pub fn position_radar_m(&self) -> [f64; 3] {
         [f64::from(self.y_m), -f64::from(self.x_m), f64::from(self.z_m)]
     }
+
+    /// The Doppler a static reflector here reads while the radar moves over ground at `velocity_radar_mps`
+    /// (radar frame: `[0]` along the boresight, `[1]` left), m/s: minus the velocity along the line of sight
+    /// (a point the radar approaches reads negative, as the TI demo reports it). `None` at the origin.
+    pub fn static_doppler_mps(&self, velocity_radar_mps: [f64; 2]) -> Option<f64> {
+        let [x, y, z] = self.position_radar_m();
+        let range = (x * x + y * y + z * z).sqrt();
+        (range > 0.0 && range.is_finite())
+            .then(|| -(x * velocity_radar_mps[0] + y * velocity_radar_mps[1]) / range)
+    }
 }
 
 /// Where the radar sits on the robot, in the body frame (2D: the radar is assumed level).
@@ -83,6 +93,18 @@ impl Mount {
     pub fn radar_to_body_vector(&self, v_radar: [f64; 2]) -> [f64; 2] {
         let (s, c) = self.yaw_rad.sin_cos();
         [c * v_radar[0] - s * v_radar[1], s * v_radar[0] + c * v_radar[1]]
+    }
+
+    /// The radar's velocity over ground in the radar frame, from the body origin's (`[forward, left]`, m/s)
+    /// and the yaw rate: the inverse of [`radar_to_body_velocity`] (the lever arm's `ω × r`, then the
+    /// mount's rotation).
+    pub fn body_to_radar_velocity(&self, body_velocity_mps: [f64; 2], yaw_rate_rps: f64) -> [f64; 2] {
+        let v = [
+            body_velocity_mps[0] - yaw_rate_rps * self.y_m,
+            body_velocity_mps[1] + yaw_rate_rps * self.x_m,
+        ];
+        let (s, c) = self.yaw_rad.sin_cos();
+        [c * v[0] + s * v[1], -s * v[0] + c * v[1]]
     }
 }
 
@@ -192,6 +214,33 @@ mod tests {
         };
         let p = m.ti_to_body_m(&ahead);
         assert!((p[0] - 0.1).abs() < 1e-12 && (p[1] - 1.2).abs() < 1e-12);
+    }
+
+    #[test]
+    fn body_to_radar_velocity_inverts_radar_to_body_and_predicts_a_static_doppler() {
+        let m = Mount {
+            x_m: 0.1,
+            y_m: -0.05,
+            yaw_rad: 0.3,
+        };
+        let (body, yaw_rate) = ([0.4, 0.02], 0.7);
+        let radar = m.body_to_radar_velocity(body, yaw_rate);
+        let back = radar_to_body_velocity(radar, [[0.0; 2]; 2], yaw_rate, &m).velocity_mps;
+        assert!((back[0] - body[0]).abs() < 1e-12 && (back[1] - body[1]).abs() < 1e-12);
+        // Driving straight at 0.5 m/s with a straight mount: a point dead ahead closes at 0.5 m/s, one to the
+        // right (TI +x) at 90° does not close at all.
+        let ahead = RadarPoint {
+            y_m: 2.0,
+            ..Default::default()
+        };
+        let right = RadarPoint {
+            x_m: 1.0,
+            ..Default::default()
+        };
+        let v = Mount::default().body_to_radar_velocity([0.5, 0.0], 0.0);
+        assert_eq!(ahead.static_doppler_mps(v), Some(-0.5));
+        assert!(right.static_doppler_mps(v).is_some_and(|d| d.abs() < 1e-12));
+        assert_eq!(RadarPoint::default().static_doppler_mps(v), None);
     }
 
     #[test]

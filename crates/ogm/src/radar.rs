@@ -39,7 +39,9 @@
 //! mover (one with another mover nearby, and not behind a known wall) are cleared, so a person who stood
 //! still and walks on takes their cells with them. The caller passes only movers it trusts: the daemon
 //! confirms them from frame to frame like the static detections ([`crate::FrameConfirmer`], against the
-//! movers of the frames before), since a CFAR false alarm's Doppler is noise and it is classed moving.
+//! movers of the frames before), since a CFAR false alarm's Doppler is noise and it is classed moving; and a
+//! detection is a mover only when its Doppler is not a static point's under the filter's velocity either,
+//! since a frame's velocity fit is now and then wrong, and then calls the walls moving.
 
 use crate::centroids::HitCentroids;
 use crate::config::{RadarModelConfig, logodds, probability};
