@@ -289,10 +289,13 @@ fn false_alarms_of_a_hot_detector_do_not_erase_the_walls() {
         "free on wall confirmed {:.3}",
         on.free_on_wall_ratio
     );
-    assert_below(
-        "ghosts, confirmed against half the unconfirmed",
+    // (Unconfirmed, the false alarms left ghosts here until the filter's velocity told the walls from the
+    // movers; now the unconfirmed map has none either, and what confirmation saves is the walls.)
+    assert!(
+        on.ghost_ratio == 0.0 || on.ghost_ratio < 0.5 * off.ghost_ratio,
+        "ghosts confirmed {:.4}, unconfirmed {:.4}",
         on.ghost_ratio,
-        0.5 * off.ghost_ratio,
+        off.ghost_ratio
     );
     assert_below(
         "free on wall, confirmed against unconfirmed",
