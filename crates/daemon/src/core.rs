@@ -853,19 +853,12 @@ impl Core {
     /// confirmed each other as movers and cleared the wall they lie on (thesis_box's hot member: 54 wall
     /// detections in 15 s). A walking person's Doppler is their own, and a standing one's is a static
     /// point's under either velocity.
-    fn moves_against(&self, d: &Detection, velocity_radar_mps: [f64; 2]) -> bool {
+    fn moves_against(&self, point: &RadarPoint, velocity_radar_mps: [f64; 2]) -> bool {
         let e = &self.cfg.ego_velocity;
-        let point = RadarPoint {
-            x_m: d.x_m,
-            y_m: d.y_m,
-            z_m: d.z_m,
-            doppler_mps: d.doppler_mps,
-            snr_db: d.snr_db,
-        };
         point
             .static_doppler_mps(velocity_radar_mps)
             .is_none_or(|expected| {
-                (f64::from(d.doppler_mps) - expected).abs()
+                (f64::from(point.doppler_mps) - expected).abs()
                     > e.inlier_threshold_bins * e.velocity_resolution_mps
             })
     }
@@ -985,7 +978,7 @@ impl Core {
             .body_to_radar_velocity([prior.v_forward_mps, prior.v_lateral_mps], prior.yaw_rate_rps);
         let have_velocity = match &ego {
             Ok(v) => {
-                let yaw_rate = self.ekf.state().yaw_rate_rps;
+                let yaw_rate = prior.yaw_rate_rps;
                 if !v.zero_velocity && v.method == ekf::EgoVelocityMethod::Ransac {
                     let configured = self.cfg.mount.to_mount();
                     self.boresight.observe(
@@ -1042,7 +1035,10 @@ impl Core {
                 let mut class = classes.get(i).copied().unwrap_or(PointClass::Unclassified);
                 if m.only_static
                     && class == PointClass::Moving
-                    && !self.moves_against(d, prior_radar_velocity)
+                    && self
+                        .points
+                        .get(i)
+                        .is_some_and(|p| !self.moves_against(p, prior_radar_velocity))
                 {
                     // The frame's fit was wrong about this one: the filter's velocity says it is static.
                     self.stats.movers_static_to_filter += 1;

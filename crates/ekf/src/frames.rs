@@ -185,9 +185,8 @@ mod tests {
     use super::*;
     use std::f64::consts::{FRAC_PI_2, PI};
 
-    #[test]
-    fn boresight_maps_to_body_x_and_ti_right_to_body_minus_y() {
-        let m = Mount::default();
+    /// A point 2 m dead ahead and one 1 m to the right (TI +x).
+    fn ahead_and_right() -> (RadarPoint, RadarPoint) {
         let ahead = RadarPoint {
             y_m: 2.0,
             ..Default::default()
@@ -196,6 +195,13 @@ mod tests {
             x_m: 1.0,
             ..Default::default()
         };
+        (ahead, right)
+    }
+
+    #[test]
+    fn boresight_maps_to_body_x_and_ti_right_to_body_minus_y() {
+        let m = Mount::default();
+        let (ahead, right) = ahead_and_right();
         assert_eq!(m.ti_to_body_m(&ahead), [2.0, 0.0, 0.0]);
         assert_eq!(m.ti_to_body_m(&right), [0.0, -1.0, 0.0]);
         assert!(right.azimuth_rad() > 0.0, "TI azimuth is positive to the right");
@@ -229,14 +235,7 @@ mod tests {
         assert!((back[0] - body[0]).abs() < 1e-12 && (back[1] - body[1]).abs() < 1e-12);
         // Driving straight at 0.5 m/s with a straight mount: a point dead ahead closes at 0.5 m/s, one to the
         // right (TI +x) at 90° does not close at all.
-        let ahead = RadarPoint {
-            y_m: 2.0,
-            ..Default::default()
-        };
-        let right = RadarPoint {
-            x_m: 1.0,
-            ..Default::default()
-        };
+        let (ahead, right) = ahead_and_right();
         let v = Mount::default().body_to_radar_velocity([0.5, 0.0], 0.0);
         assert_eq!(ahead.static_doppler_mps(v), Some(-0.5));
         assert!(right.static_doppler_mps(v).is_some_and(|d| d.abs() < 1e-12));
