@@ -52,6 +52,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     let dets = run.detections.get(frame).cloned().unwrap_or_default();
                     let st = interpolate(&run.truth_body, frame as f64 * period_s).radar_state(&world.robot);
                     let (s, c) = st.pose.yaw_rad.sin_cos();
+                    // A detection placed with the true radar pose (TI frame: y forward, x right).
+                    let place = |d: &sim::radar::SimDetection| {
+                        [
+                            st.pose.x_m + d.y_m * c + d.x_m * s,
+                            st.pose.y_m + d.y_m * s - d.x_m * c,
+                        ]
+                    };
                     frame += 1;
                     let StepReport::Radar(r) = rep else { continue };
                     if let Ok(w) = std::env::var("WATCH") {
@@ -62,10 +69,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                                 .iter()
                                 .enumerate()
                                 .map(|(i, d)| {
-                                    let p = [
-                                        st.pose.x_m + d.y_m * c + d.x_m * s,
-                                        st.pose.y_m + d.y_m * s - d.x_m * c,
-                                    ];
+                                    let p = place(d);
                                     (i, (p[0] - v[0]).hypot(p[1] - v[1]), d)
                                 })
                                 .min_by(|a, b| a.1.total_cmp(&b.1));
@@ -88,13 +92,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     }
                     for (i, d) in dets.iter().enumerate() {
                         *all.entry(d.source).or_default() += 1;
+                        let wall_m = distance_to_walls(&world.segments, place(d));
                         if r.cleared_as_mover.get(i).copied().unwrap_or(false) {
                             *cleared.entry(d.source).or_default() += 1;
-                            let p = [
-                                st.pose.x_m + d.y_m * c + d.x_m * s,
-                                st.pose.y_m + d.y_m * s - d.x_m * c,
-                            ];
-                            if distance_to_walls(&world.segments, p) <= 0.3 {
+                            if wall_m <= 0.3 {
                                 *cleared_near.entry(d.source).or_default() += 1;
                             }
                         }
@@ -102,11 +103,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                             continue;
                         }
                         *mapped.entry(d.source).or_default() += 1;
-                        let p = [
-                            st.pose.x_m + d.y_m * c + d.x_m * s,
-                            st.pose.y_m + d.y_m * s - d.x_m * c,
-                        ];
-                        if distance_to_walls(&world.segments, p) > 0.3 {
+                        if wall_m > 0.3 {
                             *far.entry(d.source).or_default() += 1;
                         }
                     }
