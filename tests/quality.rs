@@ -183,36 +183,58 @@ fn nothing_is_mapped_where_the_robot_drove() {
 /// 64 bins quantise it; measured +1.21° here, and 0.00° with no bias), hence the 0.5° tolerance.
 #[test]
 fn a_radar_turned_from_its_configured_yaw_is_found_and_corrected() {
-    let world = sim::world::World::builtin("long_corridor").unwrap();
-    let bias_deg = 1.5;
+    // A board turned 1° clockwise on the robot whose array also has a phase gradient across its eight
+    // azimuth channels (3° per channel: every reported sin(azimuth) 1/60 too far right): its detections are
+    // 2° off at the boresight and 2.4° at 50°. The truth is what the simulator's angle FFT reports for a
+    // lone target, bin by bin.
+    let world = sim::world::World::builtin("lab").unwrap();
+    let model = sim::radar::RadarModel {
+        azimuth_bias_deg: 1.0,
+        channel_phase_error_deg: (0..8).map(|n| 3.0 * f64::from(n)).collect(),
+        ..sim::radar::RadarModel::default()
+    };
+    let mut radar = sim::radar::RadarSim::new(
+        sim::radar::RadarConfig::from_cfg_str(radarmap::demo::DEMO_RADAR_CFG).unwrap(),
+        1,
+    );
+    radar.model = model.clone();
+    let truth: Vec<[f64; 2]> = radar
+        .azimuth_bin_truth()
+        .into_iter()
+        .map(|(a, b)| [a, b])
+        .collect();
+    let true_correction_deg = radarmap::core::table_wx_public(&truth, 0.0).asin().to_degrees();
     let opts = sim::offline::OfflineOptions {
         seed: 1,
         cfg_text: radarmap::demo::DEMO_RADAR_CFG.to_string(),
-        model: sim::radar::RadarModel {
-            azimuth_bias_deg: bias_deg,
-            ..sim::radar::RadarModel::default()
-        },
+        model,
         ..sim::offline::OfflineOptions::default()
     };
     let run = sim::offline::generate(&world, &opts).unwrap();
     let score_opts = sim::score::ScoreOptions::default();
     let map = |enabled: bool| {
         let mut config = radarmap::demo::demo_config(&world, Preset::Default, 0.05);
-        config.boresight.enabled = enabled;
+        config.azimuth_calibration.enabled = enabled;
         let m = eval::map_run_with(&run, config, radarmap::demo::DEMO_RADAR_CFG).unwrap();
         let s = sim::score::score_run(&m.map, &world, &run.truth, Some(&m.estimate), &score_opts).unwrap();
-        (m.boresight_correction_rad.to_degrees(), s)
+        // the correction at the boresight, degrees (TI sign: positive turns a detection to the right)
+        let a0 = m.azimuth_coefficients.first().copied().unwrap_or(0.0);
+        (a0.asin().to_degrees(), s)
     };
     let (correction_deg, on) = map(true);
     let (off_correction_deg, off) = map(false);
-    eprintln!("correction {correction_deg:+.3}°; on {on:?}\noff {off:?}");
+    eprintln!("correction {correction_deg:+.3}° (truth {true_correction_deg:+.3}°); on {on:?}\noff {off:?}");
+    assert!(
+        true_correction_deg < -1.5,
+        "the board's error {true_correction_deg}°"
+    );
     assert_eq!(off_correction_deg, 0.0);
     assert!(
-        (correction_deg - bias_deg).abs() < 0.5,
-        "boresight correction {correction_deg:.3}° for a {bias_deg}° turn"
+        (correction_deg - true_correction_deg).abs() < 0.4,
+        "angle correction {correction_deg:+.3}° at the boresight for a true {true_correction_deg:+.3}°"
     );
     assert!(
-        on.f1 > off.f1,
+        on.f1 > off.f1 + 0.05,
         "F1 with the estimate {:.3} not above without {:.3}",
         on.f1,
         off.f1

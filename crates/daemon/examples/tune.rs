@@ -106,12 +106,61 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             for (run, k) in runs.iter().zip(&run_member) {
                 let mut v = serde_json::to_value(demo_config(&world, preset, res))?;
                 radarmap::config::merge_json(&mut v, over.clone());
-                let config: Config = serde_json::from_value(v)?;
+                let mut config: Config = serde_json::from_value(v)?;
+                if std::env::var_os("TUNE_ORACLE_AZ").is_some() && *k != 0 {
+                    let mut o = family.member(*k).offline_options(1, &cfg_text);
+                    ablate(&mut o);
+                    let mut radar =
+                        sim::radar::RadarSim::new(sim::radar::RadarConfig::from_cfg_str(&cfg_text)?, 1);
+                    radar.model = o.model;
+                    config.radar.azimuth_table = radar
+                        .azimuth_bin_truth()
+                        .into_iter()
+                        .map(|(a, b)| [a, b])
+                        .collect();
+                    if std::env::var_os("TUNE_ORACLE_PRINT").is_some() {
+                        for p in &config.radar.azimuth_table {
+                            eprintln!(
+                                "m{k} {:+.4} {:+.3}°",
+                                p[0],
+                                (p[1].asin() - p[0].asin()).to_degrees()
+                            );
+                        }
+                    }
+                }
                 let m = if std::env::var_os("TUNE_TRUTH_POSE").is_some() {
                     radarmap::eval::map_run_from_truth(run, config, &cfg_text)?
                 } else {
                     map_run_with(run, config, &cfg_text)?
                 };
+                if std::env::var_os("TUNE_AZ_PRINT").is_some() && *k != 0 {
+                    // the estimate against a perfect calibration, degrees, at reported azimuths
+                    let mut o = family.member(*k).offline_options(1, &cfg_text);
+                    ablate(&mut o);
+                    let mut radar =
+                        sim::radar::RadarSim::new(sim::radar::RadarConfig::from_cfg_str(&cfg_text)?, 1);
+                    radar.model = o.model;
+                    let truth = radar.azimuth_bin_truth();
+                    let mut line = format!("m{k} az:");
+                    for deg in [-60, -45, -30, -15, 0, 15, 30, 45, 60] {
+                        let w = f64::from(deg).to_radians().sin();
+                        let t = radarmap::core::table_wx_public(
+                            &truth.iter().map(|(a, b)| [*a, *b]).collect::<Vec<_>>(),
+                            w,
+                        );
+                        let mut g = 0.0;
+                        // as applied: the even powers (the odd ones soak up even Doppler errors)
+                        for (j, c) in m.azimuth_coefficients.iter().enumerate().rev() {
+                            g = g * w + if j % 2 == 0 { *c } else { 0.0 };
+                        }
+                        line += &format!(
+                            " {deg}:{:+.2}/{:+.2}",
+                            (t.asin() - w.asin()).to_degrees(),
+                            ((w + g).clamp(-1.0, 1.0).asin() - w.asin()).to_degrees()
+                        );
+                    }
+                    eprintln!("{line}");
+                }
                 let sc = sim::score::score_run(&m.map, &world, &run.truth, Some(&m.estimate), &opts)?;
                 if let Ok(dir) = std::env::var("TUNE_PNG") {
                     let path = std::path::Path::new(&dir).join(format!("{world_name}_m{k}.png"));

@@ -158,6 +158,12 @@ pub struct CoreConfig {
     /// angle and Doppler grids, side info out of band, a wrong TLV layout, a header that does not follow the
     /// previous accepted frame's) and snap accepted points to the grids. Default true.
     pub check_integrity: bool,
+    /// The array's angle calibration: `[reported sin(azimuth), true sin(azimuth)]` pairs, ascending in the
+    /// first, linearly interpolated between them and held beyond them. Each detection is turned about the
+    /// radar (range and height kept) before anything reads it. Empty (default): as reported.
+    pub azimuth_table: Vec<[f64; 2]>,
+    /// The online estimate of the array's angle error by angle, from the Doppler of static points.
+    pub azimuth: ekf::AzimuthCalibrationConfig,
     /// The grids, from the radar `.cfg` (set by the config loader, not by the file).
     #[serde(skip)]
     pub quantisation: Option<awr1843::Quantisation>,
@@ -175,6 +181,8 @@ impl Default for CoreConfig {
             imu: ImuFusionConfig::default(),
             mapping: MappingConfig::default(),
             check_integrity: true,
+            azimuth_table: Vec::new(),
+            azimuth: ekf::AzimuthCalibrationConfig::default(),
             quantisation: None,
         }
     }
@@ -245,6 +253,8 @@ pub enum CoreError {
     Ekf(#[from] ekf::EkfError),
     #[error("boresight: {0}")]
     Boresight(#[from] ekf::BoresightError),
+    #[error("azimuth_calibration: {0}")]
+    Azimuth(#[from] ekf::AzimuthCalibrationError),
     #[error("mapping.grid: {0}")]
     Grid(#[from] ogm::ConfigError),
     #[error("mapping.grid: {0}")]
@@ -253,6 +263,52 @@ pub enum CoreError {
     Confirm(#[from] ogm::ConfirmConfigError),
     #[error("mapping.wall_heading: {0}")]
     WallHeading(#[from] ogm::WallHeadingConfigError),
+}
+
+/// `table`'s true `sin(azimuth)` for a reported one (see [`CoreConfig::azimuth_table`]).
+fn table_wx(table: &[[f64; 2]], wx: f64) -> f64 {
+    let (Some(first), Some(last)) = (table.first(), table.last()) else {
+        return wx;
+    };
+    if wx <= first[0] {
+        wx + first[1] - first[0]
+    } else if wx >= last[0] {
+        wx + last[1] - last[0]
+    } else {
+        let i = table.partition_point(|p| p[0] <= wx).clamp(1, table.len() - 1);
+        let (a, b) = (table[i - 1], table[i]);
+        let f = if b[0] > a[0] {
+            (wx - a[0]) / (b[0] - a[0])
+        } else {
+            0.0
+        };
+        a[1] + f * (b[1] - a[1])
+    }
+}
+
+/// [`CoreConfig::azimuth_table`]'s lookup, for developer tools.
+#[doc(hidden)]
+pub fn table_wx_public(table: &[[f64; 2]], wx: f64) -> f64 {
+    table_wx(table, wx)
+}
+
+/// Turns a detection about the radar to the `sin(azimuth)` that `true_wx` gives for its reported one;
+/// range and height are kept.
+fn turn_detection(d: &mut Detection, true_wx: impl Fn(f64) -> f64) {
+    let range = f64::from(d.range_m);
+    if !(range.is_finite() && range > 0.0) {
+        return;
+    }
+    let x = range * true_wx(f64::from(d.x_m) / range);
+    let z = f64::from(d.z_m);
+    let y2 = range * range - x * x - z * z;
+    if !(y2 > 0.0 && x.is_finite()) {
+        return;
+    }
+    let y = y2.sqrt();
+    d.x_m = x as f32;
+    d.y_m = y as f32;
+    d.azimuth_rad = x.atan2(y) as f32;
 }
 
 /// What one radar frame did.
@@ -486,6 +542,10 @@ pub struct Core {
     mount: Mount,
     /// The online boresight-yaw estimate.
     boresight: ekf::BoresightEstimator,
+    /// The online estimate of the angle error by angle.
+    azimuth: ekf::AzimuthCalibrator,
+    /// The frame's points as reported, before the online angle correction (its input).
+    reported_points: Vec<RadarPoint>,
     ego: EgoVelocityEstimator,
     ekf: Ekf,
     grid: OccupancyGrid,
@@ -562,6 +622,7 @@ impl Core {
     pub fn new(cfg: CoreConfig) -> Result<Self, CoreError> {
         let ego = EgoVelocityEstimator::new(cfg.ego_velocity.clone())?;
         let boresight = ekf::BoresightEstimator::new(cfg.boresight.clone())?;
+        let azimuth = ekf::AzimuthCalibrator::new(cfg.azimuth.clone())?;
         let ekf = Ekf::new(cfg.ekf.clone())?;
         let grid = OccupancyGrid::new(cfg.mapping.grid.clone())?;
         let centroids = ogm::HitCentroids::new(grid.resolution_m())?;
@@ -574,6 +635,8 @@ impl Core {
         Ok(Self {
             mount: cfg.mount.to_mount(),
             boresight,
+            azimuth,
+            reported_points: Vec::new(),
             cfg,
             ego,
             ekf,
@@ -657,6 +720,11 @@ impl Core {
         &self.boresight
     }
 
+    /// The online angle-error estimate (its correction turns every detection before anything reads it).
+    pub fn azimuth_calibration(&self) -> &ekf::AzimuthCalibrator {
+        &self.azimuth
+    }
+
     /// A warning when most of the detections that would have been mapped were seen in one frame only
     /// (`mapping.confirm`): false alarms are a few per frame, so this says the gate does not fit the board or
     /// the robot (points that jump between frames, a pose that does), not that the room is noisy.
@@ -673,6 +741,33 @@ impl Core {
                 100.0 * self.cfg.mapping.confirm.gate_per_m
             )
         })
+    }
+
+    /// Every warning a run's end should log (each is `None` in a healthy run): [`Core::confirm_warning`];
+    /// most movers overruled by the filter's velocity (the velocity fit is often wrong); the angle
+    /// calibration held at its bound.
+    pub fn summary_warnings(&self) -> Vec<String> {
+        let mut out: Vec<String> = self.confirm_warning().into_iter().collect();
+        let (overruled, moving) = (self.stats.movers_static_to_filter, self.stats.detections_moving);
+        if overruled > 100 && overruled > moving {
+            out.push(format!(
+                "{overruled} detections the frame's velocity fit called moving were static under the filter's \
+                 velocity and were mapped as static ({moving} stayed movers): the fit often finds its consensus \
+                 among points that are not the walls, as on a board whose CFAR threshold is too low for the \
+                 room (more false alarms than static points; raise cfarCfg's threshold in the radar .cfg)"
+            ));
+        }
+        let a = &self.azimuth;
+        let bound = a.config().max_correction;
+        if a.config().enabled && a.stats().frames_used > 0 && a.offset(0.0).abs() >= bound - 1e-9 {
+            out.push(format!(
+                "the angle calibration is held at its bound ({:+.2}° at the boresight, \
+                 azimuth_calibration.max_correction {bound}): the radar is turned farther than that from \
+                 radar.mount.yaw_rad, or the robot slides sideways; measure the mount",
+                a.correction_at_rad(0.0).to_degrees()
+            ));
+        }
+        out
     }
 
     /// One line on the walls' directions as a heading reference, for summaries: the measurements fused and
@@ -700,13 +795,34 @@ impl Core {
     /// why there is none.
     pub fn boresight_summary(&self) -> String {
         let b = &self.boresight;
+        let a = &self.azimuth;
+        let angles = if a.config().enabled {
+            let s = a.stats();
+            format!(
+                "; angle calibration {:+.2}° at the boresight, {:+.2}° / {:+.2}° at 45° left / right (σ {:.2}°) \
+                 from {} frames driving, {} points ({} too slow, {} turning, {} too few points; {} points off \
+                 the model)",
+                a.correction_at_rad(0.0).to_degrees(),
+                a.correction_at_rad(-std::f64::consts::FRAC_PI_4).to_degrees(),
+                a.correction_at_rad(std::f64::consts::FRAC_PI_4).to_degrees(),
+                a.sigma0().asin().to_degrees(),
+                s.frames_used,
+                s.points_used,
+                s.too_slow,
+                s.turning,
+                s.too_few_points,
+                s.points_gated
+            )
+        } else {
+            String::new()
+        };
         if !b.config().enabled {
-            return "boresight estimate off".into();
+            return format!("boresight estimate off{angles}");
         }
         let s = b.stats();
         format!(
             "boresight correction {:+.2}° (σ {:.2}°) from {} frames driving ({} too slow, {} turning, {} one-sided, \
-             {} out of range)",
+             {} out of range){angles}",
             b.correction_rad().to_degrees(),
             b.sigma_rad().to_degrees(),
             s.used,
@@ -941,6 +1057,26 @@ impl Core {
         };
         self.watch_rejections(stamp_ns, None);
         self.stats.radar_frames += 1;
+        let mut detections = detections;
+        if !self.cfg.azimuth_table.is_empty() {
+            for d in &mut detections {
+                turn_detection(d, |w| table_wx(&self.cfg.azimuth_table, w));
+            }
+        }
+        // The online angle calibration reads the angles as the board (and the table) gave them.
+        self.reported_points.clear();
+        if self.azimuth.config().enabled {
+            self.reported_points.extend(detections.iter().map(|d| RadarPoint {
+                x_m: d.x_m,
+                y_m: d.y_m,
+                z_m: d.z_m,
+                doppler_mps: d.doppler_mps,
+                snr_db: d.snr_db,
+            }));
+            for d in &mut detections {
+                turn_detection(d, |w| self.azimuth.correct(w));
+            }
+        }
         let t = stamp_ns.saturating_sub(self.cfg.radar_latency_ns);
         self.points.clear();
         self.points.extend(detections.iter().map(|d| RadarPoint {
@@ -990,6 +1126,22 @@ impl Core {
                     );
                     self.mount.yaw_rad =
                         ekf::wrap_angle_rad(configured.yaw_rad + self.boresight.correction_rad());
+                }
+                if !v.zero_velocity
+                    && v.method == ekf::EgoVelocityMethod::Ransac
+                    && self.azimuth.config().enabled
+                {
+                    let configured = self.cfg.mount.to_mount();
+                    let speed = v.velocity_radar_mps[0].hypot(v.velocity_radar_mps[1]);
+                    let direction = configured.body_to_radar_velocity([speed, 0.0], yaw_rate);
+                    self.azimuth.observe(
+                        &self.reported_points,
+                        &v.classes,
+                        speed,
+                        direction,
+                        yaw_rate,
+                        self.cfg.ego_velocity.velocity_resolution_mps,
+                    );
                 }
                 let body = v.to_body(yaw_rate, &self.mount);
                 let outcome = self

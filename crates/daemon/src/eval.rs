@@ -231,6 +231,8 @@ pub struct MapRun {
     pub radar_cpu_ns: u64,
     /// The boresight-yaw correction the core ended with, rad (0 when its estimate is off).
     pub boresight_correction_rad: f64,
+    /// The online angle calibration's polynomial at the end (`g(Wx)`'s coefficients; zeros when it is off).
+    pub azimuth_coefficients: Vec<f64>,
     /// The core's counters at the end.
     pub stats: crate::core::CoreStats,
     /// What the wall-direction heading reference's windows did.
@@ -335,6 +337,7 @@ fn map_run_inner(
         radar_frames,
         radar_cpu_ns,
         boresight_correction_rad: core.boresight().correction_rad(),
+        azimuth_coefficients: core.azimuth_calibration().coefficients().to_vec(),
         stats: core.stats(),
         wall_heading: core.wall_heading().stats(),
     })

@@ -139,7 +139,7 @@ pub fn run(args: &ReplayArgs) -> Result<(), ReplayError> {
     );
     println!("replay: {}", core.boresight_summary());
     println!("replay: {}", core.wall_heading_summary());
-    if let Some(w) = core.confirm_warning() {
+    for w in core.summary_warnings() {
         eprintln!("radarmap replay: WARN {w}");
     }
     Ok(())

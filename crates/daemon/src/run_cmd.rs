@@ -112,7 +112,7 @@ pub fn run(args: &RunArgs) -> Result<(), RunCmdError> {
         collect_trajectory: false,
     })?;
     let s = summary.core.stats();
-    if let Some(w) = summary.core.confirm_warning() {
+    for w in summary.core.summary_warnings() {
         tracing::warn!("{w}");
     }
     let p = &summary.pipeline;

@@ -28,7 +28,8 @@
 //! use ekf::{BoresightConfig, BoresightEstimator, Mount};
 //!
 //! let mount = Mount { x_m: 0.1, y_m: 0.0, yaw_rad: 0.0 };
-//! let mut est = BoresightEstimator::new(BoresightConfig::default()).unwrap();
+//! let cfg = BoresightConfig { enabled: true, ..BoresightConfig::default() };
+//! let mut est = BoresightEstimator::new(cfg).unwrap();
 //! // Driving straight at 0.3 m/s with the radar turned 1° to the left of where the config says: it sees
 //! // its velocity 1° to its right.
 //! let delta = 1f64.to_radians();
@@ -48,8 +49,10 @@ use crate::frames::{Mount, wrap_angle_rad};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct BoresightConfig {
-    /// Estimate the boresight yaw and correct the detections and the velocity by it. Default true (the
-    /// thesis preset: false).
+    /// Estimate the boresight yaw and correct the detections and the velocity by it. Default false: the
+    /// angle calibration ([`crate::AzimuthCalibrator`]) measures the same turn from the two sides'
+    /// Doppler, without the bias a one-sided scene and the Doppler grid's rounding give this estimate, and
+    /// as a shift in `sin(azimuth)` that also fits the wide angles (crates/daemon/NOTES.md, session 15).
     pub enabled: bool,
     /// Frames slower than this are left out (the direction of a small velocity is noise), m/s. Default 0.1.
     pub min_speed_mps: f64,
@@ -83,7 +86,7 @@ pub struct BoresightConfig {
 impl Default for BoresightConfig {
     fn default() -> Self {
         BoresightConfig {
-            enabled: true,
+            enabled: false,
             min_speed_mps: 0.1,
             max_yaw_rate_rps: 0.1,
             // 5°, 1° and 2°, rounded as config/radarmap.toml writes them.
@@ -365,6 +368,14 @@ pub fn side_counts(points: &[crate::RadarPoint], classes: &[crate::PointClass]) 
 mod tests {
     use super::*;
 
+    /// The estimate switched on (the default is off).
+    fn on() -> BoresightConfig {
+        BoresightConfig {
+            enabled: true,
+            ..BoresightConfig::default()
+        }
+    }
+
     const COV: [[f64; 2]; 2] = [[1e-4, 0.0], [0.0, 1e-4]];
     const BAL: [usize; 2] = [10, 10];
 
@@ -388,7 +399,7 @@ mod tests {
             yaw_rad: 0.3,
         };
         for (u, w) in [(0.3, 0.0), (-0.25, 0.0), (0.3, 0.08), (0.2, -0.09)] {
-            let mut est = BoresightEstimator::new(BoresightConfig::default()).unwrap();
+            let mut est = BoresightEstimator::new(on()).unwrap();
             let truth = 0.3 + 1.5f64.to_radians();
             for _ in 0..2000 {
                 let out = est.observe(radar_velocity(u, w, &mount, truth), COV, w, &mount, BAL);
@@ -402,7 +413,7 @@ mod tests {
     #[test]
     fn standing_turning_and_wild_frames_are_left_out_and_counted() {
         let mount = Mount::default();
-        let mut est = BoresightEstimator::new(BoresightConfig::default()).unwrap();
+        let mut est = BoresightEstimator::new(on()).unwrap();
         assert_eq!(
             est.observe([0.05, 0.0], COV, 0.0, &mount, BAL),
             BoresightOutcome::TooSlow
@@ -429,7 +440,7 @@ mod tests {
     #[test]
     fn the_prior_holds_the_estimate_until_frames_outweigh_it() {
         let mount = Mount::default();
-        let mut est = BoresightEstimator::new(BoresightConfig::default()).unwrap();
+        let mut est = BoresightEstimator::new(on()).unwrap();
         // One frame of 2° sigma against a 1° prior: a fifth of the way (the defaults are rounded).
         let cfg = est.config().clone();
         let w_frame = cfg.min_frame_sigma_rad.powi(-2);
@@ -449,7 +460,7 @@ mod tests {
     fn noisy_frames_average_to_the_bias() {
         // Each frame's velocity direction scattered by ±4° (uniform, a deterministic sequence).
         let mount = Mount::default();
-        let mut est = BoresightEstimator::new(BoresightConfig::default()).unwrap();
+        let mut est = BoresightEstimator::new(on()).unwrap();
         let bias = -0.7f64.to_radians();
         let mut state = 12345u64;
         for _ in 0..1500 {
@@ -473,7 +484,7 @@ mod tests {
     #[test]
     fn frames_whose_inliers_sit_on_one_side_are_left_out_and_counted() {
         let mount = Mount::default();
-        let mut est = BoresightEstimator::new(BoresightConfig::default()).unwrap();
+        let mut est = BoresightEstimator::new(on()).unwrap();
         let v = turned([0.3, 0.0], -1f64.to_radians());
         // 2 of 12 on the left: below a quarter.
         assert_eq!(
@@ -491,6 +502,7 @@ mod tests {
         assert_eq!((est.stats().one_sided, est.stats().used), (2, 1));
         // 0 takes every frame.
         let mut all = BoresightEstimator::new(BoresightConfig {
+            enabled: true,
             min_side_fraction: 0.0,
             ..BoresightConfig::default()
         })

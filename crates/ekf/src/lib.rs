@@ -15,9 +15,12 @@
 //! 3. **Map pose** ([`Ekf::update_pose`]): an `[x, y, yaw]` with its covariance, e.g. from matching a radar
 //!    scan against the map built so far (`ogm::OccupancyGrid::match_scan`); it keeps the odometry's drift from
 //!    growing where the radar sees the same landmarks for metres.
-//! 4. **Boresight yaw** ([`BoresightEstimator`]): the radar's mount yaw (a mount turned by hand, an array's
-//!    uncalibrated channel phases) estimated online from the direction of its Doppler velocity while the
-//!    robot drives, by the no-slip constraint; the caller adds the correction to the mount's yaw.
+//! 4. **Angle calibration** ([`AzimuthCalibrator`]): the radar's angle error (a mount turned by hand, an
+//!    array's uncalibrated channel phases, which shift every reported `sin(azimuth)`) estimated online from
+//!    the Doppler of static points while the robot drives, by the no-slip constraint, comparing the two sides
+//!    of the boresight at the same reported angle; the caller turns every detection by
+//!    [`AzimuthCalibrator::correct`] before anything reads it. [`BoresightEstimator`], the older estimate of
+//!    one mount yaw from the direction of the fitted velocity, is kept (off by default).
 //!
 //! The crate is pure and deterministic: no clocks, no I/O, no global RNG. RANSAC draws from a SplitMix64
 //! seeded by the caller (the daemon passes the radar frame number), so live and replayed runs agree bit for bit.
@@ -71,12 +74,17 @@
 //! assert!((ekf.state().v_forward_mps - 0.3).abs() < 0.05);
 //! ```
 
+mod azimuth;
 mod boresight;
 mod ego;
 mod filter;
 mod frames;
 mod rng;
 
+pub use azimuth::{
+    AzimuthCalibrationConfig, AzimuthCalibrationError, AzimuthCalibrator, AzimuthOutcome, AzimuthStats,
+    MAX_AZIMUTH_DEGREE,
+};
 pub use boresight::{
     BoresightConfig, BoresightError, BoresightEstimator, BoresightOutcome, BoresightStats, side_counts,
 };

@@ -1068,6 +1068,62 @@ impl RadarSim {
             .min_by(|a, b| a.0.total_cmp(&b.0))
     }
 
+    /// What a perfect per-angle calibration of this board would say (developer tools): for each azimuth bin
+    /// the angle FFT can report (`Wx = 2k/64`, `k` from -31 to 31), the mean true `sin(azimuth)` of a lone
+    /// point target that the board reports in that bin, over true azimuths spread evenly from -80° to 80°
+    /// and the model's per-target angle jitter (the boresight bias and the channel phase errors included).
+    /// Pairs `(reported Wx, mean true sin az)`, bins nothing lands in left out. Deterministic.
+    pub fn azimuth_bin_truth(&self) -> Vec<(f64, f64)> {
+        let m = &self.model;
+        let layout = self.antenna_layout();
+        let naz = (self.config.num_tx_azimuth * self.config.num_rx).min(layout.len());
+        let mut rng = ChaCha8Rng::seed_from_u64(mix64(self.seed ^ 0xA21B_1A5E));
+        let mut sums = vec![(0.0f64, 0usize); ANGLE_BINS];
+        let steps = 3200;
+        let draws = if m.angle_noise_deg > 0.0 { 8 } else { 1 };
+        for i in 0..=steps {
+            let true_az = (-80.0 + 160.0 * i as f64 / steps as f64).to_radians();
+            for _ in 0..draws {
+                let n: f64 = if m.angle_noise_deg > 0.0 {
+                    rng.sample(StandardNormal)
+                } else {
+                    0.0
+                };
+                let az = true_az + m.azimuth_bias_deg.to_radians() + m.angle_noise_deg.to_radians() * n;
+                let su = az.sin();
+                let ant: Vec<Cx> = layout[..naz]
+                    .iter()
+                    .enumerate()
+                    .map(|(n, (pa, _))| {
+                        let err = m
+                            .channel_phase_error_deg
+                            .get(n)
+                            .copied()
+                            .unwrap_or(0.0)
+                            .to_radians();
+                        Cx::from_polar(1.0, PI * pa * su + err)
+                    })
+                    .collect();
+                let pk = argmax(&angle_spectrum(&ant));
+                let e = &mut sums[pk];
+                e.0 += true_az.sin();
+                e.1 += 1;
+            }
+        }
+        (0..ANGLE_BINS)
+            .filter_map(|pk| {
+                let (sum, n) = sums[pk];
+                let k = if pk >= ANGLE_BINS / 2 {
+                    pk as i64 - ANGLE_BINS as i64
+                } else {
+                    pk as i64
+                };
+                (n > 0 && k > -(ANGLE_BINS as i64) / 2)
+                    .then(|| (2.0 * k as f64 / ANGLE_BINS as f64, sum / n as f64))
+            })
+            .collect()
+    }
+
     fn detect(&self, scat: &[Scatterer], rng: &mut ChaCha8Rng) -> Vec<SimDetection> {
         let cfg = &self.config;
         let m = &self.model;

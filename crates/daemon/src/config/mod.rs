@@ -71,6 +71,9 @@ pub struct RadarSection {
     pub check_integrity: bool,
     /// The radar on the robot body.
     pub mount: MountConfig,
+    /// The array's angle calibration, `[reported sin(azimuth), true sin(azimuth)]` pairs ascending in the
+    /// first (see [`CoreConfig::azimuth_table`]). Default empty: the angles as the board reports them.
+    pub azimuth_table: Vec<[f64; 2]>,
 }
 
 impl Default for RadarSection {
@@ -89,6 +92,7 @@ impl Default for RadarSection {
             frame_timeout_ms: 2000,
             check_integrity: true,
             mount: MountConfig::default(),
+            azimuth_table: Vec::new(),
         }
     }
 }
@@ -309,6 +313,8 @@ pub struct Config {
     pub ego_velocity: ekf::EgoVelocityConfig,
     /// The radar's boresight yaw, estimated online from its Doppler velocity.
     pub boresight: ekf::BoresightConfig,
+    /// The array's angle error by angle, estimated online from the Doppler of static points.
+    pub azimuth_calibration: ekf::AzimuthCalibrationConfig,
     /// The 2D EKF.
     pub ekf: ekf::EkfConfig,
     /// The occupancy grid and sensor model.
@@ -347,6 +353,7 @@ impl Config {
             fusion: ImuFusionConfig::default(),
             ego_velocity: ekf::EgoVelocityConfig::default(),
             boresight: ekf::BoresightConfig::default(),
+            azimuth_calibration: ekf::AzimuthCalibrationConfig::default(),
             ekf: ekf::EkfConfig::default(),
             mapping: MappingConfig::default(),
             control: servo_pid::ControllerConfig::default(),
@@ -365,6 +372,7 @@ impl Config {
             // Spec mapping.md §6: what the thesis code did.
             c.ego_velocity = ekf::EgoVelocityConfig::thesis();
             c.boresight = ekf::BoresightConfig::thesis();
+            c.azimuth_calibration = ekf::AzimuthCalibrationConfig::thesis();
             c.ekf = ekf::EkfConfig::thesis();
             // bno_python/simpletest.py published orientation variance 2 rad² and gyro variance 1 (rad/s)².
             c.fusion.yaw_var_rad2 = 2.0;
@@ -395,10 +403,12 @@ impl Config {
             max_packet_len: self.radar.max_packet_len,
             ego_velocity: self.ego_velocity.clone(),
             boresight: self.boresight.clone(),
+            azimuth: self.azimuth_calibration.clone(),
             ekf: self.ekf.clone(),
             imu: self.fusion.clone(),
             mapping: self.mapping.clone(),
             check_integrity: self.radar.check_integrity,
+            azimuth_table: self.radar.azimuth_table.clone(),
             quantisation: None,
         }
     }
@@ -761,6 +771,25 @@ fn validate(c: &Config) -> Result<(), (String, String)> {
     c.boresight
         .validate()
         .map_err(|e| prefixed("boresight", &e.to_string()))?;
+    c.azimuth_calibration
+        .validate()
+        .map_err(|e| prefixed("azimuth_calibration", &e.to_string()))?;
+    let mut previous = f64::NEG_INFINITY;
+    for (i, [reported, true_wx]) in r.azimuth_table.iter().copied().enumerate() {
+        if !(reported.is_finite() && true_wx.is_finite() && reported.abs() <= 1.0 && true_wx.abs() <= 1.0) {
+            return Err((
+                "radar.azimuth_table".into(),
+                format!("pair {i}: [{reported}, {true_wx}] is not two sines within ±1"),
+            ));
+        }
+        if reported <= previous {
+            return Err((
+                "radar.azimuth_table".into(),
+                format!("pair {i}: the reported sines must ascend ({reported} after {previous})"),
+            ));
+        }
+        previous = reported;
+    }
     c.ekf.validate().map_err(|e| prefixed("ekf", &e.to_string()))?;
     c.mapping
         .grid
