@@ -133,7 +133,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 } else {
                     map_run_with(run, config, &cfg_text)?
                 };
-                if std::env::var_os("TUNE_AZ_PRINT").is_some() && *k != 0 {
+                if std::env::var_os("TUNE_AZ_PRINT").is_some() {
                     // the estimate against a perfect calibration, degrees, at reported azimuths
                     let mut o = family.member(*k).offline_options(1, &cfg_text);
                     ablate(&mut o);

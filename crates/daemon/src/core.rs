@@ -1326,11 +1326,16 @@ impl Core {
                 }
                 _ => (t, self.mount.yaw_rad),
             });
-            // The walls' direction against the first walls': a yaw in the map frame, for the filter.
-            if let Some(fix) = self
-                .wall_heading
-                .observe(t, &self.heading_points, self.mount.yaw_rad)
-            {
+            // The walls' direction against the first walls': a yaw in the map frame, for the filter. What
+            // turns the detections besides the heading: the mount, and the angle calibration's shift at the
+            // boresight (counter-clockwise: a negative shift in the TI's `Wx` turns them to the left).
+            let turn_rad = self.mount.yaw_rad
+                - if self.azimuth.config().enabled {
+                    self.azimuth.offset(0.0).asin()
+                } else {
+                    0.0
+                };
+            if let Some(fix) = self.wall_heading.observe(t, &self.heading_points, turn_rad) {
                 let yaw = ekf::wrap_angle_rad(body.yaw_rad + fix.correction_rad);
                 match self.ekf.update_map_yaw(t, yaw, fix.sigma_rad * fix.sigma_rad) {
                     Ok(ekf::UpdateOutcome::Applied { .. } | ekf::UpdateOutcome::Forced { .. }) => {

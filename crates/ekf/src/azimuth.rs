@@ -96,6 +96,12 @@ pub struct AzimuthCalibrationConfig {
     pub max_correction: f64,
     /// Fewer inliers than this in a frame: the frame is left out. Default 8.
     pub min_points: usize,
+    /// One frame's shift at the boresight is never trusted more than this (standard deviation, in `Wx`): its
+    /// points' errors are not independent (the Doppler grid's rounding at a steady speed, one wall's
+    /// elevation), and a frame of 300 points would otherwise outweigh the prior at once. 0: as the points
+    /// say. Default 0: 0.1 (with the prior at 0.03 or 0.015) took less of the first seconds' scene on the
+    /// nominal radar and lost on the sensor-model ensemble's mean and worst models (crates/daemon/NOTES.md).
+    pub min_frame_sigma: f64,
     /// Apply the polynomial's odd powers of `Wx` too. They turn the two sides of the boresight opposite
     /// ways, which changes the Doppler the same way on both sides, as a speed error, the Doppler grid's
     /// rounding at a steady speed and a target's elevation do: the fit keeps them to soak those up, and by
@@ -121,6 +127,7 @@ impl Default for AzimuthCalibrationConfig {
             prior_sigma: 0.03,
             max_correction: 0.06,
             min_points: 8,
+            min_frame_sigma: 0.0,
             apply_odd: false,
             pair_sides: true,
         }
@@ -162,6 +169,12 @@ impl AzimuthCalibrationConfig {
             return Err(AzimuthCalibrationError::InvalidConfig {
                 field: "max_abs_wx",
                 reason: "must be in (0, 1)",
+            });
+        }
+        if !(self.min_frame_sigma.is_finite() && self.min_frame_sigma >= 0.0) {
+            return Err(AzimuthCalibrationError::InvalidConfig {
+                field: "min_frame_sigma",
+                reason: "must be finite and >= 0",
             });
         }
         if !(self.min_range_m.is_finite() && self.min_range_m >= 0.0) {
@@ -420,6 +433,7 @@ impl AzimuthCalibrator {
             // the same |Wx| is left, which no even error (speed, rounding, elevation) reaches.
             self.rows.sort_by_key(|row| row.pair);
             let mut pairs = 0usize;
+
             for group in self.rows.chunk_by(|a, b| a.pair == b.pair) {
                 let (left, right) =
                     group.iter().fold(
@@ -483,6 +497,18 @@ impl AzimuthCalibrator {
         }
         // Per-point variance: the Doppler grid's rounding (uniform over a bin) and a floor.
         let var = bin * bin / 12.0 + 1e-6;
+        // The frame's information on a0, capped (`min_frame_sigma`).
+        let cap = if self.cfg.min_frame_sigma > 0.0 {
+            1.0 / (self.cfg.min_frame_sigma * self.cfg.min_frame_sigma)
+        } else {
+            f64::INFINITY
+        };
+        let info00 = info_f[(0, 0)] / var;
+        if info00 > cap {
+            let k = cap / info00;
+            info_f *= k;
+            vec_f *= k;
+        }
         let a_cur = DVector::from_column_slice(&self.coeffs);
         // Into absolute coefficients: the frame's residuals were taken at `a_cur`.
         let abs_f = &vec_f + &info_f * &a_cur;
@@ -604,6 +630,44 @@ mod tests {
         assert!(
             (unpaired - shift).abs() > 0.01,
             "unpaired: {unpaired:.4} for {shift}"
+        );
+    }
+
+    /// The first two seconds look like a 1.7° error (a scene whose errors do not cancel), then the scene
+    /// is clean: with each frame's information capped, the start does not swing the correction to the
+    /// first scene's error, and the clean kilometre after it takes the estimate back.
+    #[test]
+    fn the_first_frames_do_not_swing_the_correction() {
+        let run = |min_frame_sigma: f64| {
+            let mut cal = AzimuthCalibrator::new(AzimuthCalibrationConfig {
+                enabled: true,
+                min_frame_sigma,
+                prior_sigma: 0.015,
+                ..Default::default()
+            })
+            .unwrap();
+            let mut early_max: f64 = 0.0;
+            for i in 0..1500 {
+                let shift = if i < 30 { 0.03 } else { 0.0 };
+                let pts = frame(0.25, &|_| shift, 0.0);
+                let classes = vec![PointClass::Inlier; pts.len()];
+                cal.observe(&pts, &classes, 0.25, [1.0, 0.0], 0.0, 0.06);
+                if i < 30 {
+                    early_max = early_max.max(cal.offset(0.0).abs());
+                }
+            }
+            (early_max, cal.offset(0.0).abs())
+        };
+        let (capped_early, capped_end) = run(0.1);
+        let (free_early, _) = run(0.0);
+        assert!(
+            capped_early < 0.015,
+            "capped: {capped_early:.4} in the first frames"
+        );
+        assert!(capped_end < 0.002, "capped: {capped_end:.4} at the end");
+        assert!(
+            free_early > 0.025,
+            "uncapped: {free_early:.4} in the first frames"
         );
     }
 
