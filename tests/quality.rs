@@ -145,11 +145,13 @@ fn ensemble_reports_mean_worst_and_spread_over_sensor_models() {
 
 /// Floor clutter seen twice along a path driven out and back is not mapped: no occupied cell of the saved
 /// map lies on the robot's own path (`mapping.footprint_radius_m`). Without the footprint rule the clutter
-/// becomes a wall down the corridor (corridor_doors, seed 4).
+/// becomes a wall down the corridor (corridor_doors, seed 2: seed 4 was the case until the angle calibration
+/// of issue 19 session 15, which draws its clutter elsewhere; seeds 1-7 with the footprint rule: 0 cells on
+/// the path but seed 5's 2, with or without the calibration).
 #[test]
 fn nothing_is_mapped_where_the_robot_drove() {
     let world = sim::world::World::builtin("corridor_doors").unwrap();
-    let run = eval::generate(&world, 4).unwrap();
+    let run = eval::generate(&world, 2).unwrap();
     let on_path = |footprint_radius_m: f64| {
         let mut config = radarmap::demo::demo_config(&world, Preset::Default, 0.05);
         config.mapping.footprint_radius_m = footprint_radius_m;
@@ -172,19 +174,20 @@ fn nothing_is_mapped_where_the_robot_drove() {
     let (with, without) = (on_path(0.1), on_path(0.0));
     eprintln!("occupied cells on the path: {with} with the footprint, {without} without");
     assert_eq!(with, 0);
-    // 11 cells when the rule was written; 4 after the firmware-exact simulator (no point on the outermost
-    // angle bin, SNR capped) and the mirror-image test removed some of that clutter by other means.
+    // 11 cells (seed 4) when the rule was written; 4 after the firmware-exact simulator (no point on the
+    // outermost angle bin, SNR capped) and the mirror-image test removed some of that clutter by other means;
+    // seed 2: 14.
     assert!(
         without >= 3,
-        "the case the rule is for: {without} (11 when written, 4 since issues 18 and 19)"
+        "the case the rule is for: {without} (seed 2: 14 since issue 19 session 15)"
     );
 }
 
-/// A radar turned 1.5° from what the config says (a board mounted by hand, or an uncalibrated array: the sim
-/// adds the bias to every target's azimuth before the angle FFT): the online boresight estimate finds the turn
-/// from the Doppler velocity and the no-slip constraint, and the map of the long corridor driven out and back
-/// is better for it than with the estimate off. The detections show less than the whole bias (the angle FFT's
-/// 64 bins quantise it; measured +1.21° here, and 0.00° with no bias), hence the 0.5° tolerance.
+/// A radar whose detections are turned from what the config says (a board mounted by hand, and an array
+/// whose channel phases are uncalibrated: the sim adds the bias to every target's azimuth and the phase errors
+/// to its channels before the angle FFT): the online angle calibration finds the shift from the two sides'
+/// Doppler and the no-slip constraint, and the lab's map and trajectory are better for it than with the
+/// calibration off.
 #[test]
 fn a_radar_turned_from_its_configured_yaw_is_found_and_corrected() {
     // A board turned 1° clockwise on the robot whose array also has a phase gradient across its eight
