@@ -1091,19 +1091,7 @@ impl RadarSim {
                 };
                 let az = true_az + m.azimuth_bias_deg.to_radians() + m.angle_noise_deg.to_radians() * n;
                 let su = az.sin();
-                let ant: Vec<Cx> = layout[..naz]
-                    .iter()
-                    .enumerate()
-                    .map(|(n, (pa, _))| {
-                        let err = m
-                            .channel_phase_error_deg
-                            .get(n)
-                            .copied()
-                            .unwrap_or(0.0)
-                            .to_radians();
-                        Cx::from_polar(1.0, PI * pa * su + err)
-                    })
-                    .collect();
+                let ant = channel_phasors(m, &layout[..naz], su, 0.0, 0.0);
                 let pk = argmax(&angle_spectrum(&ant));
                 let e = &mut sums[pk];
                 e.0 += true_az.sin();
@@ -1174,19 +1162,7 @@ impl RadarSim {
             }
             let su = az_rad.sin() * s.el_rad.cos();
             let se = s.el_rad.sin();
-            let steer: Vec<Cx> = layout
-                .iter()
-                .enumerate()
-                .map(|(n, (pa, pe))| {
-                    let err = m
-                        .channel_phase_error_deg
-                        .get(n)
-                        .copied()
-                        .unwrap_or(0.0)
-                        .to_radians();
-                    Cx::from_polar(1.0, s.phase + PI * (pa * su + pe * se) + err)
-                })
-                .collect();
+            let steer = channel_phasors(m, &layout, su, se, s.phase);
             for k in bins {
                 let mut d = (k as f64 - f).abs();
                 d = d.min((d - nd as f64).abs());
@@ -1406,6 +1382,24 @@ impl RadarSim {
         out.truncate(m.max_points);
         out
     }
+}
+
+/// One target's unit phasor on each channel of `layout` (positions in half wavelengths): its phase, the
+/// array's geometry at `su = sin(az)·cos(el)` and `se = sin(el)`, and the model's channel phase error.
+fn channel_phasors(m: &RadarModel, layout: &[(f64, f64)], su: f64, se: f64, phase: f64) -> Vec<Cx> {
+    layout
+        .iter()
+        .enumerate()
+        .map(|(n, (pa, pe))| {
+            let err = m
+                .channel_phase_error_deg
+                .get(n)
+                .copied()
+                .unwrap_or(0.0)
+                .to_radians();
+            Cx::from_polar(1.0, phase + PI * (pa * su + pe * se) + err)
+        })
+        .collect()
 }
 
 fn ray_circle(o: [f64; 2], d: [f64; 2], c: [f64; 2], r: f64) -> Option<f64> {
