@@ -9,6 +9,9 @@
 //! imu_scale` removes
 //! those error sources from every member before generating (which one makes a world's failure).
 //! `TUNE_TRUTH_POSE=1` maps every frame from the true pose (what the mapper alone loses).
+//! `TUNE_ORACLE_AZ=1` gives each member's run its perfect angle calibration (`radar.azimuth_table` from
+//! `sim::radar::RadarSim::azimuth_bin_truth`); `TUNE_AZ_PRINT=1` prints, per run, the true and the online
+//! calibration's correction at -60°..60° (true/estimated, degrees).
 //! `TUNE_PNG=DIR` writes each run's map to `DIR/WORLD_mK.png` and what the scorer counted in it to
 //! `DIR/WORLD_mK.score.png` (`sim::score::score_picture`'s colours).
 use radarmap::config::{Config, Preset};

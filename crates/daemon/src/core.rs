@@ -286,6 +286,17 @@ fn table_wx(table: &[[f64; 2]], wx: f64) -> f64 {
     }
 }
 
+/// A decoded detection as the estimators read it.
+fn radar_point(d: &Detection) -> RadarPoint {
+    RadarPoint {
+        x_m: d.x_m,
+        y_m: d.y_m,
+        z_m: d.z_m,
+        doppler_mps: d.doppler_mps,
+        snr_db: d.snr_db,
+    }
+}
+
 /// [`CoreConfig::azimuth_table`]'s lookup, for developer tools.
 #[doc(hidden)]
 pub fn table_wx_public(table: &[[f64; 2]], wx: f64) -> f64 {
@@ -1066,26 +1077,14 @@ impl Core {
         // The online angle calibration reads the angles as the board (and the table) gave them.
         self.reported_points.clear();
         if self.azimuth.config().enabled {
-            self.reported_points.extend(detections.iter().map(|d| RadarPoint {
-                x_m: d.x_m,
-                y_m: d.y_m,
-                z_m: d.z_m,
-                doppler_mps: d.doppler_mps,
-                snr_db: d.snr_db,
-            }));
+            self.reported_points.extend(detections.iter().map(radar_point));
             for d in &mut detections {
                 turn_detection(d, |w| self.azimuth.correct(w));
             }
         }
         let t = stamp_ns.saturating_sub(self.cfg.radar_latency_ns);
         self.points.clear();
-        self.points.extend(detections.iter().map(|d| RadarPoint {
-            x_m: d.x_m,
-            y_m: d.y_m,
-            z_m: d.z_m,
-            doppler_mps: d.doppler_mps,
-            snr_db: d.snr_db,
-        }));
+        self.points.extend(detections.iter().map(radar_point));
         let ego = self.ego.estimate(&self.points, u64::from(frame.frame_number()));
         let mut report = RadarReport {
             stamp_ns,
