@@ -210,7 +210,7 @@ fn a_radar_turned_from_its_configured_yaw_is_found_and_corrected() {
         .into_iter()
         .map(|(a, b)| [a, b])
         .collect();
-    let true_correction_deg = radarmap::core::table_wx_public(&truth, 0.0).asin().to_degrees();
+    let true_correction_deg = radarmap::core::table_wx(&truth, 0.0).asin().to_degrees();
     let opts = sim::offline::OfflineOptions {
         seed: 1,
         cfg_text: radarmap::demo::DEMO_RADAR_CFG.to_string(),

@@ -147,7 +147,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     let mut line = format!("m{k} az:");
                     for deg in [-60, -45, -30, -15, 0, 15, 30, 45, 60] {
                         let w = f64::from(deg).to_radians().sin();
-                        let t = radarmap::core::table_wx_public(
+                        let t = radarmap::core::table_wx(
                             &truth.iter().map(|(a, b)| [*a, *b]).collect::<Vec<_>>(),
                             w,
                         );

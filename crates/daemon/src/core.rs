@@ -265,8 +265,10 @@ pub enum CoreError {
     WallHeading(#[from] ogm::WallHeadingConfigError),
 }
 
-/// `table`'s true `sin(azimuth)` for a reported one (see [`CoreConfig::azimuth_table`]).
-fn table_wx(table: &[[f64; 2]], wx: f64) -> f64 {
+/// `table`'s true `sin(azimuth)` for a reported one (see [`CoreConfig::azimuth_table`]; public for
+/// developer tools).
+#[doc(hidden)]
+pub fn table_wx(table: &[[f64; 2]], wx: f64) -> f64 {
     let (Some(first), Some(last)) = (table.first(), table.last()) else {
         return wx;
     };
@@ -295,12 +297,6 @@ fn radar_point(d: &Detection) -> RadarPoint {
         doppler_mps: d.doppler_mps,
         snr_db: d.snr_db,
     }
-}
-
-/// [`CoreConfig::azimuth_table`]'s lookup, for developer tools.
-#[doc(hidden)]
-pub fn table_wx_public(table: &[[f64; 2]], wx: f64) -> f64 {
-    table_wx(table, wx)
 }
 
 /// Turns a detection about the radar to the `sin(azimuth)` that `true_wx` gives for its reported one;
@@ -754,7 +750,7 @@ impl Core {
         })
     }
 
-    /// Every warning a run's end should log (each is `None` in a healthy run): [`Core::confirm_warning`];
+    /// Every warning a run's end should log (none in a healthy run): [`Core::confirm_warning`];
     /// most movers overruled by the filter's velocity (the velocity fit is often wrong); the angle
     /// calibration held at its bound.
     pub fn summary_warnings(&self) -> Vec<String> {
