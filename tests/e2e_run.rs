@@ -38,16 +38,16 @@ struct RunExtras {
     /// Run the daemon under this program (e.g. `/usr/bin/time -v`).
     wrapper: Vec<String>,
     duration_s: Option<f64>,
+    /// What `radar.calibration_file` holds before the run (none: no file).
+    calibration_before: Option<String>,
 }
 
 struct RunResult {
     scores: sim::score::Scores,
     drove_m: f64,
     stderr: String,
-}
-
-fn run_world(name: &str) -> RunResult {
-    run_world_with(name, &RunExtras::default())
+    /// What `radar.calibration_file` holds after the run.
+    calibration_after: Option<String>,
 }
 
 fn run_world_with(name: &str, extras: &RunExtras) -> RunResult {
@@ -68,6 +68,11 @@ fn run_world_with(name: &str, extras: &RunExtras) -> RunResult {
     if extras.share {
         cfg.share.root_path = Some(dir.path().join("iox2"));
         cfg.share.prefix = Some(format!("rme{}_", std::process::id()));
+    }
+    let calibration_file = dir.path().join("radar_angle.toml");
+    cfg.radar.calibration_file = Some(calibration_file.clone());
+    if let Some(text) = &extras.calibration_before {
+        std::fs::write(&calibration_file, text).expect("calibration file");
     }
     let config = daemon_common::write_config(&cfg, dir.path());
     let socket = dir.path().join("drive.sock");
@@ -135,13 +140,40 @@ fn run_world_with(name: &str, extras: &RunExtras) -> RunResult {
         scores,
         drove_m,
         stderr,
+        calibration_after: std::fs::read_to_string(&calibration_file).ok(),
     }
 }
 
 #[test]
 fn radarmap_run_maps_the_thesis_hallway() {
     let _rt = REAL_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let r = run_world("thesis_hallway");
+    // A run before this one saved the board's angle calibration (a shift of 0.002, 777 frames).
+    let saved = ekf::AzimuthCalibrationState {
+        degree: 0,
+        coefficients: vec![-0.002],
+        information: vec![2e5],
+        vector: vec![-400.0],
+        frames_used: 777,
+        points_used: 40_000,
+    };
+    let r = run_world_with(
+        "thesis_hallway",
+        &RunExtras {
+            calibration_before: Some(radarmap::calibration::to_toml(&saved)),
+            ..RunExtras::default()
+        },
+    );
+    assert!(
+        r.stderr.contains("angle calibration: starting from") && r.stderr.contains("777 frames"),
+        "{}",
+        r.stderr
+    );
+    // The run went on from it and saved what it added.
+    let after = r.calibration_after.as_deref().expect("the calibration file");
+    let state =
+        radarmap::calibration::from_toml(after, &ekf::AzimuthCalibrationConfig::default()).expect(after);
+    assert!(state.frames_used > 777, "{after}");
+    assert!(r.stderr.contains("angle calibration saved to"), "{}", r.stderr);
     // The PID drove the robot: at ~0.13 m/s for most of the run.
     assert!(r.drove_m > 2.0, "drove {:.2} m: {}", r.drove_m, r.stderr);
     assert!(
@@ -154,7 +186,24 @@ fn radarmap_run_maps_the_thesis_hallway() {
 #[test]
 fn radarmap_run_maps_the_l_corridor() {
     let _rt = REAL_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let r = run_world("l_corridor");
+    // A calibration file that is not one (a half-written file from another program): said, not fatal, and
+    // replaced by the run's own.
+    let r = run_world_with(
+        "l_corridor",
+        &RunExtras {
+            calibration_before: Some("degree = [\n".into()),
+            ..RunExtras::default()
+        },
+    );
+    assert!(
+        r.stderr.contains("not a saved angle calibration") && r.stderr.contains("starts from nothing"),
+        "{}",
+        r.stderr
+    );
+    let after = r.calibration_after.as_deref().expect("the calibration file");
+    let state =
+        radarmap::calibration::from_toml(after, &ekf::AzimuthCalibrationConfig::default()).expect(after);
+    assert!(state.frames_used > 0, "{after}");
     assert!(r.drove_m > 2.0, "drove {:.2} m: {}", r.drove_m, r.stderr);
     assert!(
         r.scores.f1 >= L_CORRIDOR_F1_BAR,
@@ -302,6 +351,7 @@ fn measure_radarmap_run_on_the_sim() {
             share: true,
             wrapper: vec!["/usr/bin/time".into(), "-v".into()],
             duration_s: Some(60.0),
+            ..RunExtras::default()
         },
     );
     for line in r.stderr.lines() {

@@ -107,6 +107,52 @@ fn recorded_inputs_come_back_bit_for_bit_and_replay_rebuilds_the_live_map() {
 }
 
 #[test]
+fn a_run_started_from_a_saved_angle_calibration_replays_from_the_same_one() {
+    // The board's shift as a run before this one saved it (radar.calibration_file): 0.02 in sin(azimuth).
+    let start = ekf::AzimuthCalibrationState {
+        degree: 0,
+        coefficients: vec![-0.02],
+        information: vec![1e6],
+        vector: vec![-2e4],
+        frames_used: 5000,
+        points_used: 250_000,
+    };
+    let inputs = synthetic_inputs(12.0, 7);
+    let mut core_cfg = config().core_config();
+    core_cfg.azimuth_start = Some(start.clone());
+    let (events, live) = live_run(&inputs, core_cfg, 1.0);
+    let (_, fresh) = live_run(&inputs, config().core_config(), 1.0);
+    // The start turns every detection from the first frame: another map than a run from nothing.
+    assert_ne!(live.map_array(), fresh.map_array());
+    assert!(live.azimuth_calibration().offset(0.0) < -0.015);
+    assert!(live.azimuth_calibration().state().frames_used >= 5000);
+
+    let dir = tempfile::tempdir().unwrap();
+    let summary = write_log(dir.path(), &events, |c| {
+        c.azimuth_start_toml = radarmap::calibration::to_toml(&start);
+    });
+    let rc = record::recorded_config(&segment_paths(&summary))
+        .unwrap()
+        .unwrap();
+    assert!(
+        rc.azimuth_start.contains("frames_used = 5000"),
+        "{}",
+        rc.azimuth_start
+    );
+    let (cfg, _) = record::replay_config(&segment_paths(&summary), None, None).unwrap();
+    let (map, stats) = record::replay_to_map(&segment_paths(&summary), &cfg).unwrap();
+    assert_eq!(map, live.map_array());
+    assert_eq!(stats.core, live.stats());
+
+    // A log recorded before the calibration file existed replays from nothing, as it ran.
+    let dir2 = tempfile::tempdir().unwrap();
+    let (events2, _) = live_run(&inputs, config().core_config(), 1.0);
+    let summary2 = write_log(dir2.path(), &events2, |_| {});
+    let (map2, _) = record::replay_to_map(&segment_paths(&summary2), &cfg).unwrap();
+    assert_eq!(map2, fresh.map_array());
+}
+
+#[test]
 fn python_reader_decodes_every_channel_with_the_promised_schemas() {
     let inputs = synthetic_inputs(6.0, 3);
     let (events, _) = live_run(&inputs, config().core_config(), 1.0);

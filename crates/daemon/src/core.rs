@@ -164,6 +164,10 @@ pub struct CoreConfig {
     pub azimuth_table: Vec<[f64; 2]>,
     /// The online estimate of the array's angle error by angle, from the Doppler of static points.
     pub azimuth: ekf::AzimuthCalibrationConfig,
+    /// The angle estimate to start from: the last run's, saved in `radar.calibration_file` (set by the
+    /// daemon from that file and by a replay from the log, not by the config file). None: from nothing.
+    #[serde(skip)]
+    pub azimuth_start: Option<ekf::AzimuthCalibrationState>,
     /// The grids, from the radar `.cfg` (set by the config loader, not by the file).
     #[serde(skip)]
     pub quantisation: Option<awr1843::Quantisation>,
@@ -183,6 +187,7 @@ impl Default for CoreConfig {
             check_integrity: true,
             azimuth_table: Vec::new(),
             azimuth: ekf::AzimuthCalibrationConfig::default(),
+            azimuth_start: None,
             quantisation: None,
         }
     }
@@ -629,7 +634,10 @@ impl Core {
     pub fn new(cfg: CoreConfig) -> Result<Self, CoreError> {
         let ego = EgoVelocityEstimator::new(cfg.ego_velocity.clone())?;
         let boresight = ekf::BoresightEstimator::new(cfg.boresight.clone())?;
-        let azimuth = ekf::AzimuthCalibrator::new(cfg.azimuth.clone())?;
+        let mut azimuth = ekf::AzimuthCalibrator::new(cfg.azimuth.clone())?;
+        if let (Some(start), true) = (&cfg.azimuth_start, cfg.azimuth.enabled) {
+            azimuth.start_from(start)?;
+        }
         let ekf = Ekf::new(cfg.ekf.clone())?;
         let grid = OccupancyGrid::new(cfg.mapping.grid.clone())?;
         let centroids = ogm::HitCentroids::new(grid.resolution_m())?;

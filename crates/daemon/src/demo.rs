@@ -177,6 +177,7 @@ pub fn demo_config(world: &World, preset: Preset, resolution_m: f64) -> Config {
     c.plan = world_plan(world);
     c.mapping.grid.resolution_m = resolution_m;
     c.imu.chip.calibration_file = None;
+    c.radar.calibration_file = None;
     c.drive.output = servo_pid::OutputConfig::Sim;
     // The simulated IMU answers through a pseudo-terminal served by a thread of this process: on a loaded
     // 2-core machine a scheduling hiccup can hold a sample back past the robot's 200 ms; give the demo 400.

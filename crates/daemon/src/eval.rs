@@ -233,6 +233,8 @@ pub struct MapRun {
     pub boresight_correction_rad: f64,
     /// The online angle calibration's polynomial at the end (`g(Wx)`'s coefficients; zeros when it is off).
     pub azimuth_coefficients: Vec<f64>,
+    /// The angle calibration at the end, as the daemon saves it for the next run.
+    pub azimuth_state: ekf::AzimuthCalibrationState,
     /// The core's counters at the end.
     pub stats: crate::core::CoreStats,
     /// What the wall-direction heading reference's windows did.
@@ -267,7 +269,18 @@ pub fn map_run_with(
     config: crate::config::Config,
     radar_cfg_text: &str,
 ) -> Result<MapRun, EvalError> {
-    map_run_inner(run, config, radar_cfg_text, false)
+    map_run_inner(run, config, radar_cfg_text, None, false)
+}
+
+/// [`map_run_with`] on a board whose angle calibration a earlier run saved (`start`: its
+/// [`MapRun::azimuth_state`]), as the daemon starts from `radar.calibration_file`.
+pub fn map_run_from_saved(
+    run: &sim::offline::OfflineRun,
+    config: crate::config::Config,
+    radar_cfg_text: &str,
+    start: &ekf::AzimuthCalibrationState,
+) -> Result<MapRun, EvalError> {
+    map_run_inner(run, config, radar_cfg_text, Some(start), false)
 }
 
 /// [`map_run_with`], but every frame is mapped from the true robot pose (the filter still runs, and its
@@ -278,17 +291,19 @@ pub fn map_run_from_truth(
     config: crate::config::Config,
     radar_cfg_text: &str,
 ) -> Result<MapRun, EvalError> {
-    map_run_inner(run, config, radar_cfg_text, true)
+    map_run_inner(run, config, radar_cfg_text, None, true)
 }
 
 fn map_run_inner(
     run: &sim::offline::OfflineRun,
     config: crate::config::Config,
     radar_cfg_text: &str,
+    start: Option<&ekf::AzimuthCalibrationState>,
     from_truth: bool,
 ) -> Result<MapRun, EvalError> {
     let loaded = crate::demo::loaded_with_cfg(config, "eval", radar_cfg_text)?;
-    let core_config = loaded.core_config();
+    let mut core_config = loaded.core_config();
+    core_config.azimuth_start = start.cloned();
     let latency_ns = core_config.radar_latency_ns;
     let mut core = Core::new(core_config)?;
     let mut estimate = Vec::new();
@@ -338,6 +353,7 @@ fn map_run_inner(
         radar_cpu_ns,
         boresight_correction_rad: core.boresight().correction_rad(),
         azimuth_coefficients: core.azimuth_calibration().coefficients().to_vec(),
+        azimuth_state: core.azimuth_calibration().state(),
         stats: core.stats(),
         wall_heading: core.wall_heading().stats(),
     })

@@ -8,6 +8,7 @@
 /// map_saver's thresholds (0.65 / 0.25) decide occupied and free, and a single weak hit stays unknown.
 pub const MAP_CELL_VALUES: ogm::CellValues = ogm::CellValues::Probability;
 
+pub mod calibration;
 pub mod clock;
 pub mod config;
 pub mod core;

@@ -112,6 +112,10 @@ pub struct AzimuthCalibrationConfig {
     /// reported angle counts. A scene seen more on one side then does not turn the even errors into a
     /// rotation. The odd powers cannot be measured this way (they stay at 0). Default true.
     pub pair_sides: bool,
+    /// A saved estimate ([`AzimuthCalibrationState`], the last run's) is never trusted more than this
+    /// (standard deviation of the shift at the boresight, in `Wx`): its information is scaled down to it,
+    /// so that a board turned on its mount since is followed within a run. Default 0.005 (0.3°).
+    pub carried_min_sigma: f64,
 }
 
 impl Default for AzimuthCalibrationConfig {
@@ -130,6 +134,7 @@ impl Default for AzimuthCalibrationConfig {
             min_frame_sigma: 0.0,
             apply_odd: false,
             pair_sides: true,
+            carried_min_sigma: 0.005,
         }
     }
 }
@@ -157,6 +162,7 @@ impl AzimuthCalibrationConfig {
             ("max_residual_bins", self.max_residual_bins),
             ("prior_sigma", self.prior_sigma),
             ("max_correction", self.max_correction),
+            ("carried_min_sigma", self.carried_min_sigma),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(AzimuthCalibrationError::InvalidConfig {
@@ -196,6 +202,29 @@ pub enum AzimuthCalibrationError {
         field: &'static str,
         reason: &'static str,
     },
+    /// A saved estimate does not fit this configuration or is not a number.
+    #[error("saved estimate: {0}")]
+    BadState(String),
+}
+
+/// The estimate as it is saved between runs and recorded with a log ([`AzimuthCalibrator::state`],
+/// [`AzimuthCalibrator::start_from`]): the accumulated least-squares information, so that the next run goes
+/// on from it as if its frames had come first.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AzimuthCalibrationState {
+    /// The polynomial's degree it was fitted with.
+    pub degree: usize,
+    /// The coefficients `a0..an` of `g` (in `Wx`); `a0` is the shift at the boresight.
+    pub coefficients: Vec<f64>,
+    /// The information matrix, row by row (`(degree+1)²` values; the prior's not included).
+    pub information: Vec<f64>,
+    /// The information vector (`degree+1` values).
+    pub vector: Vec<f64>,
+    /// Frames that went into it, over every run.
+    pub frames_used: u64,
+    /// Points those frames gave.
+    pub points_used: u64,
 }
 
 /// What one frame did to the estimate.
@@ -242,6 +271,9 @@ pub struct AzimuthCalibrator {
     stats: AzimuthStats,
     /// The frame's points, reused.
     rows: Vec<Row>,
+    /// Frames and points of the saved estimate it started from.
+    frames_before: u64,
+    points_before: u64,
 }
 
 /// Bins per unit of `|Wx|` that pair the two sides: the demo's 64-point angle FFT reports `Wx = k/32`.
@@ -274,12 +306,102 @@ impl AzimuthCalibrator {
             cfg,
             stats: AzimuthStats::default(),
             rows: Vec::new(),
+            frames_before: 0,
+            points_before: 0,
         })
     }
 
     /// The configuration.
     pub fn config(&self) -> &AzimuthCalibrationConfig {
         &self.cfg
+    }
+
+    /// The estimate so far, to save and to start the next run from.
+    pub fn state(&self) -> AzimuthCalibrationState {
+        AzimuthCalibrationState {
+            degree: self.cfg.degree,
+            coefficients: self.coeffs.clone(),
+            information: self.info.transpose().iter().copied().collect(),
+            vector: self.vector.iter().copied().collect(),
+            frames_used: self.frames_before + self.stats.frames_used,
+            points_used: self.points_before + self.stats.points_used,
+        }
+    }
+
+    /// Starts from a saved estimate (before the first frame; it replaces whatever was accumulated). Its
+    /// information is scaled down so that the shift at the boresight is trusted no more than
+    /// `carried_min_sigma`. A state of another degree, or one that is not finite, is refused and the
+    /// estimate left as it was.
+    pub fn start_from(&mut self, state: &AzimuthCalibrationState) -> Result<(), AzimuthCalibrationError> {
+        let n = self.cfg.degree + 1;
+        if state.degree != self.cfg.degree {
+            return Err(AzimuthCalibrationError::BadState(format!(
+                "fitted with degree {}, configured {}",
+                state.degree, self.cfg.degree
+            )));
+        }
+        if state.information.len() != n * n || state.vector.len() != n {
+            return Err(AzimuthCalibrationError::BadState(format!(
+                "{} information values and {} vector values for degree {} (need {} and {n})",
+                state.information.len(),
+                state.vector.len(),
+                state.degree,
+                n * n
+            )));
+        }
+        if !state
+            .information
+            .iter()
+            .chain(&state.vector)
+            .all(|x| x.is_finite())
+        {
+            return Err(AzimuthCalibrationError::BadState("a value is not finite".into()));
+        }
+        let info = DMatrix::from_row_slice(n, n, &state.information);
+        if (0..n).any(|i| info[(i, i)] < 0.0)
+            || (&info - info.transpose()).abs().max() > 1e-6 * info.abs().max().max(1.0)
+        {
+            return Err(AzimuthCalibrationError::BadState(
+                "the information matrix is not symmetric with a non-negative diagonal".into(),
+            ));
+        }
+        let cap = 1.0 / (self.cfg.carried_min_sigma * self.cfg.carried_min_sigma);
+        let k = if info[(0, 0)] > cap {
+            cap / info[(0, 0)]
+        } else {
+            1.0
+        };
+        let previous = (self.info.clone(), self.vector.clone(), self.coeffs.clone());
+        self.info = info * k;
+        self.vector = DVector::from_column_slice(&state.vector) * k;
+        if !self.solve() {
+            (self.info, self.vector, self.coeffs) = previous;
+            return Err(AzimuthCalibrationError::BadState(
+                "the information matrix is not positive definite".into(),
+            ));
+        }
+        self.frames_before = state.frames_used;
+        self.points_before = state.points_used;
+        Ok(())
+    }
+
+    /// The coefficients from the information so far and the prior; false (and the coefficients kept) when
+    /// the system cannot be solved.
+    fn solve(&mut self) -> bool {
+        let n = self.coeffs.len();
+        let prior = 1.0 / (self.cfg.prior_sigma * self.cfg.prior_sigma);
+        let mut a = self.info.clone();
+        for i in 0..n {
+            a[(i, i)] += prior;
+        }
+        if let Some(chol) = a.cholesky() {
+            let sol = chol.solve(&self.vector);
+            if sol.iter().all(|x| x.is_finite()) {
+                self.coeffs = sol.iter().copied().collect();
+                return true;
+            }
+        }
+        false
     }
 
     /// The counters.
@@ -514,17 +636,7 @@ impl AzimuthCalibrator {
         let abs_f = &vec_f + &info_f * &a_cur;
         self.info += info_f / var;
         self.vector += abs_f / var;
-        let prior = 1.0 / (self.cfg.prior_sigma * self.cfg.prior_sigma);
-        let mut a = self.info.clone();
-        for i in 0..n {
-            a[(i, i)] += prior;
-        }
-        if let Some(chol) = a.cholesky() {
-            let sol = chol.solve(&self.vector);
-            if sol.iter().all(|x| x.is_finite()) {
-                self.coeffs = sol.iter().copied().collect();
-            }
-        }
+        self.solve();
         self.stats.frames_used += 1;
         self.stats.points_used += used as u64;
         AzimuthOutcome::Used { points: used }
@@ -741,5 +853,116 @@ mod tests {
             AzimuthCalibrator::new(bad),
             Err(AzimuthCalibrationError::InvalidConfig { field: "degree", .. })
         ));
+    }
+
+    /// A board whose shift is 0.02: `frames` frames of it.
+    fn calibrated(frames: usize, cfg: AzimuthCalibrationConfig) -> AzimuthCalibrator {
+        let mut cal = AzimuthCalibrator::new(cfg).unwrap();
+        for i in 0..frames {
+            let pts = frame(0.25, &|_| 0.02, 0.001 * (i % 7) as f64);
+            let classes = vec![PointClass::Inlier; pts.len()];
+            cal.observe(&pts, &classes, 0.25, [1.0, 0.0], 0.0, 0.06);
+        }
+        cal
+    }
+
+    #[test]
+    fn a_saved_estimate_starts_the_next_run_where_the_last_one_ended() {
+        // Unbounded trust in the saved estimate: the next run is the last one's continuation.
+        let cfg = AzimuthCalibrationConfig {
+            carried_min_sigma: 1e-9,
+            ..Default::default()
+        };
+        let first = calibrated(5, cfg.clone());
+        assert!(first.offset(0.0) < -0.005, "{}", first.offset(0.0));
+        let state = first.state();
+        let text = toml::to_string(&state).unwrap();
+        let back: AzimuthCalibrationState = toml::from_str(&text).unwrap();
+        assert_eq!(back, state);
+        let mut next = AzimuthCalibrator::new(cfg.clone()).unwrap();
+        assert_eq!(next.offset(0.0), 0.0);
+        next.start_from(&back).unwrap();
+        assert!((next.offset(0.0) - first.offset(0.0)).abs() < 1e-12);
+        assert!((next.sigma0() - first.sigma0()).abs() < 1e-12);
+        // Five more frames on top of the five saved give what ten frames in one run give.
+        let mut more = next;
+        for i in 5..10 {
+            let pts = frame(0.25, &|_| 0.02, 0.001 * (i % 7) as f64);
+            let classes = vec![PointClass::Inlier; pts.len()];
+            more.observe(&pts, &classes, 0.25, [1.0, 0.0], 0.0, 0.06);
+        }
+        let ten = calibrated(10, cfg);
+        assert!(
+            (more.offset(0.0) - ten.offset(0.0)).abs() < 1e-6,
+            "{} vs {}",
+            more.offset(0.0),
+            ten.offset(0.0)
+        );
+        assert_eq!(more.state().frames_used, 10);
+    }
+
+    #[test]
+    fn a_saved_estimate_is_trusted_no_more_than_the_floor_and_a_board_turned_since_is_followed() {
+        let cfg = AzimuthCalibrationConfig::default();
+        let long = calibrated(3000, cfg.clone());
+        assert!(long.sigma0() < 0.002, "{}", long.sigma0());
+        let turned_since = |min_sigma: f64| {
+            let mut next = AzimuthCalibrator::new(AzimuthCalibrationConfig {
+                carried_min_sigma: min_sigma,
+                ..cfg.clone()
+            })
+            .unwrap();
+            next.start_from(&long.state()).unwrap();
+            let start = (next.offset(0.0), next.sigma0());
+            // The board has since been turned the other way (a shift of -0.02).
+            for i in 0..600 {
+                let pts = frame(0.25, &|_| -0.02, 0.001 * (i % 7) as f64);
+                let classes = vec![PointClass::Inlier; pts.len()];
+                next.observe(&pts, &classes, 0.25, [1.0, 0.0], 0.0, 0.06);
+            }
+            (start, next.offset(0.0))
+        };
+        let ((offset0, sigma0), followed) = turned_since(0.005);
+        assert!((sigma0 - 0.005).abs() < 0.0005, "{sigma0}");
+        assert!((offset0 - long.offset(0.0)).abs() < 0.002);
+        // 600 frames follow the new angle most of the way ...
+        assert!(followed > 0.015, "{followed}");
+        // ... where the saved 3000 frames at full weight hold the estimate on the old side.
+        let (_, held) = turned_since(1e-9);
+        assert!(held < 0.0, "{held}");
+    }
+
+    #[test]
+    fn a_saved_estimate_that_does_not_fit_is_refused_and_changes_nothing() {
+        let cal = calibrated(50, AzimuthCalibrationConfig::default());
+        let good = cal.state();
+        let mut other = AzimuthCalibrator::new(AzimuthCalibrationConfig {
+            degree: 2,
+            ..Default::default()
+        })
+        .unwrap();
+        assert!(matches!(
+            other.start_from(&good),
+            Err(AzimuthCalibrationError::BadState(_))
+        ));
+        let mut same = AzimuthCalibrator::new(AzimuthCalibrationConfig::default()).unwrap();
+        for bad in [
+            AzimuthCalibrationState {
+                vector: vec![f64::NAN],
+                ..good.clone()
+            },
+            AzimuthCalibrationState {
+                information: vec![],
+                ..good.clone()
+            },
+            AzimuthCalibrationState {
+                information: vec![-1.0],
+                ..good.clone()
+            },
+        ] {
+            let e = same.start_from(&bad).unwrap_err();
+            assert!(e.to_string().starts_with("saved estimate: "), "{e}");
+            assert_eq!(same.offset(0.0), 0.0);
+        }
     }
 }

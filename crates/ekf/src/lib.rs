@@ -82,8 +82,8 @@ mod frames;
 mod rng;
 
 pub use azimuth::{
-    AzimuthCalibrationConfig, AzimuthCalibrationError, AzimuthCalibrator, AzimuthOutcome, AzimuthStats,
-    MAX_AZIMUTH_DEGREE,
+    AzimuthCalibrationConfig, AzimuthCalibrationError, AzimuthCalibrationState, AzimuthCalibrator,
+    AzimuthOutcome, AzimuthStats, MAX_AZIMUTH_DEGREE,
 };
 pub use boresight::{
     BoresightConfig, BoresightError, BoresightEstimator, BoresightOutcome, BoresightStats, side_counts,

@@ -74,6 +74,15 @@ pub struct RadarSection {
     /// The array's angle calibration, `[reported sin(azimuth), true sin(azimuth)]` pairs ascending in the
     /// first (see [`CoreConfig::azimuth_table`]). Default empty: the angles as the board reports them.
     pub azimuth_table: Vec<[f64; 2]>,
+    /// Where the online angle calibration (`[azimuth_calibration]`) is kept between runs: read at the start
+    /// (the run goes on from it), written every `calibration_save_s` and at the stop. The board's angle
+    /// error does not change between runs; the first seconds of a run read the scene as much as the board.
+    /// Default `/var/lib/radarmap/radar_angle.toml` (systemd's `StateDirectory`); none: every run starts
+    /// from nothing.
+    pub calibration_file: Option<PathBuf>,
+    /// How often the calibration is written while running, s (a robot switched off without a stop keeps
+    /// what was written last). Default 60.
+    pub calibration_save_s: f64,
 }
 
 impl Default for RadarSection {
@@ -93,6 +102,8 @@ impl Default for RadarSection {
             check_integrity: true,
             mount: MountConfig::default(),
             azimuth_table: Vec::new(),
+            calibration_file: Some("/var/lib/radarmap/radar_angle.toml".into()),
+            calibration_save_s: 60.0,
         }
     }
 }
@@ -409,6 +420,7 @@ impl Config {
             mapping: self.mapping.clone(),
             check_integrity: self.radar.check_integrity,
             azimuth_table: self.radar.azimuth_table.clone(),
+            azimuth_start: None,
             quantisation: None,
         }
     }
@@ -749,6 +761,12 @@ fn validate(c: &Config) -> Result<(), (String, String)> {
         if !(v.is_finite() && v.abs() <= 10.0) {
             return Err((key.into(), format!("must be a finite value within ±10, got {v}")));
         }
+    }
+    if !(r.calibration_save_s.is_finite() && r.calibration_save_s >= 1.0) {
+        return Err((
+            "radar.calibration_save_s".into(),
+            format!("must be at least 1 s, got {}", r.calibration_save_s),
+        ));
     }
     positive("imu.rate_hz", c.imu.rate_hz)?;
     if c.imu.rate_hz > 200.0 {

@@ -501,7 +501,14 @@ pub fn run_with(
         collect_trajectory,
     } = opts;
     let cfg = loaded.config.clone();
-    let core = Core::new(loaded.core_config())?;
+    let mut core_config = loaded.core_config();
+    core_config.azimuth_start = saved_calibration(&cfg, &core_config.azimuth);
+    let azimuth_start_toml = core_config
+        .azimuth_start
+        .as_ref()
+        .map(crate::calibration::to_toml)
+        .unwrap_or_default();
+    let core = Core::new(core_config)?;
     let controller = servo_pid::Controller::new(cfg.plan.clone(), cfg.control)
         .map_err(|e| RunError::Control(e.to_string()))?;
     // Open the wheels first: choosing rppal off a Pi must fail before anything else starts.
@@ -538,7 +545,7 @@ pub fn run_with(
 
     // Recorder.
     let recorder = if cfg.log.enabled {
-        Some(recording::start(&loaded, record_rx).map_err(RunError::Record)?)
+        Some(recording::start(&loaded, azimuth_start_toml, record_rx).map_err(RunError::Record)?)
     } else {
         drop(record_rx);
         None
@@ -609,6 +616,12 @@ pub fn run_with(
         status_interval: Duration::from_secs_f64(cfg.health.status_interval_s),
         collect_trajectory,
         fleet: fleet_tap.clone(),
+        calibration_file: cfg
+            .radar
+            .calibration_file
+            .clone()
+            .filter(|_| cfg.azimuth_calibration.enabled),
+        calibration_save: Duration::from_secs_f64(cfg.radar.calibration_save_s.max(1.0)),
     };
     let sh = shared.clone();
     let pipeline_thread = spawn("pipeline", move || {
@@ -669,6 +682,41 @@ pub fn run_with(
         publish_latency,
         live,
     })
+}
+
+/// The angle calibration this run starts from: `radar.calibration_file`'s, when there is one that fits.
+fn saved_calibration(
+    cfg: &crate::config::Config,
+    azimuth: &ekf::AzimuthCalibrationConfig,
+) -> Option<ekf::AzimuthCalibrationState> {
+    let path = cfg.radar.calibration_file.as_ref().filter(|_| azimuth.enabled)?;
+    match crate::calibration::load(path, azimuth) {
+        Ok(Some(state)) => {
+            tracing::info!(
+                target: "radarmap",
+                "angle calibration: starting from {} ({:+.2}° at the boresight, {} frames)",
+                path.display(),
+                state.coefficients.first().copied().unwrap_or(0.0).clamp(-1.0, 1.0).asin().to_degrees(),
+                state.frames_used
+            );
+            Some(state)
+        }
+        Ok(None) => {
+            tracing::info!(
+                target: "radarmap",
+                "angle calibration: no {} yet, this run starts from nothing",
+                path.display()
+            );
+            None
+        }
+        Err(e) => {
+            tracing::warn!(
+                target: "radarmap",
+                "angle calibration: {e}; this run starts from nothing and replaces the file"
+            );
+            None
+        }
+    }
 }
 
 /// The pipeline sends to the publisher thread through std's sync channel (the publisher's receiver is a std

@@ -44,6 +44,10 @@ pub struct PipelineConfig {
     pub collect_trajectory: bool,
     /// The fleet publisher, when `[fleet]` is enabled.
     pub fleet: Option<std::sync::Arc<std::sync::Mutex<super::fleet_link::FleetTap>>>,
+    /// Where the angle calibration is saved (`radar.calibration_file`; none: not saved).
+    pub calibration_file: Option<std::path::PathBuf>,
+    /// How often it is saved while running.
+    pub calibration_save: Duration,
 }
 
 /// What the pipeline measured.
@@ -110,6 +114,8 @@ pub fn run(
     let mut last_refill = Instant::now();
     let map_rate_hz = cfg.map_rate_hz.max(1e-3);
     let mut last_status_json = String::from("{}");
+    let mut calibration = CalibrationSaver::new(cfg.calibration_file.clone(), &core);
+    let mut last_calibration_save = Instant::now();
     loop {
         let iteration_cpu0 = thread_cpu_ns();
         let mut stepped_radar = false;
@@ -317,6 +323,10 @@ pub fn run(
             });
             last_status = Instant::now();
         }
+        if last_calibration_save.elapsed() >= cfg.calibration_save {
+            let _ = calibration.save_if_changed(&core, &shared);
+            last_calibration_save = Instant::now();
+        }
         if stepped_radar {
             stats
                 .radar_iteration_cpu
@@ -331,6 +341,11 @@ pub fn run(
     }
     // The last rejection window is judged too.
     core.finish();
+    if calibration.save_if_changed(&core, &shared)
+        && let Some(path) = &cfg.calibration_file
+    {
+        shared.log_info("radar", format!("angle calibration saved to {}", path.display()));
+    }
     shared.update_core_rejections(&core.stats().rejected_by);
     if let Some(f) = &cfg.fleet
         && let Ok(mut f) = f.lock()
@@ -381,5 +396,57 @@ fn pose_msg(p: &PoseRecord) -> PoseMsg {
         yaw_rate_rps: p.yaw_rate_rps,
         covariance: p.covariance,
         frame_id: share::frame_id("map"),
+    }
+}
+
+/// Saves the core's angle calibration when it has taken frames since the last save (or since the start).
+struct CalibrationSaver {
+    path: Option<std::path::PathBuf>,
+    saved_frames: u64,
+    failures: u64,
+}
+
+impl CalibrationSaver {
+    fn new(path: Option<std::path::PathBuf>, core: &Core) -> Self {
+        CalibrationSaver {
+            path,
+            saved_frames: core.azimuth_calibration().state().frames_used,
+            failures: 0,
+        }
+    }
+
+    /// True when it wrote the file.
+    fn save_if_changed(&mut self, core: &Core, shared: &Shared) -> bool {
+        let Some(path) = &self.path else {
+            return false;
+        };
+        let state = core.azimuth_calibration().state();
+        if state.frames_used == self.saved_frames {
+            return false;
+        }
+        match crate::calibration::save(path, &state) {
+            Ok(()) => {
+                if self.failures > 0 {
+                    shared.log_info(
+                        "radar",
+                        format!("angle calibration saved to {} again", path.display()),
+                    );
+                }
+                self.failures = 0;
+                self.saved_frames = state.frames_used;
+                true
+            }
+            Err(e) => {
+                // The first failure says why; the rest are counted and said once it works again.
+                if self.failures == 0 {
+                    shared.log_warn(
+                        "radar",
+                        format!("{e} (the next run starts from the last saved one)"),
+                    );
+                }
+                self.failures += 1;
+                false
+            }
+        }
     }
 }

@@ -14,9 +14,18 @@ pub struct RecorderHandle {
 
 /// Starts the recorder on its own thread: it first recovers `.part` files a crash left, then records until
 /// every sender of `rx` is dropped, then finishes and renames the open segment.
-pub fn start(loaded: &Loaded, rx: Receiver<RecordEvent>) -> Result<RecorderHandle, String> {
-    let thread =
-        record::spawn_recorder(RecorderConfig::from_loaded(loaded), rx).map_err(|e| e.to_string())?;
+/// `azimuth_start_toml` is the angle calibration the run starts from (empty: from nothing), recorded so
+/// that a replay starts from it too.
+pub fn start(
+    loaded: &Loaded,
+    azimuth_start_toml: String,
+    rx: Receiver<RecordEvent>,
+) -> Result<RecorderHandle, String> {
+    let cfg = RecorderConfig {
+        azimuth_start_toml,
+        ..RecorderConfig::from_loaded(loaded)
+    };
+    let thread = record::spawn_recorder(cfg, rx).map_err(|e| e.to_string())?;
     Ok(RecorderHandle { thread })
 }
 

@@ -174,7 +174,7 @@ impl Ch {
             Ch::Config => json_schema(
                 "radarmap.Config",
                 json!({"run_id": s, "segment_index": int, "config_toml": s, "radar_cfg": s,
-                       "version": s}),
+                       "version": s, "azimuth_start": s}),
             ),
             Ch::RadarRaw => json_schema(
                 "radarmap.RadarRaw",
@@ -388,6 +388,9 @@ pub struct ConfigMsg {
     pub radar_cfg: String,
     /// radarmap version that wrote the log.
     pub version: String,
+    /// The angle calibration the run started from (`radar.calibration_file`, TOML); empty: from nothing.
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub azimuth_start: String,
 }
 
 /// `/radar/raw`.

@@ -382,6 +382,9 @@ pub struct RecordedConfig {
     pub config_toml: String,
     /// The radar `.cfg`.
     pub radar_cfg: String,
+    /// The angle calibration the run started from (TOML, as `radar.calibration_file` holds it); empty:
+    /// from nothing, or a log older than the calibration file.
+    pub azimuth_start: String,
 }
 
 /// Topic by channel id, learnt as the channels come.
@@ -413,6 +416,7 @@ fn config_from_metadata(path: &Path, m: &mcap::records::Metadata) -> Option<Reco
             .unwrap_or(0),
         config_toml: m.metadata.get("config_toml").cloned().unwrap_or_default(),
         radar_cfg: m.metadata.get("radar_cfg").cloned().unwrap_or_default(),
+        azimuth_start: m.metadata.get("azimuth_start").cloned().unwrap_or_default(),
     })
 }
 
@@ -503,6 +507,7 @@ fn probe(path: &Path) -> Result<Probe, ReadError> {
                             segment_index: m.segment_index,
                             config_toml: m.config_toml,
                             radar_cfg: m.radar_cfg,
+                            azimuth_start: m.azimuth_start,
                         });
                     }
                 }

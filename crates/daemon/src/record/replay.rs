@@ -200,13 +200,31 @@ pub fn replay_core(
 /// The core configuration for re-mapping `paths` with `config`: the radar numbers (resolutions, grids) come
 /// from the radar `.cfg` recorded with the data, since that is the configuration that produced it.
 pub fn replay_core_config(paths: &[PathBuf], config: &Config) -> Result<CoreConfig, ReplayError> {
-    let radar = reader::recorded_config(paths)?
+    let recorded = reader::recorded_config(paths)?;
+    let radar = recorded
+        .as_ref()
         .and_then(|rc| awr1843::cfg::parse(&rc.radar_cfg).ok())
         .and_then(|cfg| cfg.params().ok());
-    Ok(match radar {
+    let mut core = match radar {
         Some(p) => crate::config::core_config_for_radar(config, &p),
         None => config.core_config(),
-    })
+    };
+    // The angle calibration the run started from, so the replay draws the same map. A recorded one that
+    // does not fit this config (another degree) is left out, and said.
+    if let Some(text) = recorded
+        .as_ref()
+        .map(|rc| rc.azimuth_start.as_str())
+        .filter(|t| !t.is_empty())
+        && core.azimuth.enabled
+    {
+        match crate::calibration::from_toml(text, &core.azimuth) {
+            Ok(state) => core.azimuth_start = Some(state),
+            Err(e) => tracing::warn!(
+                "the log's starting angle calibration does not fit this config ({e}); replaying from nothing"
+            ),
+        }
+    }
+    Ok(core)
 }
 
 /// Replays `paths` with `config` and returns the map as the daemon saves it (trinary cells, cropped to the

@@ -38,6 +38,9 @@ pub struct RecorderConfig {
     pub radar_cfg_text: String,
     /// The radar on the body (for the `base_link`→`radar` transform).
     pub mount: MountConfig,
+    /// The angle calibration the run started from, as `radar.calibration_file` holds it (TOML); empty:
+    /// from nothing. A replay starts from it too.
+    pub azimuth_start_toml: String,
 }
 
 impl RecorderConfig {
@@ -58,6 +61,7 @@ impl RecorderConfig {
             config_toml: config_toml.to_string(),
             radar_cfg_text: radar_cfg_text.to_string(),
             mount,
+            azimuth_start_toml: String::new(),
         }
     }
 
@@ -288,6 +292,9 @@ impl Recorder {
         meta.insert("config_toml".to_string(), self.cfg.config_toml.clone());
         meta.insert("radar_cfg".to_string(), self.cfg.radar_cfg_text.clone());
         meta.insert("version".to_string(), env!("CARGO_PKG_VERSION").to_string());
+        if !self.cfg.azimuth_start_toml.is_empty() {
+            meta.insert("azimuth_start".to_string(), self.cfg.azimuth_start_toml.clone());
+        }
         writer
             .write_metadata(&mcap::records::Metadata {
                 name: "radarmap".into(),
@@ -313,6 +320,7 @@ impl Recorder {
             config_toml: self.cfg.config_toml.clone(),
             radar_cfg: self.cfg.radar_cfg_text.clone(),
             version: env!("CARGO_PKG_VERSION").to_string(),
+            azimuth_start: self.cfg.azimuth_start_toml.clone(),
         };
         let mut buf = std::mem::take(&mut self.buf);
         let result = (|| {
