@@ -85,6 +85,7 @@ fn side_by_side_picture_is_written_for_each_world() {
         radar_cfg_text: None,
         ensemble: 0,
         family_seed: 1,
+        calibrated_on: None,
     };
     let report = eval::run(&opts).unwrap();
     assert_eq!(report.rows.len(), 1);
@@ -117,6 +118,7 @@ fn ensemble_reports_mean_worst_and_spread_over_sensor_models() {
         ensemble: 2,
         family_seed: 1,
         radar_cfg_text: None,
+        calibrated_on: None,
     };
     let report = eval::run(&opts).unwrap();
     assert_eq!(report.ensemble.len(), 1);
@@ -141,6 +143,35 @@ fn ensemble_reports_mean_worst_and_spread_over_sensor_models() {
         ));
         assert!(decoder.read_info().is_ok(), "{f}");
     }
+
+    // --calibrated-on: each model first drives the hallway, and the box's runs start from what that run
+    // learnt (the box never drives straight, so its own runs learn nothing): said in the table.
+    let dir2 = tempfile::tempdir().unwrap();
+    let calibrated = eval::run(&eval::EvalOptions {
+        out: Some(dir2.path().to_path_buf()),
+        calibrated_on: Some("thesis_hallway".into()),
+        ..opts.clone()
+    })
+    .unwrap();
+    assert_eq!(calibrated.calibrated_on.as_deref(), Some("thesis_hallway"));
+    assert_ne!(
+        calibrated.ensemble[0].member_f1, e.member_f1,
+        "a calibrated board maps the box differently"
+    );
+    let md = std::fs::read_to_string(dir2.path().join("ensemble.md")).unwrap();
+    assert!(
+        md.starts_with("Every run started from the angle calibration"),
+        "{md}"
+    );
+    // Without an ensemble it is refused, not ignored.
+    assert!(matches!(
+        eval::run(&eval::EvalOptions {
+            ensemble: 0,
+            calibrated_on: Some("thesis_hallway".into()),
+            ..opts
+        }),
+        Err(eval::EvalError::CalibratedOnNeedsEnsemble)
+    ));
 }
 
 /// Floor clutter seen twice along a path driven out and back is not mapped: no occupied cell of the saved
@@ -253,6 +284,96 @@ fn a_radar_turned_from_its_configured_yaw_is_found_and_corrected() {
         ate(&on),
         ate(&off)
     );
+}
+
+#[test]
+fn a_board_that_starts_from_its_saved_calibration_maps_better_than_its_first_run() {
+    // The same board as above (1° turned, a 3°-per-channel phase gradient), on the hallway: its first run
+    // starts from nothing; the daemon saves what it learnt (radar.calibration_file), and the next run, on
+    // the same board, starts from that.
+    let world = sim::world::World::builtin("thesis_hallway").unwrap();
+    let model = sim::radar::RadarModel {
+        azimuth_bias_deg: 1.0,
+        channel_phase_error_deg: (0..8).map(|n| 3.0 * f64::from(n)).collect(),
+        ..sim::radar::RadarModel::default()
+    };
+    let run = |seed: u64| {
+        let opts = sim::offline::OfflineOptions {
+            seed,
+            cfg_text: radarmap::demo::DEMO_RADAR_CFG.to_string(),
+            model: model.clone(),
+            ..sim::offline::OfflineOptions::default()
+        };
+        sim::offline::generate(&world, &opts).unwrap()
+    };
+    let config = || radarmap::demo::demo_config(&world, Preset::Default, 0.05);
+    let score_opts = sim::score::ScoreOptions::default();
+    let first = eval::map_run_with(&run(1), config(), radarmap::demo::DEMO_RADAR_CFG).unwrap();
+    let second_run = run(2);
+    let fresh = eval::map_run_with(&second_run, config(), radarmap::demo::DEMO_RADAR_CFG).unwrap();
+    let saved = eval::map_run_from_saved(
+        &second_run,
+        config(),
+        radarmap::demo::DEMO_RADAR_CFG,
+        &first.azimuth_state,
+    )
+    .unwrap();
+    let f1 = |m: &eval::MapRun| {
+        sim::score::score_run(&m.map, &world, &second_run.truth, Some(&m.estimate), &score_opts)
+            .unwrap()
+            .f1
+    };
+    let deg = |m: &eval::MapRun| m.azimuth_coefficients[0].asin().to_degrees();
+    eprintln!(
+        "first run ends at {:+.2}°; second from nothing: F1 {:.3} ({:+.2}°), from the saved: F1 {:.3} ({:+.2}°)",
+        deg(&first),
+        f1(&fresh),
+        deg(&fresh),
+        f1(&saved),
+        deg(&saved)
+    );
+    assert!(deg(&first) < -1.0, "the first run learnt {:+.2}°", deg(&first));
+    assert!(
+        saved.azimuth_state.frames_used > first.azimuth_state.frames_used,
+        "the second run goes on from the first's frames"
+    );
+    assert!(
+        f1(&saved) > f1(&fresh) + 0.02,
+        "F1 from the saved calibration {:.3}, from nothing {:.3}",
+        f1(&saved),
+        f1(&fresh)
+    );
+}
+
+#[test]
+fn a_radar_turned_past_the_calibrations_bound_is_said_at_the_end() {
+    // 5° turned on its mount (the correction stops at 3.4°): the run's end says so and what to do.
+    let world = sim::world::World::builtin("thesis_hallway").unwrap();
+    let opts = |bias_deg: f64| sim::offline::OfflineOptions {
+        seed: 1,
+        cfg_text: radarmap::demo::DEMO_RADAR_CFG.to_string(),
+        model: sim::radar::RadarModel {
+            azimuth_bias_deg: bias_deg,
+            ..sim::radar::RadarModel::default()
+        },
+        ..sim::offline::OfflineOptions::default()
+    };
+    let warnings = |bias_deg: f64| {
+        let run = sim::offline::generate(&world, &opts(bias_deg)).unwrap();
+        let config = radarmap::demo::demo_config(&world, Preset::Default, 0.05);
+        eval::map_run_with(&run, config, radarmap::demo::DEMO_RADAR_CFG)
+            .unwrap()
+            .summary_warnings
+    };
+    let turned = warnings(5.0);
+    assert!(
+        turned
+            .iter()
+            .any(|w| w.contains("held at its bound") && w.contains("measure the mount")),
+        "{turned:?}"
+    );
+    let straight = warnings(0.0);
+    assert!(straight.iter().all(|w| !w.contains("bound")), "{straight:?}");
 }
 
 /// The metal box (the robot turns in place) mapped from a run generated with `model`, with the default

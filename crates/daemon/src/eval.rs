@@ -42,6 +42,11 @@ pub struct EvalOptions {
     pub ensemble: u64,
     /// Seed of the sensor family (members are a pure function of it and their index).
     pub family_seed: u64,
+    /// With an ensemble: every member first drives this world once (seed 1, each preset and cell size),
+    /// and every run then starts from the angle calibration that run saved, as the daemon does from
+    /// `radar.calibration_file` on every run after a board's first. None: every run starts from nothing
+    /// (a board's first run).
+    pub calibrated_on: Option<String>,
 }
 
 impl EvalOptions {
@@ -56,6 +61,7 @@ impl EvalOptions {
             radar_cfg_text: None,
             ensemble: 0,
             family_seed: 1,
+            calibrated_on: None,
         }
     }
 }
@@ -89,6 +95,8 @@ pub enum EvalError {
     RadarCfg { path: PathBuf, reason: String },
     #[error("nothing to evaluate: {0} is empty")]
     Empty(&'static str),
+    #[error("--calibrated-on needs --ensemble N (N > 0)")]
+    CalibratedOnNeedsEnsemble,
 }
 
 /// The mean scores of one (world, preset, resolution) over the seeds.
@@ -139,6 +147,10 @@ pub struct EvalReport {
     pub ensemble: Vec<EnsembleRow>,
     /// With an ensemble: the sensor models used.
     pub members: Vec<sim::ensemble::SensorModel>,
+    /// With an ensemble: the world each member's angle calibration was learnt on before the runs
+    /// ([`EvalOptions::calibrated_on`]); none: every run started from nothing.
+    #[serde(default)]
+    pub calibrated_on: Option<String>,
 }
 
 /// One score over the members of an ensemble (each member's value is its mean over the seeds).
@@ -235,6 +247,8 @@ pub struct MapRun {
     pub azimuth_coefficients: Vec<f64>,
     /// The angle calibration at the end, as the daemon saves it for the next run.
     pub azimuth_state: ekf::AzimuthCalibrationState,
+    /// The warnings the daemon would log at the run's end ([`Core::summary_warnings`]).
+    pub summary_warnings: Vec<String>,
     /// The core's counters at the end.
     pub stats: crate::core::CoreStats,
     /// What the wall-direction heading reference's windows did.
@@ -354,6 +368,7 @@ fn map_run_inner(
         boresight_correction_rad: core.boresight().correction_rad(),
         azimuth_coefficients: core.azimuth_calibration().coefficients().to_vec(),
         azimuth_state: core.azimuth_calibration().state(),
+        summary_warnings: core.summary_warnings(),
         stats: core.stats(),
         wall_heading: core.wall_heading().stats(),
     })
@@ -481,6 +496,33 @@ fn run_ensemble(opts: &EvalOptions) -> Result<EvalReport, EvalError> {
     let score_opts = sim::score::ScoreOptions::default();
     let nk = opts.presets.len() * opts.resolutions_m.len();
     let (mut rows, mut ensemble, mut pictures) = (Vec::new(), Vec::new(), Vec::new());
+    // Per member, per (preset, resolution): the angle calibration a first run saved.
+    let mut starts: Vec<Vec<Option<ekf::AzimuthCalibrationState>>> = vec![vec![None; nk]; members.len()];
+    if let Some(name) = &opts.calibrated_on {
+        let world = World::load_named(name).map_err(|source| EvalError::World {
+            world: name.clone(),
+            source,
+        })?;
+        for (im, member) in members.iter().enumerate() {
+            let run = sim::offline::generate(&member.world(&world), &member.offline_options(1, cfg_text))
+                .map_err(|source| EvalError::Generate {
+                    world: world.name.clone(),
+                    seed: 1,
+                    source,
+                })?;
+            for (ip, &preset) in opts.presets.iter().enumerate() {
+                for (ir, &res) in opts.resolutions_m.iter().enumerate() {
+                    let first = map_run_cfg(&world, &run, preset, res, cfg_text)?;
+                    if let Some(slot) = starts
+                        .get_mut(im)
+                        .and_then(|v| v.get_mut(ip * opts.resolutions_m.len() + ir))
+                    {
+                        *slot = Some(first.azimuth_state);
+                    }
+                }
+            }
+        }
+    }
     for name in &opts.worlds {
         let world = World::load_named(name).map_err(|source| EvalError::World {
             world: name.clone(),
@@ -504,7 +546,16 @@ fn run_ensemble(opts: &EvalOptions) -> Result<EvalReport, EvalError> {
                 frame_period_ms = run.radar.frame_period_s * 1e3;
                 for (ip, &preset) in opts.presets.iter().enumerate() {
                     for (ir, &res) in opts.resolutions_m.iter().enumerate() {
-                        let m = map_run_cfg(&world, &run, preset, res, cfg_text)?;
+                        let start = starts
+                            .get(im)
+                            .and_then(|v| v.get(ip * opts.resolutions_m.len() + ir))
+                            .and_then(Option::as_ref);
+                        let m = match start {
+                            Some(st) => {
+                                map_run_from_saved(&run, demo_config(&world, preset, res), cfg_text, st)?
+                            }
+                            None => map_run_cfg(&world, &run, preset, res, cfg_text)?,
+                        };
                         let sc =
                             sim::score::score_run(&m.map, &world, &run.truth, Some(&m.estimate), &score_opts)
                                 .map_err(|source| EvalError::Score {
@@ -603,6 +654,7 @@ fn run_ensemble(opts: &EvalOptions) -> Result<EvalReport, EvalError> {
         pictures,
         ensemble,
         members,
+        calibrated_on: opts.calibrated_on.clone(),
     };
     if let Some(out) = &opts.out {
         write_json_and_markdown(out, "ensemble", &report, &ensemble_markdown(&report))?;
@@ -628,9 +680,14 @@ pub fn write_json_and_markdown(
 
 /// The ensemble table (markdown): per (world, preset, cell) the mean, worst and spread (σ over members).
 pub fn ensemble_markdown(r: &EvalReport) -> String {
-    let mut s = String::from(
-        "| world | preset | cell (cm) | members x seeds | F1 mean | F1 worst | F1 σ | ghosts mean | ghosts worst | free on wall mean | free on wall worst | ATE mean (m) | ATE worst (m) | worst member |\n",
-    );
+    let mut s = match &r.calibrated_on {
+        Some(w) => format!(
+            "Every run started from the angle calibration its board saved on a first run in {w} \
+             (`radar.calibration_file`).\n\n"
+        ),
+        None => String::new(),
+    };
+    s += "| world | preset | cell (cm) | members x seeds | F1 mean | F1 worst | F1 σ | ghosts mean | ghosts worst | free on wall mean | free on wall worst | ATE mean (m) | ATE worst (m) | worst member |\n";
     s += "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
     for e in &r.ensemble {
         s += &format!(
@@ -739,6 +796,9 @@ pub fn run(opts: &EvalOptions) -> Result<EvalReport, EvalError> {
     if opts.ensemble > 0 {
         return run_ensemble(opts);
     }
+    if opts.calibrated_on.is_some() {
+        return Err(EvalError::CalibratedOnNeedsEnsemble);
+    }
     let seeds = opts.seeds.max(1);
     let score_opts = sim::score::ScoreOptions::default();
     let mut rows = Vec::new();
@@ -809,6 +869,7 @@ pub fn run(opts: &EvalOptions) -> Result<EvalReport, EvalError> {
         pictures,
         ensemble: Vec::new(),
         members: Vec::new(),
+        calibrated_on: None,
     };
     if let Some(out) = &opts.out {
         write_json_and_markdown(out, "eval", &report, &table_markdown(&report))?;

@@ -35,6 +35,11 @@ pub struct EvalArgs {
     /// Seed of the sensor-model family.
     #[arg(long, default_value_t = 1)]
     pub family_seed: u64,
+    /// With --ensemble: every sensor model first drives this world once, and every run starts from the
+    /// angle calibration that run saved (what `radar.calibration_file` gives every run after a board's
+    /// first). Default: every run starts from nothing.
+    #[arg(long, value_name = "WORLD")]
+    pub calibrated_on: Option<String>,
 }
 
 /// Runs `radarmap eval`.
@@ -56,6 +61,7 @@ pub fn run(args: &EvalArgs) -> Result<(), eval::EvalError> {
     }
     opts.ensemble = args.ensemble;
     opts.family_seed = args.family_seed;
+    opts.calibrated_on = args.calibrated_on.clone();
     eprintln!(
         "radarmap eval: {} world(s) x {} sensor model(s) x {} seed(s) x {} preset(s) x {} resolution(s)...",
         opts.worlds.len(),
