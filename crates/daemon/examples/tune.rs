@@ -68,6 +68,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         overrides.push("{}".into());
     }
     let opts = sim::score::ScoreOptions::default();
+    let mut warm_states: std::collections::HashMap<(u64, String), ekf::AzimuthCalibrationState> =
+        Default::default();
     for world_name in worlds {
         let world = sim::world::World::load_named(world_name)?;
         let ensemble: u64 = std::env::var("TUNE_ENSEMBLE")
@@ -134,20 +136,26 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 let m = if std::env::var_os("TUNE_TRUTH_POSE").is_some() {
                     radarmap::eval::map_run_from_truth(run, config, &cfg_text)?
                 } else if let Ok(warm) = std::env::var("TUNE_WARM") {
-                    // The board's angle calibration saved by a run on `warm` first (the same member).
-                    let warm_world = sim::world::World::load_named(&warm)?;
-                    let warm_run = if *k == 0 {
-                        generate_with_cfg(&warm_world, 1, &cfg_text)?
-                    } else {
-                        let mm = family.member(*k);
-                        let mut o = mm.offline_options(1, &cfg_text);
-                        ablate(&mut o);
-                        sim::offline::generate(&mm.world(&warm_world), &o)?
-                    };
-                    let mut wv = serde_json::to_value(demo_config(&warm_world, preset, res))?;
-                    radarmap::config::merge_json(&mut wv, over.clone());
-                    let first = map_run_with(&warm_run, serde_json::from_value(wv)?, &cfg_text)?;
-                    radarmap::eval::map_run_from_saved(run, config, &cfg_text, &first.azimuth_state)?
+                    // The board's angle calibration saved by a run on `warm` first (the same member and
+                    // override; learnt once per pair and kept for every world).
+                    let key = (*k, ov.clone());
+                    if !warm_states.contains_key(&key) {
+                        let warm_world = sim::world::World::load_named(&warm)?;
+                        let warm_run = if *k == 0 {
+                            generate_with_cfg(&warm_world, 1, &cfg_text)?
+                        } else {
+                            let mm = family.member(*k);
+                            let mut o = mm.offline_options(1, &cfg_text);
+                            ablate(&mut o);
+                            sim::offline::generate(&mm.world(&warm_world), &o)?
+                        };
+                        let mut wv = serde_json::to_value(demo_config(&warm_world, preset, res))?;
+                        radarmap::config::merge_json(&mut wv, over.clone());
+                        let first = map_run_with(&warm_run, serde_json::from_value(wv)?, &cfg_text)?;
+                        warm_states.insert(key.clone(), first.azimuth_state);
+                    }
+                    let start = warm_states.get(&key).ok_or("no warm state")?;
+                    radarmap::eval::map_run_from_saved(run, config, &cfg_text, start)?
                 } else {
                     map_run_with(run, config, &cfg_text)?
                 };

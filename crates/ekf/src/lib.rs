@@ -19,7 +19,10 @@
 //!    array's uncalibrated channel phases, which shift every reported `sin(azimuth)`) estimated online from
 //!    the Doppler of static points while the robot drives, by the no-slip constraint, comparing the two sides
 //!    of the boresight at the same reported angle; the caller turns every detection by
-//!    [`AzimuthCalibrator::correct`] before anything reads it. [`BoresightEstimator`], the older estimate of
+//!    [`AzimuthCalibrator::correct`] before anything reads it. Its [`AzimuthCalibrationState`] is what a
+//!    caller saves between runs ([`AzimuthCalibrator::state`], [`AzimuthCalibrator::start_from`]): the
+//!    board's error does not change, and a run's first seconds read the scene against the Doppler grid as
+//!    much as the board. [`BoresightEstimator`], the older estimate of
 //!    one mount yaw from the direction of the fitted velocity, is kept (off by default).
 //!
 //! The crate is pure and deterministic: no clocks, no I/O, no global RNG. RANSAC draws from a SplitMix64
