@@ -83,6 +83,69 @@ fn check_config_names_file_key_and_line_of_a_bad_value() {
     assert!(stderr.contains("imu.rate_hz"), "{stderr}");
 }
 
+/// `radar.calibration_file`: check-config says what the saved angle calibration holds (the next run starts
+/// from it), that there is none yet, or that it is unreadable; `calibration_save_s` below 1 s is refused with
+/// file, key and line.
+#[test]
+fn check_config_says_what_the_saved_angle_calibration_holds() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    std::fs::copy(config_dir().join("radar.cfg"), dir.path().join("radar.cfg")).expect("copy cfg");
+    let cal = dir.path().join("radar_angle.toml");
+    let cfg = dir.path().join("cal.toml");
+    std::fs::write(
+        &cfg,
+        format!("[radar]\ncalibration_file = \"{}\"\n", cal.display()),
+    )
+    .expect("write");
+    let check = |path: &std::path::Path| {
+        let out = Command::new(radarmap_tests::radarmap_bin())
+            .arg("check-config")
+            .arg(path)
+            .output()
+            .expect("run");
+        (
+            out.status.success(),
+            String::from_utf8_lossy(&out.stdout).into_owned(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    let (ok, stdout, stderr) = check(&cfg);
+    assert!(ok, "{stderr}");
+    assert!(
+        stdout.contains("no file yet: the next run starts from nothing"),
+        "{stdout}"
+    );
+    let state = ekf::AzimuthCalibrationState {
+        degree: 0,
+        coefficients: vec![-0.0151],
+        information: vec![2.5e5],
+        vector: vec![-3775.0],
+        frames_used: 1200,
+        points_used: 60_000,
+    };
+    radarmap::calibration::save(&cal, &state).expect("save");
+    let (_, stdout, _) = check(&cfg);
+    assert!(
+        stdout.contains("holds -0.87 deg at the boresight from 1200 frames; the next run starts from it"),
+        "{stdout}"
+    );
+    std::fs::write(&cal, "not = [toml").expect("write");
+    let (ok, stdout, _) = check(&cfg);
+    assert!(ok, "a bad calibration file does not make the config bad");
+    assert!(
+        stdout.contains("not a saved angle calibration") && stdout.contains("replaces it"),
+        "{stdout}"
+    );
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(&bad, "[radar]\ncalibration_save_s = 0.1\n").expect("write");
+    let (ok, _, stderr) = check(&bad);
+    assert!(!ok);
+    assert!(
+        stderr.contains("bad.toml:2") && stderr.contains("radar.calibration_save_s"),
+        "{stderr}"
+    );
+}
+
 /// `[live]`: a map rate above 2 Hz is refused with file, key and line; an enabled live view on a LAN address
 /// is checked and check-config says it is reachable from the network.
 #[test]

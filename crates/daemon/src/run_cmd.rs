@@ -148,6 +148,30 @@ pub fn run(args: &RunArgs) -> Result<(), RunCmdError> {
     Ok(())
 }
 
+/// What `check-config` says of the saved angle calibration: where it is kept and what it holds now.
+fn calibration_story(c: &config::Config) -> String {
+    let a = &c.azimuth_calibration;
+    let Some(path) = c.radar.calibration_file.as_ref().filter(|_| a.enabled) else {
+        return "# angle calibration: not kept between runs (every run starts from nothing)\n".into();
+    };
+    let held = match radarmap::calibration::load(path, a) {
+        Ok(Some(st)) => format!(
+            "holds {:+.2} deg at the boresight from {} frames; the next run starts from it",
+            st.coefficients
+                .first()
+                .copied()
+                .unwrap_or(0.0)
+                .clamp(-1.0, 1.0)
+                .asin()
+                .to_degrees(),
+            st.frames_used
+        ),
+        Ok(None) => "no file yet: the next run starts from nothing and writes it".into(),
+        Err(e) => format!("{e}: the next run starts from nothing and replaces it"),
+    };
+    format!("# angle calibration kept in {}: {held}\n", path.display())
+}
+
 /// What `check-config` says of the shared-memory outputs and the live view (the README's story).
 fn share_story(c: &config::Config) -> String {
     let mut t = String::new();
@@ -216,6 +240,7 @@ pub fn check_config(file: &std::path::Path, preset: Option<Preset>) -> Result<()
     for c in awr1843::Quantisation::from_params(p).checks() {
         text += &format!("#   {c}\n");
     }
+    text += &calibration_story(&loaded.config);
     if p.has_elevation {
         text += &format!(
             "# elevation antenna: detections with z <= mapping.floor_z_m ({} m) are floor clutter, not mapped\n",
