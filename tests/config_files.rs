@@ -115,14 +115,7 @@ fn check_config_says_what_the_saved_angle_calibration_holds() {
         stdout.contains("no file yet: the next run starts from nothing"),
         "{stdout}"
     );
-    let state = ekf::AzimuthCalibrationState {
-        degree: 0,
-        coefficients: vec![-0.0151],
-        information: vec![2.5e5],
-        vector: vec![-3775.0],
-        frames_used: 1200,
-        points_used: 60_000,
-    };
+    let state = radarmap_tests::saved_calibration(0.0151, 0.002, 1200);
     radarmap::calibration::save(&cal, &state).expect("save");
     let (_, stdout, _) = check(&cfg);
     assert!(

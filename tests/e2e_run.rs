@@ -50,6 +50,16 @@ struct RunResult {
     calibration_after: Option<String>,
 }
 
+impl RunResult {
+    /// The frames behind the calibration the run saved (it must have saved one that reads back).
+    fn saved_frames(&self) -> u64 {
+        let after = self.calibration_after.as_deref().expect("the calibration file");
+        radarmap::calibration::from_toml(after, &ekf::AzimuthCalibrationConfig::default())
+            .expect(after)
+            .frames_used
+    }
+}
+
 fn run_world_with(name: &str, extras: &RunExtras) -> RunResult {
     let dir = tempfile::tempdir().expect("tempdir");
     let world = World::builtin(name).expect("world");
@@ -148,14 +158,7 @@ fn run_world_with(name: &str, extras: &RunExtras) -> RunResult {
 fn radarmap_run_maps_the_thesis_hallway() {
     let _rt = REAL_TIME.lock().unwrap_or_else(|e| e.into_inner());
     // A run before this one saved the board's angle calibration (a shift of 0.002, 777 frames).
-    let saved = ekf::AzimuthCalibrationState {
-        degree: 0,
-        coefficients: vec![-0.002],
-        information: vec![2e5],
-        vector: vec![-400.0],
-        frames_used: 777,
-        points_used: 40_000,
-    };
+    let saved = radarmap_tests::saved_calibration(0.002, 0.002, 777);
     let r = run_world_with(
         "thesis_hallway",
         &RunExtras {
@@ -169,10 +172,7 @@ fn radarmap_run_maps_the_thesis_hallway() {
         r.stderr
     );
     // The run went on from it and saved what it added.
-    let after = r.calibration_after.as_deref().expect("the calibration file");
-    let state =
-        radarmap::calibration::from_toml(after, &ekf::AzimuthCalibrationConfig::default()).expect(after);
-    assert!(state.frames_used > 777, "{after}");
+    assert!(r.saved_frames() > 777, "{:?}", r.calibration_after);
     assert!(r.stderr.contains("angle calibration saved to"), "{}", r.stderr);
     // The PID drove the robot: at ~0.13 m/s for most of the run.
     assert!(r.drove_m > 2.0, "drove {:.2} m: {}", r.drove_m, r.stderr);
@@ -200,10 +200,7 @@ fn radarmap_run_maps_the_l_corridor() {
         "{}",
         r.stderr
     );
-    let after = r.calibration_after.as_deref().expect("the calibration file");
-    let state =
-        radarmap::calibration::from_toml(after, &ekf::AzimuthCalibrationConfig::default()).expect(after);
-    assert!(state.frames_used > 0, "{after}");
+    assert!(r.saved_frames() > 0, "{:?}", r.calibration_after);
     assert!(r.drove_m > 2.0, "drove {:.2} m: {}", r.drove_m, r.stderr);
     assert!(
         r.scores.f1 >= L_CORRIDOR_F1_BAR,

@@ -214,6 +214,16 @@ fn nothing_is_mapped_where_the_robot_drove() {
     );
 }
 
+/// A board turned 1° clockwise on the robot whose array also has a phase gradient across its eight azimuth
+/// channels (3° per channel: every reported sin(azimuth) 1/60 too far right).
+fn turned_board() -> sim::radar::RadarModel {
+    sim::radar::RadarModel {
+        azimuth_bias_deg: 1.0,
+        channel_phase_error_deg: (0..8).map(|n| 3.0 * f64::from(n)).collect(),
+        ..sim::radar::RadarModel::default()
+    }
+}
+
 /// A radar whose detections are turned from what the config says (a board mounted by hand, and an array
 /// whose channel phases are uncalibrated: the sim adds the bias to every target's azimuth and the phase errors
 /// to its channels before the angle FFT): the online angle calibration finds the shift from the two sides'
@@ -226,11 +236,7 @@ fn a_radar_turned_from_its_configured_yaw_is_found_and_corrected() {
     // 2° off at the boresight and 2.4° at 50°. The truth is what the simulator's angle FFT reports for a
     // lone target, bin by bin.
     let world = sim::world::World::builtin("lab").unwrap();
-    let model = sim::radar::RadarModel {
-        azimuth_bias_deg: 1.0,
-        channel_phase_error_deg: (0..8).map(|n| 3.0 * f64::from(n)).collect(),
-        ..sim::radar::RadarModel::default()
-    };
+    let model = turned_board();
     let mut radar = sim::radar::RadarSim::new(
         sim::radar::RadarConfig::from_cfg_str(radarmap::demo::DEMO_RADAR_CFG).unwrap(),
         1,
@@ -292,11 +298,7 @@ fn a_board_that_starts_from_its_saved_calibration_maps_better_than_its_first_run
     // starts from nothing; the daemon saves what it learnt (radar.calibration_file), and the next run, on
     // the same board, starts from that.
     let world = sim::world::World::builtin("thesis_hallway").unwrap();
-    let model = sim::radar::RadarModel {
-        azimuth_bias_deg: 1.0,
-        channel_phase_error_deg: (0..8).map(|n| 3.0 * f64::from(n)).collect(),
-        ..sim::radar::RadarModel::default()
-    };
+    let model = turned_board();
     let run = |seed: u64| {
         let opts = sim::offline::OfflineOptions {
             seed,

@@ -109,14 +109,7 @@ fn recorded_inputs_come_back_bit_for_bit_and_replay_rebuilds_the_live_map() {
 #[test]
 fn a_run_started_from_a_saved_angle_calibration_replays_from_the_same_one() {
     // The board's shift as a run before this one saved it (radar.calibration_file): 0.02 in sin(azimuth).
-    let start = ekf::AzimuthCalibrationState {
-        degree: 0,
-        coefficients: vec![-0.02],
-        information: vec![1e6],
-        vector: vec![-2e4],
-        frames_used: 5000,
-        points_used: 250_000,
-    };
+    let start = radarmap_tests::saved_calibration(0.02, 0.001, 5000);
     let inputs = synthetic_inputs(12.0, 7);
     let mut core_cfg = config().core_config();
     core_cfg.azimuth_start = Some(start.clone());

@@ -9,7 +9,8 @@
 //!   profile and target directory) and every later call reuses it;
 //! * [`workspace_root`], [`fixtures_dir`], [`config_dir`]: the repository's folders;
 //! * [`shared_dir`]: `../shared/<sub>` beside the repository, or `None` with a `SKIPPED` line;
-//! * [`sha256_hex`]: the digest the fixtures' golden files hold (the same as `sha256sum`).
+//! * [`sha256_hex`]: the digest the fixtures' golden files hold (the same as `sha256sum`);
+//! * [`saved_calibration`]: an angle calibration as a run before would have saved it.
 //!
 //! ```no_run
 //! let out = std::process::Command::new(radarmap_tests::radarmap_bin())
@@ -193,4 +194,19 @@ pub fn replay_golden(fixtures: &Path) -> Result<String, String> {
         "scores": report.get("scores").cloned().unwrap_or(serde_json::Value::Null),
     });
     serde_json::to_string_pretty(&golden).map_err(|e| e.to_string())
+}
+
+/// An angle calibration as `radar.calibration_file` holds it after earlier runs: a shift of `shift_wx` in
+/// `sin(azimuth)` (the board reports every angle that much too far right) from `frames` frames, trusted to
+/// `sigma_wx`.
+pub fn saved_calibration(shift_wx: f64, sigma_wx: f64, frames: u64) -> ekf::AzimuthCalibrationState {
+    let information = 1.0 / (sigma_wx * sigma_wx);
+    ekf::AzimuthCalibrationState {
+        degree: 0,
+        coefficients: vec![-shift_wx],
+        information: vec![information],
+        vector: vec![-shift_wx * information],
+        frames_used: frames,
+        points_used: 50 * frames,
+    }
 }
