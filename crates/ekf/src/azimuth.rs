@@ -114,7 +114,9 @@ pub struct AzimuthCalibrationConfig {
     pub pair_sides: bool,
     /// A saved estimate ([`AzimuthCalibrationState`], the last run's) is never trusted more than this
     /// (standard deviation of the shift at the boresight, in `Wx`): its information is scaled down to it,
-    /// so that a board turned on its mount since is followed within a run. Default 0.005 (0.3°).
+    /// so that a board turned on its mount since is followed within a run. Default 0.01 (0.6°): on the
+    /// simulator's sensor-model ensemble, runs started from a calibration learnt in another world scored
+    /// best with it (0.0025, 0.005, 0.015, 0.02 lost on the mean or the worst models; crates/daemon/NOTES.md).
     pub carried_min_sigma: f64,
 }
 
@@ -134,7 +136,7 @@ impl Default for AzimuthCalibrationConfig {
             min_frame_sigma: 0.0,
             apply_odd: false,
             pair_sides: true,
-            carried_min_sigma: 0.005,
+            carried_min_sigma: 0.01,
         }
     }
 }
