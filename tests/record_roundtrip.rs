@@ -117,7 +117,15 @@ fn a_run_started_from_a_saved_angle_calibration_replays_from_the_same_one() {
     let (_, fresh) = live_run(&inputs, config().core_config(), 1.0);
     // The start turns every detection from the first frame: another map than a run from nothing.
     assert_ne!(live.map_array(), fresh.map_array());
-    assert!(live.azimuth_calibration().offset(0.0) < -0.015);
+    // It goes on from the saved shift (trusted to carried_min_sigma; this run's own frames see none).
+    let (live_shift, fresh_shift) = (
+        live.azimuth_calibration().offset(0.0),
+        fresh.azimuth_calibration().offset(0.0),
+    );
+    assert!(
+        live_shift < -0.01 && fresh_shift.abs() < 0.005,
+        "{live_shift} from the saved, {fresh_shift} from nothing"
+    );
     assert!(live.azimuth_calibration().state().frames_used >= 5000);
 
     let dir = tempfile::tempdir().unwrap();

@@ -67,16 +67,10 @@ const HEADER: &str = "# radarmap's online angle calibration of the radar ([azimu
 
 /// The file's text: the state, and the shift at the boresight in degrees for a person reading it.
 pub fn to_toml(state: &AzimuthCalibrationState) -> String {
-    let shift = state
-        .coefficients
-        .first()
-        .copied()
-        .unwrap_or(0.0)
-        .clamp(-1.0, 1.0);
     let body = toml::to_string(state).unwrap_or_default();
     format!(
         "{HEADER}# shift_at_boresight_deg = {:.3}\n{body}",
-        shift.asin().to_degrees()
+        state.correction_at_boresight_deg()
     )
 }
 

@@ -157,13 +157,7 @@ fn calibration_story(c: &config::Config) -> String {
     let held = match radarmap::calibration::load(path, a) {
         Ok(Some(st)) => format!(
             "holds {:+.2} deg at the boresight from {} frames; the next run starts from it",
-            st.coefficients
-                .first()
-                .copied()
-                .unwrap_or(0.0)
-                .clamp(-1.0, 1.0)
-                .asin()
-                .to_degrees(),
+            st.correction_at_boresight_deg(),
             st.frames_used
         ),
         Ok(None) => "no file yet: the next run starts from nothing and writes it".into(),

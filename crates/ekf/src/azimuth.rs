@@ -229,6 +229,20 @@ pub struct AzimuthCalibrationState {
     pub points_used: u64,
 }
 
+impl AzimuthCalibrationState {
+    /// The correction at the boresight, degrees (TI sign: positive turns a detection to the right), for
+    /// people reading a summary.
+    pub fn correction_at_boresight_deg(&self) -> f64 {
+        self.coefficients
+            .first()
+            .copied()
+            .unwrap_or(0.0)
+            .clamp(-1.0, 1.0)
+            .asin()
+            .to_degrees()
+    }
+}
+
 /// What one frame did to the estimate.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum AzimuthOutcome {

@@ -696,7 +696,7 @@ fn saved_calibration(
                 target: "radarmap",
                 "angle calibration: starting from {} ({:+.2}° at the boresight, {} frames)",
                 path.display(),
-                state.coefficients.first().copied().unwrap_or(0.0).clamp(-1.0, 1.0).asin().to_degrees(),
+                state.correction_at_boresight_deg(),
                 state.frames_used
             );
             Some(state)

@@ -114,7 +114,7 @@ pub fn run(
     let mut last_refill = Instant::now();
     let map_rate_hz = cfg.map_rate_hz.max(1e-3);
     let mut last_status_json = String::from("{}");
-    let mut calibration = CalibrationSaver::new(cfg.calibration_file.clone(), &core);
+    let mut calibration = CalibrationSaver::new(cfg.calibration_file.clone(), &core, &shared);
     let mut last_calibration_save = Instant::now();
     loop {
         let iteration_cpu0 = thread_cpu_ns();
@@ -324,7 +324,7 @@ pub fn run(
             last_status = Instant::now();
         }
         if last_calibration_save.elapsed() >= cfg.calibration_save {
-            let _ = calibration.save_if_changed(&core, &shared);
+            calibration.save_if_changed(&core);
             last_calibration_save = Instant::now();
         }
         if stepped_radar {
@@ -341,7 +341,7 @@ pub fn run(
     }
     // The last rejection window is judged too.
     core.finish();
-    if calibration.save_if_changed(&core, &shared)
+    if calibration.finish(&core)
         && let Some(path) = &cfg.calibration_file
     {
         shared.log_info("radar", format!("angle calibration saved to {}", path.display()));
@@ -400,53 +400,94 @@ fn pose_msg(p: &PoseRecord) -> PoseMsg {
 }
 
 /// Saves the core's angle calibration when it has taken frames since the last save (or since the start).
+/// The file is written on a thread of its own: an SD card's sync can take longer than a radar frame.
 struct CalibrationSaver {
-    path: Option<std::path::PathBuf>,
-    saved_frames: u64,
-    failures: u64,
+    writer: Option<(
+        std::sync::mpsc::SyncSender<ekf::AzimuthCalibrationState>,
+        std::thread::JoinHandle<bool>,
+    )>,
+    handed_frames: u64,
 }
 
 impl CalibrationSaver {
-    fn new(path: Option<std::path::PathBuf>, core: &Core) -> Self {
+    fn new(path: Option<std::path::PathBuf>, core: &Core, shared: &Arc<Shared>) -> Self {
+        let writer = path.and_then(|path| {
+            let (tx, rx) = std::sync::mpsc::sync_channel::<ekf::AzimuthCalibrationState>(1);
+            let sh = shared.clone();
+            std::thread::Builder::new()
+                .name("calibration".into())
+                .spawn(move || write_calibrations(&path, &rx, &sh))
+                .map_err(|e| shared.log_warn("radar", format!("angle calibration not saved: {e}")))
+                .ok()
+                .map(|t| (tx, t))
+        });
         CalibrationSaver {
-            path,
-            saved_frames: core.azimuth_calibration().state().frames_used,
-            failures: 0,
+            writer,
+            handed_frames: core.azimuth_calibration().state().frames_used,
         }
     }
 
-    /// True when it wrote the file.
-    fn save_if_changed(&mut self, core: &Core, shared: &Shared) -> bool {
-        let Some(path) = &self.path else {
+    /// Hands the state to the writer when frames were added; a writer still busy with the last one skips
+    /// this one (the next save has it).
+    fn save_if_changed(&mut self, core: &Core) {
+        let Some((tx, _)) = &self.writer else {
+            return;
+        };
+        let state = core.azimuth_calibration().state();
+        if state.frames_used != self.handed_frames {
+            let frames = state.frames_used;
+            if tx.try_send(state).is_ok() {
+                self.handed_frames = frames;
+            }
+        }
+    }
+
+    /// The last state, waited for: true when the file holds it.
+    fn finish(self, core: &Core) -> bool {
+        let Some((tx, thread)) = self.writer else {
             return false;
         };
         let state = core.azimuth_calibration().state();
-        if state.frames_used == self.saved_frames {
-            return false;
+        let changed = state.frames_used != self.handed_frames;
+        if changed {
+            let _ = tx.send(state);
         }
+        drop(tx);
+        thread.join().unwrap_or(false) && changed
+    }
+}
+
+/// The writer thread: every state it is handed, until the channel closes. True when the last write worked.
+fn write_calibrations(
+    path: &std::path::Path,
+    rx: &std::sync::mpsc::Receiver<ekf::AzimuthCalibrationState>,
+    shared: &Shared,
+) -> bool {
+    let (mut failures, mut ok) = (0u64, false);
+    for state in rx {
         match crate::calibration::save(path, &state) {
             Ok(()) => {
-                if self.failures > 0 {
+                if failures > 0 {
                     shared.log_info(
                         "radar",
                         format!("angle calibration saved to {} again", path.display()),
                     );
                 }
-                self.failures = 0;
-                self.saved_frames = state.frames_used;
-                true
+                failures = 0;
+                ok = true;
             }
             Err(e) => {
-                // The first failure says why; the rest are counted and said once it works again.
-                if self.failures == 0 {
+                // The first failure says why; a later success says it works again.
+                if failures == 0 {
                     shared.log_warn(
                         "radar",
                         format!("{e} (the next run starts from the last saved one)"),
                     );
                 }
-                self.failures += 1;
-                false
+                failures += 1;
+                ok = false;
             }
         }
     }
+    ok
 }
