@@ -144,6 +144,22 @@ fn a_run_started_from_a_saved_angle_calibration_replays_from_the_same_one() {
     let (map, stats) = record::replay_to_map(&segment_paths(&summary), &cfg).unwrap();
     assert_eq!(map, live.map_array());
     assert_eq!(stats.core, live.stats());
+    // `radarmap replay` says where it started from.
+    let out = tempfile::tempdir().unwrap();
+    let run = std::process::Command::new(radarmap_tests::radarmap_bin())
+        .arg("replay")
+        .arg(dir.path())
+        .arg("--out")
+        .arg(out.path().join("map.pgm"))
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    assert!(
+        stdout.contains("replay: started from the angle calibration the run started from")
+            && stdout.contains("5000 frames"),
+        "{stdout}"
+    );
 
     // A log recorded before the calibration file existed replays from nothing, as it ran.
     let dir2 = tempfile::tempdir().unwrap();
@@ -323,6 +339,10 @@ fn the_replay_command_writes_pgm_yaml_png() {
     let stdout = String::from_utf8_lossy(&run.stdout);
     assert!(stdout.contains("120 radar frames"), "{stdout}");
     assert!(stdout.contains("replay: wall heading: "), "{stdout}");
+    assert!(
+        stdout.contains("replay: started from no saved angle calibration"),
+        "{stdout}"
+    );
     let expect = tempfile::tempdir().unwrap();
     let files = record::write_map_files(&live.map_array(), &expect.path().join("map.pgm")).unwrap();
     for (f, ext) in files.iter().zip(["pgm", "yaml", "png"]) {

@@ -66,6 +66,15 @@ pub fn run(args: &ReplayArgs) -> Result<(), ReplayError> {
     let tty = std::io::stderr().is_terminal();
     let mut last_print = Instant::now();
     let core_config = record::replay_core_config(&args.logs, &config)?;
+    let started_from = match &core_config.azimuth_start {
+        Some(st) => format!(
+            "the angle calibration the run started from, as the log recorded it ({:+.2}° at the boresight, {} \
+             frames)",
+            st.correction_at_boresight_deg(),
+            st.frames_used
+        ),
+        None => "no saved angle calibration (the run started from nothing)".into(),
+    };
     let (core, stats) = record::replay_core(&args.logs, core_config, |p| {
         if tty && last_print.elapsed() >= Duration::from_millis(200) {
             last_print = Instant::now();
@@ -137,6 +146,7 @@ pub fn run(args: &ReplayArgs) -> Result<(), ReplayError> {
             .collect::<Vec<_>>()
             .join(", ")
     );
+    println!("replay: started from {started_from}");
     println!("replay: {}", core.boresight_summary());
     println!("replay: {}", core.wall_heading_summary());
     for w in core.summary_warnings() {
