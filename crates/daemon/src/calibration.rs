@@ -63,10 +63,11 @@ pub enum CalibrationFileError {
 /// The first lines of every file [`save`] writes.
 const HEADER: &str = "# radarmap's online angle calibration of the radar ([azimuth_calibration]), written by the daemon.\n\
 # Delete this file after turning or replacing the radar: the next run then starts from nothing.\n\
-# shift_at_boresight_deg below is for reading only; the daemon reads the information it was fitted from.\n";
+# shift_at_boresight_deg and coefficients are for reading; the daemon starts from the information.\n";
 
 /// The file's text: the state, and the shift at the boresight in degrees for a person reading it.
 pub fn to_toml(state: &AzimuthCalibrationState) -> String {
+    // (plain numbers and a list of them: serialising cannot fail; an empty body would read as a bad file)
     let body = toml::to_string(state).unwrap_or_default();
     format!(
         "{HEADER}# shift_at_boresight_deg = {:.3}\n{body}",

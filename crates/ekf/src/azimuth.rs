@@ -217,7 +217,8 @@ pub enum AzimuthCalibrationError {
 pub struct AzimuthCalibrationState {
     /// The polynomial's degree it was fitted with.
     pub degree: usize,
-    /// The coefficients `a0..an` of `g` (in `Wx`); `a0` is the shift at the boresight.
+    /// The coefficients `a0..an` of `g` (in `Wx`) the information gave with the prior; `a0` is the shift at
+    /// the boresight. For reading: [`AzimuthCalibrator::start_from`] solves the information again.
     pub coefficients: Vec<f64>,
     /// The information matrix, row by row (`(degree+1)²` values; the prior's not included).
     pub information: Vec<f64>,
