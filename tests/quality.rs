@@ -262,8 +262,7 @@ fn a_radar_turned_from_its_configured_yaw_is_found_and_corrected() {
         let m = eval::map_run_with(&run, config, radarmap::demo::DEMO_RADAR_CFG).unwrap();
         let s = sim::score::score_run(&m.map, &world, &run.truth, Some(&m.estimate), &score_opts).unwrap();
         // the correction at the boresight, degrees (TI sign: positive turns a detection to the right)
-        let a0 = m.azimuth_coefficients.first().copied().unwrap_or(0.0);
-        (a0.asin().to_degrees(), s)
+        (m.azimuth_state.correction_at_boresight_deg(), s)
     };
     let (correction_deg, on) = map(true);
     let (off_correction_deg, off) = map(false);
@@ -325,7 +324,7 @@ fn a_board_that_starts_from_its_saved_calibration_maps_better_than_its_first_run
             .unwrap()
             .f1
     };
-    let deg = |m: &eval::MapRun| m.azimuth_coefficients[0].asin().to_degrees();
+    let deg = |m: &eval::MapRun| m.azimuth_state.correction_at_boresight_deg();
     eprintln!(
         "first run ends at {:+.2}°; second from nothing: F1 {:.3} ({:+.2}°), from the saved: F1 {:.3} ({:+.2}°)",
         deg(&first),

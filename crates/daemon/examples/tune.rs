@@ -176,7 +176,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                         );
                         let mut g = 0.0;
                         // as applied: the even powers (the odd ones soak up even Doppler errors)
-                        for (j, c) in m.azimuth_coefficients.iter().enumerate().rev() {
+                        for (j, c) in m.azimuth_state.coefficients.iter().enumerate().rev() {
                             g = g * w + if j % 2 == 0 { *c } else { 0.0 };
                         }
                         line += &format!(

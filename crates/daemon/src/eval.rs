@@ -243,9 +243,8 @@ pub struct MapRun {
     pub radar_cpu_ns: u64,
     /// The boresight-yaw correction the core ended with, rad (0 when its estimate is off).
     pub boresight_correction_rad: f64,
-    /// The online angle calibration's polynomial at the end (`g(Wx)`'s coefficients; zeros when it is off).
-    pub azimuth_coefficients: Vec<f64>,
-    /// The angle calibration at the end, as the daemon saves it for the next run.
+    /// The online angle calibration at the end, as the daemon saves it for the next run (its
+    /// `coefficients` are `g(Wx)`'s; zeros when it is off).
     pub azimuth_state: ekf::AzimuthCalibrationState,
     /// The warnings the daemon would log at the run's end ([`Core::summary_warnings`]).
     pub summary_warnings: Vec<String>,
@@ -366,7 +365,6 @@ fn map_run_inner(
         radar_frames,
         radar_cpu_ns,
         boresight_correction_rad: core.boresight().correction_rad(),
-        azimuth_coefficients: core.azimuth_calibration().coefficients().to_vec(),
         azimuth_state: core.azimuth_calibration().state(),
         summary_warnings: core.summary_warnings(),
         stats: core.stats(),
@@ -550,12 +548,8 @@ fn run_ensemble(opts: &EvalOptions) -> Result<EvalReport, EvalError> {
                             .get(im)
                             .and_then(|v| v.get(ip * opts.resolutions_m.len() + ir))
                             .and_then(Option::as_ref);
-                        let m = match start {
-                            Some(st) => {
-                                map_run_from_saved(&run, demo_config(&world, preset, res), cfg_text, st)?
-                            }
-                            None => map_run_cfg(&world, &run, preset, res, cfg_text)?,
-                        };
+                        let m =
+                            map_run_inner(&run, demo_config(&world, preset, res), cfg_text, start, false)?;
                         let sc =
                             sim::score::score_run(&m.map, &world, &run.truth, Some(&m.estimate), &score_opts)
                                 .map_err(|source| EvalError::Score {
