@@ -346,6 +346,69 @@ fn a_board_that_starts_from_its_saved_calibration_maps_better_than_its_first_run
     );
 }
 
+/// The heading error at the far end of the long corridor's first leg (its truth drives along +x).
+fn far_end_heading_error_deg(m: &eval::MapRun, run: &sim::offline::OfflineRun) -> f64 {
+    let far = m
+        .estimate
+        .iter()
+        .filter(|e| {
+            sim::score::truth_at(&run.truth, e.t_s).is_some_and(|t| t.x_m > 14.0 && t.yaw_rad.abs() < 0.01)
+        })
+        .filter_map(|e| {
+            let t = sim::score::truth_at(&run.truth, e.t_s)?;
+            Some(sim::world::wrap_angle(e.yaw_rad - t.yaw_rad).to_degrees())
+        })
+        .collect::<Vec<_>>();
+    assert!(!far.is_empty(), "the run never reached the far end");
+    far.iter().sum::<f64>() / far.len() as f64
+}
+
+/// The angle calibration moves most in a run's first seconds (from nothing to the board's 2°). A scan turned
+/// by the calibration in use and matched against the cells drawn with the one before reads the difference
+/// as the robot's heading; in a corridor nothing else corrects it, and the walls at the far end are drawn to
+/// the side. With `azimuth_calibration.map_memory_s` the match's heading is taken back by that difference.
+#[test]
+fn a_calibration_that_moves_early_does_not_turn_the_heading_in_a_long_corridor() {
+    let world = sim::world::World::builtin("long_corridor").unwrap();
+    let opts = sim::offline::OfflineOptions {
+        seed: 1,
+        cfg_text: radarmap::demo::DEMO_RADAR_CFG.to_string(),
+        model: turned_board(),
+        ..sim::offline::OfflineOptions::default()
+    };
+    let run = sim::offline::generate(&world, &opts).unwrap();
+    let score_opts = sim::score::ScoreOptions::default();
+    let map = |memory_s: Option<f64>| {
+        let mut config = radarmap::demo::demo_config(&world, Preset::Default, 0.05);
+        if let Some(v) = memory_s {
+            config.azimuth_calibration.map_memory_s = v;
+        }
+        let m = eval::map_run_with(&run, config, radarmap::demo::DEMO_RADAR_CFG).unwrap();
+        let s = sim::score::score_run(&m.map, &world, &run.truth, Some(&m.estimate), &score_opts).unwrap();
+        (far_end_heading_error_deg(&m, &run), s.f1)
+    };
+    let (kept_deg, kept_f1) = map(None);
+    let (none_deg, none_f1) = map(Some(0.0));
+    eprintln!(
+        "far-end heading error: default {kept_deg:+.2}° (F1 {kept_f1:.3}), without the memory {none_deg:+.2}° \
+         (F1 {none_f1:.3})"
+    );
+    assert!(
+        radarmap::demo::demo_config(&world, Preset::Default, 0.05)
+            .azimuth_calibration
+            .map_memory_s
+            > 0.0
+    );
+    assert!(
+        kept_deg.abs() < 0.5 * none_deg.abs(),
+        "heading error at the far end {kept_deg:+.2}° with the memory, {none_deg:+.2}° without"
+    );
+    assert!(
+        kept_f1 > none_f1,
+        "F1 {kept_f1:.3} with the memory, {none_f1:.3} without"
+    );
+}
+
 #[test]
 fn a_radar_turned_past_the_calibrations_bound_is_said_at_the_end() {
     // 5° turned on its mount (the correction stops at 3.4°): the run's end says so and what to do.

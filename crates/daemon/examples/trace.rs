@@ -1,7 +1,8 @@
 //! The pose error over time (developer tool): `trace WORLD MEMBER [JSON] [STEP_S]`.
 //!
 //! Maps the world's run under sensor-model member MEMBER (family 1, noise seed 1; 0 = nominal) with the default
-//! preset plus the JSON override, and prints every STEP_S (default 2 s) the true pose and the estimate's error:
+//! preset plus the JSON override (`TUNE_ABLATE` as in `tune`; `TRACE_BIAS_DEG`, `TRACE_PHASE_DEG` turn the
+//! board), and prints every STEP_S (default 2 s) the true pose and the estimate's error:
 //! along and across the true heading, and in heading.
 use radarmap::config::{Config, Preset};
 use radarmap::demo::{DEMO_RADAR_CFG, demo_config};
@@ -15,7 +16,24 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let step_s: f64 = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(2.0);
     let world = sim::world::World::load_named(name)?;
     let m = sim::ensemble::SensorFamily::new(1).member(k);
-    let run = sim::offline::generate(&m.world(&world), &m.offline_options(1, DEMO_RADAR_CFG))?;
+    let mut gen_opts = m.offline_options(1, DEMO_RADAR_CFG);
+    // A board turned by TRACE_BIAS_DEG with TRACE_PHASE_DEG of phase error per channel (quality.rs's
+    // turned board is 1 and 3).
+    if let Some(b) = std::env::var("TRACE_BIAS_DEG").ok().and_then(|v| v.parse().ok()) {
+        gen_opts.model.azimuth_bias_deg = b;
+    }
+    if let Some(p) = std::env::var("TRACE_PHASE_DEG")
+        .ok()
+        .and_then(|v| v.parse::<f64>().ok())
+    {
+        gen_opts.model.channel_phase_error_deg = (0..8).map(|n| p * f64::from(n)).collect();
+    }
+    if let Ok(list) = std::env::var("TUNE_ABLATE") {
+        for what in list.split(',') {
+            gen_opts.remove_error_source(what)?;
+        }
+    }
+    let run = sim::offline::generate(&m.world(&world), &gen_opts)?;
     let mut v = serde_json::to_value(demo_config(&world, Preset::Default, 0.05))?;
     radarmap::config::merge_json(&mut v, over.clone());
     let config: Config = serde_json::from_value(v)?;

@@ -24,24 +24,8 @@ fn ablate(o: &mut sim::offline::OfflineOptions) {
         return;
     };
     for what in list.split(',') {
-        match what {
-            "mirror" => o.model.min_mirror_db = 1e9,
-            "second_trip" => o.model.second_trip_db = None,
-            "floor" => o.model.floor_sigma0_db = None,
-            "false_alarm" => o.model.false_alarm_scale = 0.0,
-            "angle" => o.model.angle_noise_deg = 0.0,
-            "range" => o.model.range_noise_m = 0.0,
-            "bias" => {
-                o.model.azimuth_bias_deg = 0.0;
-                o.model.channel_phase_error_deg.clear();
-            }
-            "imu" => o.imu_errors = Default::default(),
-            "imu_drift" => {
-                o.imu_errors.drift_rps = 0.0;
-                o.imu_errors.drift_walk_rps_per_sqrt_s = 0.0;
-            }
-            "imu_scale" => o.imu_errors.gyro_scale_error = 0.0,
-            other => eprintln!("TUNE_ABLATE: unknown source {other:?}"),
+        if let Err(e) = o.remove_error_source(what) {
+            eprintln!("TUNE_ABLATE: {e}");
         }
     }
 }

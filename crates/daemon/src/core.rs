@@ -600,6 +600,11 @@ pub struct Core {
     /// `boresight.map_memory_s` (and when it was last updated). A scan matched against cells drawn before a
     /// boresight correction gives the sensor's yaw in their frame; the robot's is that less their mount.
     map_mount: Option<(u64, f64)>,
+    /// The angle calibration's turn at the boresight (counter-clockwise, rad) the map around the robot was
+    /// drawn with: the one in use, low-passed over `azimuth_calibration.map_memory_s`, and when it was last
+    /// updated. A scan turned by the calibration in use and matched against cells drawn with another gives
+    /// the sensor's yaw turned by the difference, which is not the robot's.
+    map_turn: Option<(u64, f64)>,
     /// A robot pose to map the next radar frame from instead of the estimate's (developer tools: the map a
     /// perfect pose would give, [`Core::map_next_frame_from`]).
     mapping_pose_override: Option<ekf::Pose2>,
@@ -678,6 +683,7 @@ impl Core {
             observers: Vec::new(),
             last_match_ns: None,
             map_mount: None,
+            map_turn: None,
             mapping_pose_override: None,
             centroids,
             reject_window: RejectWindow::default(),
@@ -994,6 +1000,16 @@ impl Core {
             })
     }
 
+    /// What the angle calibration in use turns the detections by at the boresight, counter-clockwise, rad
+    /// (a negative shift in the TI's `Wx` turns them to the left); 0 with it off.
+    fn calibration_turn_rad(&self) -> f64 {
+        if self.azimuth.config().enabled {
+            -self.azimuth.offset(0.0).asin()
+        } else {
+            0.0
+        }
+    }
+
     /// Scan-to-map matching of the frame's static detections (those the ego-velocity fit kept), fused into
     /// the filter as a robot pose at the frame's measurement time `t`.
     fn match_and_fuse(
@@ -1027,10 +1043,16 @@ impl Core {
             self.stats.scan_match_skipped += 1;
             return;
         };
-        // Back from the sensor to the robot: yaw first (less the mount the map was drawn with), then the
+        // Back from the sensor to the robot: yaw first (less the mount the map was drawn with, and less what
+        // the angle calibration in use turns the scan by beyond the one the map was drawn with), then the
         // lever arm.
         let map_mount_yaw = self.map_mount.map_or(self.mount.yaw_rad, |(_, m)| m);
-        let yaw = ekf::wrap_angle_rad(found.pose.yaw_rad - map_mount_yaw);
+        let turn_now = self.calibration_turn_rad();
+        let map_turn = match self.map_turn {
+            Some((_, c)) if self.azimuth.config().map_memory_s > 0.0 => c,
+            _ => turn_now,
+        };
+        let yaw = ekf::wrap_angle_rad(found.pose.yaw_rad - map_mount_yaw - (map_turn - turn_now));
         let (c, s) = (yaw.cos(), yaw.sin());
         let robot = [
             found.pose.x_m - (c * self.mount.x_m - s * self.mount.y_m),
@@ -1329,15 +1351,18 @@ impl Core {
                 }
                 _ => (t, self.mount.yaw_rad),
             });
+            let turn_now = self.calibration_turn_rad();
+            let memory_s = self.azimuth.config().map_memory_s;
+            self.map_turn = Some(match self.map_turn {
+                Some((t0, c)) if t >= t0 && memory_s > 0.0 => {
+                    let a = (((t - t0) as f64 * 1e-9) / memory_s).min(1.0);
+                    (t, c + a * (turn_now - c))
+                }
+                _ => (t, turn_now),
+            });
             // The walls' direction against the first walls': a yaw in the map frame, for the filter. What
-            // turns the detections besides the heading: the mount, and the angle calibration's shift at the
-            // boresight (counter-clockwise: a negative shift in the TI's `Wx` turns them to the left).
-            let turn_rad = self.mount.yaw_rad
-                - if self.azimuth.config().enabled {
-                    self.azimuth.offset(0.0).asin()
-                } else {
-                    0.0
-                };
+            // turns the detections besides the heading: the mount, and the angle calibration's turn.
+            let turn_rad = self.mount.yaw_rad + turn_now;
             if let Some(fix) = self.wall_heading.observe(t, &self.heading_points, turn_rad) {
                 let yaw = ekf::wrap_angle_rad(body.yaw_rad + fix.correction_rad);
                 match self.ekf.update_map_yaw(t, yaw, fix.sigma_rad * fix.sigma_rad) {

@@ -118,6 +118,14 @@ pub struct AzimuthCalibrationConfig {
     /// simulator's sensor-model ensemble, runs started from a calibration learnt in another world scored
     /// best with it (0.0025, 0.005, 0.015, 0.02 lost on the mean or the worst models; crates/daemon/NOTES.md).
     pub carried_min_sigma: f64,
+    /// How long the map remembers the correction it was drawn with, s: a scan matched against cells drawn
+    /// before the correction moved is turned back by the difference with the correction low-passed over
+    /// this time (the caller's job; the calibrator only validates it). The correction moves most in a run's
+    /// first seconds, from nothing to the board's error; without the memory a scan match reads that move as
+    /// the robot's heading, and in a corridor nothing takes it out again. 0: the map is taken as drawn with
+    /// the correction in use. Default 10: on the simulator's sensor-model ensemble 10 s raised the mean
+    /// and the worst models over 0, 4, 7, 15 and 25 (crates/daemon/NOTES.md, issue 19).
+    pub map_memory_s: f64,
 }
 
 impl Default for AzimuthCalibrationConfig {
@@ -137,6 +145,7 @@ impl Default for AzimuthCalibrationConfig {
             apply_odd: false,
             pair_sides: true,
             carried_min_sigma: 0.01,
+            map_memory_s: 10.0,
         }
     }
 }
@@ -183,6 +192,12 @@ impl AzimuthCalibrationConfig {
             return Err(AzimuthCalibrationError::InvalidConfig {
                 field: "min_frame_sigma",
                 reason: "must be finite and >= 0",
+            });
+        }
+        if !(self.map_memory_s.is_finite() && (0.0..=600.0).contains(&self.map_memory_s)) {
+            return Err(AzimuthCalibrationError::InvalidConfig {
+                field: "map_memory_s",
+                reason: "must be in [0, 600]",
             });
         }
         if !(self.min_range_m.is_finite() && self.min_range_m >= 0.0) {

@@ -43,6 +43,34 @@ pub struct OfflineOptions {
     pub lead_in_s: f64,
 }
 
+impl OfflineOptions {
+    /// Removes one named error source from the radar model or the IMU (developer tools' ablations:
+    /// `mirror`, `second_trip`, `floor`, `false_alarm`, `angle`, `range`, `bias`, `imu`, `imu_drift`,
+    /// `imu_scale`); an unknown name is returned as the error.
+    pub fn remove_error_source(&mut self, what: &str) -> Result<(), String> {
+        match what {
+            "mirror" => self.model.min_mirror_db = 1e9,
+            "second_trip" => self.model.second_trip_db = None,
+            "floor" => self.model.floor_sigma0_db = None,
+            "false_alarm" => self.model.false_alarm_scale = 0.0,
+            "angle" => self.model.angle_noise_deg = 0.0,
+            "range" => self.model.range_noise_m = 0.0,
+            "bias" => {
+                self.model.azimuth_bias_deg = 0.0;
+                self.model.channel_phase_error_deg.clear();
+            }
+            "imu" => self.imu_errors = ImuErrors::default(),
+            "imu_drift" => {
+                self.imu_errors.drift_rps = 0.0;
+                self.imu_errors.drift_walk_rps_per_sqrt_s = 0.0;
+            }
+            "imu_scale" => self.imu_errors.gyro_scale_error = 0.0,
+            other => return Err(format!("unknown error source {other:?}")),
+        }
+        Ok(())
+    }
+}
+
 impl Default for OfflineOptions {
     fn default() -> Self {
         OfflineOptions {
