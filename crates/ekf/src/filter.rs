@@ -27,8 +27,10 @@
 //! error adds up to 1 % of every turn), and fused at 100 Hz as white noise it outweighs everything else that
 //! knows the heading. The drift state is a random walk (`imu_yaw_drift_noise_rad2ps`): over a second the
 //! IMU's heading still carries the yaw (turns in place, where nothing else sees it), over a minute the map-pose
-//! updates (the scan match) take the drift out. With the noise and the initial variance at 0 the state stays
-//! 0 and the filter is the 7-state one, bit for bit. Each is gated on its Mahalanobis
+//! updates (the scan match) take the drift out. A turn adds to it (`imu_yaw_drift_per_turn_rad2prad`, per
+//! radian turned): a gyro's scale error moves the IMU's heading by a fraction of every turn at once. With
+//! both noises and the initial variance at 0 the state stays 0 and the filter is the 7-state one, bit for
+//! bit. Each is gated on its Mahalanobis
 //! distance against a chi-square threshold (on by default; rejections are counted); a source rejected without a
 //! break for `gate_lockout_s` is force-accepted once, with the covariance of the states it measures inflated
 //! until its innovation sits on the gate, so a filter that has drifted cannot lock itself out.
@@ -93,6 +95,14 @@ pub struct EkfConfig {
     /// a minute, 1° after five; chosen on the sensor ensemble over 1e-5 and 1e-4, crates/daemon/NOTES.md). 0, with `initial_imu_yaw_drift_var_rad2` 0,
     /// switches the drift state off: the IMU's heading is then taken as drift-free (the thesis preset).
     pub imu_yaw_drift_noise_rad2ps: f64,
+    /// More process noise on the IMU heading's drift for every radian the robot turns, rad²/rad: a gyro's
+    /// scale error (up to 1 % on a BNO055) moves the IMU's heading by that fraction of each turn, 0.9° in a
+    /// turn of 90°, far more than the drift's random walk allows in the seconds a turn takes; with this the
+    /// filter may put it in the drift, where the scan match and the walls take it out. Default 3e-5 (σ 0.4°
+    /// more after a 90° turn; on the simulator's sensor-model ensemble it raised the worst models over 0,
+    /// 1e-5, 5e-5 and 1e-4 and kept the metal box's ghosts, which 1e-4 doubled; crates/daemon/NOTES.md).
+    /// 0: the drift's random walk alone (the thesis preset).
+    pub imu_yaw_drift_per_turn_rad2prad: f64,
     /// Initial variance of x and y, m². Default 1e-6 (the map origin is the start position by definition).
     pub initial_position_var_m2: f64,
     /// Initial variance of yaw, rad². Default 1e-4 (replaced by the first absolute yaw's variance).
@@ -167,6 +177,7 @@ impl Default for EkfConfig {
             yaw_rate_noise_rad2ps3: 0.5,
             gyro_bias_noise_rad2ps3: 1e-8,
             imu_yaw_drift_noise_rad2ps: 1e-6,
+            imu_yaw_drift_per_turn_rad2prad: 3e-5,
             initial_position_var_m2: 1e-6,
             initial_yaw_var_rad2: 1e-4,
             initial_velocity_var_m2ps2: 0.25,
@@ -210,6 +221,7 @@ impl EkfConfig {
             yaw_rate_noise_rad2ps3: 0.02,
             gyro_bias_noise_rad2ps3: 0.0,
             imu_yaw_drift_noise_rad2ps: 0.0,
+            imu_yaw_drift_per_turn_rad2prad: 0.0,
             initial_position_var_m2: 1e-9,
             initial_yaw_var_rad2: 1e-9,
             initial_velocity_var_m2ps2: 1e-9,
@@ -244,6 +256,10 @@ impl EkfConfig {
             ("yaw_rate_noise_rad2ps3", self.yaw_rate_noise_rad2ps3),
             ("gyro_bias_noise_rad2ps3", self.gyro_bias_noise_rad2ps3),
             ("imu_yaw_drift_noise_rad2ps", self.imu_yaw_drift_noise_rad2ps),
+            (
+                "imu_yaw_drift_per_turn_rad2prad",
+                self.imu_yaw_drift_per_turn_rad2prad,
+            ),
             ("initial_position_var_m2", self.initial_position_var_m2),
             ("initial_yaw_var_rad2", self.initial_yaw_var_rad2),
             ("initial_velocity_var_m2ps2", self.initial_velocity_var_m2ps2),
@@ -1145,6 +1161,7 @@ impl Ekf {
         for (i, q) in self.q.iter().enumerate() {
             p[(i, i)] += q * dt;
         }
+        p[(IYD, IYD)] += self.cfg.imu_yaw_drift_per_turn_rad2prad * (wz * dt).abs();
         self.s.p = 0.5 * (p + p.transpose());
     }
 

@@ -968,3 +968,82 @@ fn a_map_yaw_takes_out_the_imu_drift_and_leaves_the_position() {
         .unwrap_err();
     assert!(e.to_string().contains("yaw_rad"), "{e}");
 }
+
+/// A 90° turn in place whose IMU reads 1 % more (a gyro scale error: 0.9° too far), then 3 s standing with
+/// a map pose (σ 0.5°, 2 Hz) that sees the true heading. With the drift's noise per radian turned the filter
+/// puts the IMU's 0.9° in the drift state and its yaw goes to the map's; without it, the drift's random walk
+/// allows a tenth of a degree in those seconds and the IMU holds the yaw more than half of it off.
+#[test]
+fn a_gyro_scale_error_in_a_turn_goes_into_the_drift_and_map_poses_take_it_out() {
+    let scale_error = 0.01;
+    let target = std::f64::consts::FRAC_PI_2;
+    let run = |cfg: EkfConfig| {
+        let mut ekf = Ekf::new(EkfConfig {
+            yaw_frame_window_s: 0.0,
+            ..cfg
+        })
+        .unwrap();
+        ekf.update_yaw(0, 0.0, 3e-4).unwrap();
+        let rate = target / 3.0;
+        let mut t = 0;
+        for k in 1..=300u64 {
+            t = k * IMU_DT_NS;
+            let turned = rate * (t as f64 * 1e-9);
+            ekf.predict_to(t);
+            ekf.update_yaw_rate(t, rate * (1.0 + scale_error), 1e-4).unwrap();
+            ekf.update_yaw(t, turned * (1.0 + scale_error), 3e-4).unwrap();
+        }
+        let t0 = t;
+        for k in 1..=300u64 {
+            t = t0 + k * IMU_DT_NS;
+            ekf.predict_to(t);
+            ekf.update_yaw_rate(t, 0.0, 1e-4).unwrap();
+            ekf.update_yaw(t, target * (1.0 + scale_error), 3e-4).unwrap();
+            if k % 50 == 0 {
+                let p = ekf.pose();
+                let var = 0.5f64.to_radians().powi(2);
+                // (gated or not: a measurement the filter refuses is still an answer)
+                let _ = ekf.update_pose(
+                    t,
+                    [p.x_m, p.y_m, target],
+                    [[1e-4, 0.0, 0.0], [0.0, 1e-4, 0.0], [0.0, 0.0, var]],
+                );
+            }
+        }
+        wrap_angle_rad(ekf.state().yaw_rad - target)
+    };
+    let with = run(EkfConfig {
+        imu_yaw_drift_per_turn_rad2prad: 1e-4,
+        ..EkfConfig::default()
+    });
+    let without = run(EkfConfig {
+        imu_yaw_drift_per_turn_rad2prad: 0.0,
+        ..EkfConfig::default()
+    });
+    let imu_error_rad = target * scale_error;
+    eprintln!(
+        "after the turn: {:.2}° with the noise per turn, {:.2}° without (the IMU's {:.2}°)",
+        with.to_degrees(),
+        without.to_degrees(),
+        imu_error_rad.to_degrees()
+    );
+    assert!(
+        with.abs() < 0.3 * imu_error_rad,
+        "with: {:.2}°",
+        with.to_degrees()
+    );
+    assert!(
+        without.abs() > 0.4 * imu_error_rad,
+        "without: {:.2}°",
+        without.to_degrees()
+    );
+}
+
+#[test]
+fn the_drift_noise_per_turn_must_be_finite_and_not_negative() {
+    assert_refused(
+        "imu_yaw_drift_per_turn_rad2prad",
+        |c, v| c.imu_yaw_drift_per_turn_rad2prad = v,
+        &[-1e-4, f64::NAN, f64::INFINITY],
+    );
+}
