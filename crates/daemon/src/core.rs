@@ -1020,12 +1020,6 @@ impl Core {
     ) {
         let m = &self.cfg.mapping;
         let Ok(v) = ego else { return };
-        if m.scan_match.max_yaw_rate_rps > 0.0
-            && self.ekf.state().yaw_rate_rps.abs() > m.scan_match.max_yaw_rate_rps
-        {
-            self.stats.scan_match_skipped += 1;
-            return;
-        }
         let interval_ns = (m.scan_match.min_interval_s * 1e9) as u64;
         if self
             .last_match_ns

@@ -47,9 +47,6 @@ pub struct ScanMatchConfig {
     /// The caller matches at most this often, s (the daemon: 0.1, every other frame at 15 Hz; drift grows
     /// slowly, and each match costs about a millisecond).
     pub min_interval_s: f64,
-    /// The caller does not match a frame taken while the robot turns faster than this, rad/s (0 = every
-    /// frame). Default 0.
-    pub max_yaw_rate_rps: f64,
 }
 
 impl Default for ScanMatchConfig {
@@ -67,7 +64,6 @@ impl Default for ScanMatchConfig {
             sigma_floor_yaw_rad: 0.005,
             max_range_m: 4.0,
             min_interval_s: 0.1,
-            max_yaw_rate_rps: 0.0,
         }
     }
 }
@@ -109,7 +105,6 @@ impl ScanMatchConfig {
             ("window_yaw_rad", self.window_yaw_rad),
             ("min_score_per_point", self.min_score_per_point),
             ("min_interval_s", self.min_interval_s),
-            ("max_yaw_rate_rps", self.max_yaw_rate_rps),
         ];
         for (field, value) in non_negative {
             if !(value.is_finite() && value >= 0.0) {
