@@ -516,6 +516,8 @@ fn nees_run(cfg: EkfConfig) {
             for i in 0..STATE_DIM {
                 x[i] += (q[i] * dt).sqrt() * n.sample(&mut rng);
             }
+            // The drift's share of every turn (a gyro's scale error), as the filter models it.
+            x[7] += (cfg.imu_yaw_drift_per_turn_rad2prad * (x[5] * dt).abs()).sqrt() * n.sample(&mut rng);
             let t = k * imu_dt_ns;
             ekf.predict_to(t);
             ekf.update_yaw_rate(
@@ -898,6 +900,7 @@ fn the_imu_heading_drift_is_taken_out_by_map_poses_and_turns_stay_with_the_imu()
     let with = run(EkfConfig::default());
     let without = run(EkfConfig {
         imu_yaw_drift_noise_rad2ps: 0.0,
+        imu_yaw_drift_per_turn_rad2prad: 0.0,
         ..EkfConfig::default()
     });
     let imu_drift_rad = drift_rps * 120.0; // 4°
