@@ -605,6 +605,10 @@ pub struct Core {
     /// updated. A scan turned by the calibration in use and matched against cells drawn with another gives
     /// the sensor's yaw turned by the difference, which is not the robot's.
     map_turn: Option<(u64, f64)>,
+    /// `azimuth_calibration.map_memory_s` as this run uses it: 0 for a run that starts from a saved
+    /// calibration (it moves by noise only, and a map drawn through a noisy move holds the pose better
+    /// than a pose held through it).
+    calibration_memory_s: f64,
     /// A robot pose to map the next radar frame from instead of the estimate's (developer tools: the map a
     /// perfect pose would give, [`Core::map_next_frame_from`]).
     mapping_pose_override: Option<ekf::Pose2>,
@@ -643,6 +647,11 @@ impl Core {
         if let (Some(start), true) = (&cfg.azimuth_start, cfg.azimuth.enabled) {
             azimuth.start_from(start)?;
         }
+        let calibration_memory_s = if cfg.azimuth_start.is_some() {
+            0.0
+        } else {
+            cfg.azimuth.map_memory_s
+        };
         let ekf = Ekf::new(cfg.ekf.clone())?;
         let grid = OccupancyGrid::new(cfg.mapping.grid.clone())?;
         let centroids = ogm::HitCentroids::new(grid.resolution_m())?;
@@ -684,6 +693,7 @@ impl Core {
             last_match_ns: None,
             map_mount: None,
             map_turn: None,
+            calibration_memory_s,
             mapping_pose_override: None,
             centroids,
             reject_window: RejectWindow::default(),
@@ -1049,7 +1059,7 @@ impl Core {
         let map_mount_yaw = self.map_mount.map_or(self.mount.yaw_rad, |(_, m)| m);
         let turn_now = self.calibration_turn_rad();
         let map_turn = match self.map_turn {
-            Some((_, c)) if self.azimuth.config().map_memory_s > 0.0 => c,
+            Some((_, c)) if self.calibration_memory_s > 0.0 => c,
             _ => turn_now,
         };
         let yaw = ekf::wrap_angle_rad(found.pose.yaw_rad - map_mount_yaw - (map_turn - turn_now));
@@ -1352,7 +1362,7 @@ impl Core {
                 _ => (t, self.mount.yaw_rad),
             });
             let turn_now = self.calibration_turn_rad();
-            let memory_s = self.azimuth.config().map_memory_s;
+            let memory_s = self.calibration_memory_s;
             self.map_turn = Some(match self.map_turn {
                 Some((t0, c)) if t >= t0 && memory_s > 0.0 => {
                     let a = (((t - t0) as f64 * 1e-9) / memory_s).min(1.0);

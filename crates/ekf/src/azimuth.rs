@@ -124,7 +124,10 @@ pub struct AzimuthCalibrationConfig {
     /// first seconds, from nothing to the board's error; without the memory a scan match reads that move as
     /// the robot's heading, and in a corridor nothing takes it out again. 0: the map is taken as drawn with
     /// the correction in use. Default 10: on the simulator's sensor-model ensemble 10 s raised the mean
-    /// and the worst models over 0, 4, 7, 15 and 25 (crates/daemon/NOTES.md, issue 19).
+    /// and the worst models over 0, 4, 7, 15 and 25 (crates/daemon/NOTES.md, issue 19). The daemon uses it
+    /// only in a run that starts from nothing: one that starts from a saved estimate
+    /// ([`AzimuthCalibrator::start_from`]) moves by noise alone, and the ensemble and a turned board's
+    /// second run did as well or better without it.
     pub map_memory_s: f64,
 }
 
