@@ -601,9 +601,9 @@ pub struct Core {
     /// boresight correction gives the sensor's yaw in their frame; the robot's is that less their mount.
     map_mount: Option<(u64, f64)>,
     /// The angle calibration's turn at the boresight (counter-clockwise, rad) the map around the robot was
-    /// drawn with: the one in use, low-passed over `azimuth_calibration.map_memory_s`, and when it was last
-    /// updated. A scan turned by the calibration in use and matched against cells drawn with another gives
-    /// the sensor's yaw turned by the difference, which is not the robot's.
+    /// drawn with: the one in use, low-passed over `calibration_memory_s`, and when it was last updated. A
+    /// scan turned by the calibration in use and matched against cells drawn with another gives the sensor's
+    /// yaw turned by the difference, which is not the robot's.
     map_turn: Option<(u64, f64)>,
     /// `azimuth_calibration.map_memory_s` as this run uses it: 0 for a run that starts from a saved
     /// calibration (it moves by noise only, and a map drawn through a noisy move holds the pose better
@@ -637,6 +637,19 @@ fn radar_hit(d: &Detection, range_xy: f32) -> RadarHit {
 const OBSERVER_STEP_M: f64 = 0.1;
 /// At most this many are kept (every other one is dropped when full: about 2 km at 10 cm).
 const MAX_OBSERVERS: usize = 20_000;
+
+/// `target` low-passed over `memory_s` from `prev` (value and when it was set) to time `t`, ns: the value a
+/// map drawn over the last `memory_s` was drawn with. No memory, no previous value or a time that went back
+/// gives `target` itself.
+fn low_passed(prev: Option<(u64, f64)>, t: u64, target: f64, memory_s: f64) -> (u64, f64) {
+    match prev {
+        Some((t0, v)) if t >= t0 && memory_s > 0.0 => {
+            let a = (((t - t0) as f64 * 1e-9) / memory_s).min(1.0);
+            (t, v + a * (target - v))
+        }
+        _ => (t, target),
+    }
+}
 
 impl Core {
     /// Builds the core; validates every parameter.
@@ -1354,22 +1367,14 @@ impl Core {
             }
             report.sensor_pose = Some(sensor_pose);
             report.insert = Some(stats);
-            self.map_mount = Some(match self.map_mount {
-                Some((t0, m)) if t >= t0 && self.cfg.boresight.map_memory_s > 0.0 => {
-                    let a = (((t - t0) as f64 * 1e-9) / self.cfg.boresight.map_memory_s).min(1.0);
-                    (t, m + a * (self.mount.yaw_rad - m))
-                }
-                _ => (t, self.mount.yaw_rad),
-            });
+            self.map_mount = Some(low_passed(
+                self.map_mount,
+                t,
+                self.mount.yaw_rad,
+                self.cfg.boresight.map_memory_s,
+            ));
             let turn_now = self.calibration_turn_rad();
-            let memory_s = self.calibration_memory_s;
-            self.map_turn = Some(match self.map_turn {
-                Some((t0, c)) if t >= t0 && memory_s > 0.0 => {
-                    let a = (((t - t0) as f64 * 1e-9) / memory_s).min(1.0);
-                    (t, c + a * (turn_now - c))
-                }
-                _ => (t, turn_now),
-            });
+            self.map_turn = Some(low_passed(self.map_turn, t, turn_now, self.calibration_memory_s));
             // The walls' direction against the first walls': a yaw in the map frame, for the filter. What
             // turns the detections besides the heading: the mount, and the angle calibration's turn.
             let turn_rad = self.mount.yaw_rad + turn_now;
