@@ -92,8 +92,9 @@ pub struct EkfConfig {
     /// `initial_gyro_bias_var_rad2ps2` to 0 to switch the bias state off.
     pub gyro_bias_noise_rad2ps3: f64,
     /// Process noise density on the IMU heading's drift (a random walk), rad²/s. Default 1e-6 (σ 0.45° after
-    /// a minute, 1° after five; chosen on the sensor ensemble over 1e-5 and 1e-4, crates/daemon/NOTES.md). 0, with `initial_imu_yaw_drift_var_rad2` 0,
-    /// switches the drift state off: the IMU's heading is then taken as drift-free (the thesis preset).
+    /// a minute, 1° after five; chosen on the sensor ensemble over 1e-5 and 1e-4, crates/daemon/NOTES.md).
+    /// 0, with `initial_imu_yaw_drift_var_rad2` and `imu_yaw_drift_per_turn_rad2prad` 0, switches the drift
+    /// state off: the IMU's heading is then taken as drift-free (the thesis preset).
     pub imu_yaw_drift_noise_rad2ps: f64,
     /// More process noise on the IMU heading's drift for every radian the robot turns, rad²/rad: a gyro's
     /// scale error (up to 1 % on a BNO055) moves the IMU's heading by that fraction of each turn, 0.9° in a

@@ -43,11 +43,18 @@ pub struct OfflineOptions {
     pub lead_in_s: f64,
 }
 
+/// A name [`OfflineOptions::remove_error_source`] does not know.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "unknown error source {0:?} (mirror, second_trip, floor, false_alarm, angle, range, bias, imu, imu_drift, imu_scale)"
+)]
+pub struct UnknownErrorSource(pub String);
+
 impl OfflineOptions {
     /// Removes one named error source from the radar model or the IMU (developer tools' ablations:
     /// `mirror`, `second_trip`, `floor`, `false_alarm`, `angle`, `range`, `bias`, `imu`, `imu_drift`,
-    /// `imu_scale`); an unknown name is returned as the error.
-    pub fn remove_error_source(&mut self, what: &str) -> Result<(), String> {
+    /// `imu_scale`); an unknown name is refused.
+    pub fn remove_error_source(&mut self, what: &str) -> Result<(), UnknownErrorSource> {
         match what {
             "mirror" => self.model.min_mirror_db = 1e9,
             "second_trip" => self.model.second_trip_db = None,
@@ -65,7 +72,7 @@ impl OfflineOptions {
                 self.imu_errors.drift_walk_rps_per_sqrt_s = 0.0;
             }
             "imu_scale" => self.imu_errors.gyro_scale_error = 0.0,
-            other => return Err(format!("unknown error source {other:?}")),
+            other => return Err(UnknownErrorSource(other.to_string())),
         }
         Ok(())
     }
