@@ -99,11 +99,20 @@ pub struct EkfConfig {
     /// More process noise on the IMU heading's drift for every radian the robot turns, rad²/rad: a gyro's
     /// scale error (up to 1 % on a BNO055) moves the IMU's heading by that fraction of each turn, 0.9° in a
     /// turn of 90°, far more than the drift's random walk allows in the seconds a turn takes; with this the
-    /// filter may put it in the drift, where the scan match and the walls take it out. Default 3e-5 (σ 0.4°
-    /// more after a 90° turn; on the simulator's sensor-model ensemble it raised the worst models over 0,
-    /// 1e-5, 5e-5 and 1e-4 and kept the metal box's ghosts, which 1e-4 doubled; crates/daemon/NOTES.md).
+    /// filter may put it in the drift, where the scan match and the walls take it out. Default 2e-4 (σ 1.0°
+    /// more after a 90° turn, given when the turn ends, `imu_turn_end_rate_rps`; on the simulator's
+    /// sensor-model ensemble it raised the mean and the worst models over 3e-5, 1e-4 and 4e-4; given at
+    /// every step of the turn instead, 3e-5 was best and 1e-4 doubled the metal box's ghosts;
+    /// crates/daemon/NOTES.md).
     /// 0: the drift's random walk alone (the thesis preset).
     pub imu_yaw_drift_per_turn_rad2prad: f64,
+    /// The yaw rate under which a turn has ended, rad/s: the turn's variance (`imu_yaw_drift_per_turn_rad2prad`)
+    /// is summed while the estimated yaw rate is at or over it and given to the drift when it falls under it.
+    /// Scan matches taken while the robot turns in place see the walls sweep past and would move a drift
+    /// freed during the turn the wrong way; after the turn, the walls seen steadily take the scale error out.
+    /// Default 0.1 (about 6°/s; the thesis robot turns in place at 0.5 rad/s). 0: given at every step of the
+    /// turn (the filter's process model exactly).
+    pub imu_turn_end_rate_rps: f64,
     /// Initial variance of x and y, m². Default 1e-6 (the map origin is the start position by definition).
     pub initial_position_var_m2: f64,
     /// Initial variance of yaw, rad². Default 1e-4 (replaced by the first absolute yaw's variance).
@@ -178,7 +187,8 @@ impl Default for EkfConfig {
             yaw_rate_noise_rad2ps3: 0.5,
             gyro_bias_noise_rad2ps3: 1e-8,
             imu_yaw_drift_noise_rad2ps: 1e-6,
-            imu_yaw_drift_per_turn_rad2prad: 3e-5,
+            imu_yaw_drift_per_turn_rad2prad: 2e-4,
+            imu_turn_end_rate_rps: 0.1,
             initial_position_var_m2: 1e-6,
             initial_yaw_var_rad2: 1e-4,
             initial_velocity_var_m2ps2: 0.25,
@@ -223,6 +233,7 @@ impl EkfConfig {
             gyro_bias_noise_rad2ps3: 0.0,
             imu_yaw_drift_noise_rad2ps: 0.0,
             imu_yaw_drift_per_turn_rad2prad: 0.0,
+            imu_turn_end_rate_rps: 0.1,
             initial_position_var_m2: 1e-9,
             initial_yaw_var_rad2: 1e-9,
             initial_velocity_var_m2ps2: 1e-9,
@@ -274,10 +285,10 @@ impl EkfConfig {
                 self.initial_imu_yaw_drift_var_rad2,
             ),
         ];
-        for (field, v) in non_negative
-            .into_iter()
-            .chain([("yaw_frame_window_s", self.yaw_frame_window_s)])
-        {
+        for (field, v) in non_negative.into_iter().chain([
+            ("yaw_frame_window_s", self.yaw_frame_window_s),
+            ("imu_turn_end_rate_rps", self.imu_turn_end_rate_rps),
+        ]) {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(EkfError::InvalidConfig {
                     field,
@@ -515,6 +526,8 @@ struct Snapshot {
     counters: Counters,
     /// Start of the current run of gate rejections per source (body velocity, yaw, yaw rate).
     reject_since_ns: [Option<u64>; 5],
+    /// The drift variance of the turn under way, rad², given to P when the turn ends.
+    turn_drift_var_rad2: f64,
 }
 
 /// The absolute yaws averaged into the map frame's offset so far, each against the state's yaw without
@@ -586,6 +599,7 @@ impl Ekf {
                 frame: FrameWindow::default(),
                 counters: Counters::default(),
                 reject_since_ns: [None; 5],
+                turn_drift_var_rad2: 0.0,
             },
             history,
             out_of_order: 0,
@@ -1162,7 +1176,24 @@ impl Ekf {
         for (i, q) in self.q.iter().enumerate() {
             p[(i, i)] += q * dt;
         }
-        p[(IYD, IYD)] += self.cfg.imu_yaw_drift_per_turn_rad2prad * (wz * dt).abs();
+        // The turn's share of the drift, given when the turn ends (or at once with no end rate).
+        self.s.turn_drift_var_rad2 += self.cfg.imu_yaw_drift_per_turn_rad2prad * (wz * dt).abs();
+        let end_rps = self.cfg.imu_turn_end_rate_rps;
+        if end_rps <= 0.0 || wz.abs() < end_rps {
+            let v = self.s.turn_drift_var_rad2;
+            self.s.turn_drift_var_rad2 = 0.0;
+            if end_rps <= 0.0 {
+                p[(IYD, IYD)] += v;
+            } else {
+                // The IMU's heading (yaw + drift) is as good as it was; how it splits into the two is not:
+                // the turn's variance goes to both, anti-correlated, as the heading updates during the turn
+                // would have spread it, and a map pose after the turn tells the two apart.
+                p[(IYD, IYD)] += v;
+                p[(IYAW, IYAW)] += v;
+                p[(IYAW, IYD)] -= v;
+                p[(IYD, IYAW)] -= v;
+            }
+        }
         self.s.p = 0.5 * (p + p.transpose());
     }
 

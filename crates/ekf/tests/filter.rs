@@ -448,9 +448,12 @@ fn nees_is_within_its_95_percent_bounds() {
     // The truth here follows the process model, lateral velocity random walk included, so the
     // nonholonomic prior (a differential drive's "no sideways slip") does not hold and is off.
     // The first yaw defines the frame, so the filter's yaw variance starts at that measurement's.
+    // The truth draws the turn's drift at every step, as the process model does; the filter's default gives
+    // it when the turn ends (a deliberate delay, tested on its own), so here it is given at every step too.
     let cfg = EkfConfig {
         nonholonomic_lateral_sigma_mps: 0.0,
         yaw_frame_window_s: 0.0,
+        imu_turn_end_rate_rps: 0.0,
         ..EkfConfig::default()
     };
     nees_run(cfg.clone());
@@ -1039,6 +1042,79 @@ fn a_gyro_scale_error_in_a_turn_goes_into_the_drift_and_map_poses_take_it_out() 
         without.abs() > 0.4 * imu_error_rad,
         "without: {:.2}°",
         without.to_degrees()
+    );
+}
+
+/// While the robot turns in place (0.5 rad/s, over the end rate), the turn's drift variance is held back:
+/// map poses taken during the turn that read 0.5° off (a scan match while the walls sweep past) move the
+/// drift by less than when the variance is given at every step. When the turn ends, the whole turn's
+/// variance reaches the drift at once.
+#[test]
+fn the_turns_drift_variance_is_given_when_the_turn_ends() {
+    let target = std::f64::consts::FRAC_PI_2;
+    let rate = target / 3.0;
+    let run = |end_rps: f64| {
+        let mut ekf = Ekf::new(EkfConfig {
+            yaw_frame_window_s: 0.0,
+            imu_turn_end_rate_rps: end_rps,
+            ..EkfConfig::default()
+        })
+        .unwrap();
+        ekf.update_yaw(0, 0.0, 3e-4).unwrap();
+        let mut t = 0;
+        let mut drift_var_mid_turn = 0.0;
+        for k in 1..=300u64 {
+            t = k * IMU_DT_NS;
+            let turned = rate * (t as f64 * 1e-9);
+            ekf.predict_to(t);
+            ekf.update_yaw_rate(t, rate, 1e-4).unwrap();
+            ekf.update_yaw(t, turned, 3e-4).unwrap();
+            if k % 50 == 0 {
+                let p = ekf.pose();
+                let var = 0.5f64.to_radians().powi(2);
+                let _ = ekf.update_pose(
+                    t,
+                    [p.x_m, p.y_m, turned + 0.5f64.to_radians()],
+                    [[1e-4, 0.0, 0.0], [0.0, 1e-4, 0.0], [0.0, 0.0, var]],
+                );
+            }
+            if k == 290 {
+                drift_var_mid_turn = ekf.covariance()[7][7];
+            }
+        }
+        let drift_after_turn_rad = ekf.state().imu_yaw_drift_rad;
+        // Standing: the rate falls under the end rate within a few samples.
+        for k in 1..=50u64 {
+            let t = t + k * IMU_DT_NS;
+            ekf.predict_to(t);
+            ekf.update_yaw_rate(t, 0.0, 1e-4).unwrap();
+            ekf.update_yaw(t, target, 3e-4).unwrap();
+        }
+        (drift_after_turn_rad, drift_var_mid_turn, ekf.covariance()[7][7])
+    };
+    let (held_drift, held_mid, held_end) = run(0.1);
+    let (each_drift, each_mid, _) = run(0.0);
+    eprintln!(
+        "drift after the turn {:.3}° held, {:.3}° at every step; variance mid-turn {held_mid:.2e} / \
+         {each_mid:.2e}, after {held_end:.2e}",
+        held_drift.to_degrees(),
+        each_drift.to_degrees()
+    );
+    assert!(
+        held_drift.abs() < 0.5 * each_drift.abs(),
+        "held {held_drift}, each step {each_drift}"
+    );
+    let turn_var = EkfConfig::default().imu_yaw_drift_per_turn_rad2prad * target;
+    assert!(held_mid < 0.2 * turn_var, "mid-turn {held_mid:.2e}");
+    assert!(held_end > 0.5 * turn_var, "after the turn {held_end:.2e}");
+}
+
+#[test]
+fn the_turn_end_rate_must_be_finite_and_not_negative() {
+    assert_refused(
+        "imu_turn_end_rate_rps",
+        |c, v| c.imu_turn_end_rate_rps = v,
+        &[-0.1, f64::NAN, f64::INFINITY],
     );
 }
 
