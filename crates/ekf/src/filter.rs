@@ -28,7 +28,9 @@
 //! knows the heading. The drift state is a random walk (`imu_yaw_drift_noise_rad2ps`): over a second the
 //! IMU's heading still carries the yaw (turns in place, where nothing else sees it), over a minute the map-pose
 //! updates (the scan match) take the drift out. A turn adds to it (`imu_yaw_drift_per_turn_rad2prad`, per
-//! radian turned): a gyro's scale error moves the IMU's heading by a fraction of every turn at once. With
+//! radian turned): a gyro's scale error moves the IMU's heading by a fraction of every turn at once. That
+//! variance is held until the turn ends (`imu_turn_end_rate_rps`) and then given to the yaw and the drift,
+//! anti-correlated, so the first map pose after the turn takes the scale error out. With
 //! both noises and the initial variance at 0 the state stays 0 and the filter is the 7-state one, bit for
 //! bit. Each is gated on its Mahalanobis
 //! distance against a chi-square threshold (on by default; rejections are counted); a source rejected without a
@@ -107,11 +109,13 @@ pub struct EkfConfig {
     /// 0: the drift's random walk alone (the thesis preset).
     pub imu_yaw_drift_per_turn_rad2prad: f64,
     /// The yaw rate under which a turn has ended, rad/s: the turn's variance (`imu_yaw_drift_per_turn_rad2prad`)
-    /// is summed while the estimated yaw rate is at or over it and given to the drift when it falls under it.
-    /// Scan matches taken while the robot turns in place see the walls sweep past and would move a drift
-    /// freed during the turn the wrong way; after the turn, the walls seen steadily take the scale error out.
-    /// Default 0.1 (about 6°/s; the thesis robot turns in place at 0.5 rad/s). 0: given at every step of the
-    /// turn (the filter's process model exactly).
+    /// is summed while the estimated yaw rate is at or over it and given when it falls under it, to the yaw
+    /// and the drift together, anti-correlated (the IMU's heading, yaw + drift, is as good as it was; how it
+    /// splits into the two is not, and the next map pose tells them apart). Under the end rate (the heading
+    /// hold's small corrections on a straight run) it is given at once, the same way. Scan matches taken
+    /// while the robot turns in place see the walls sweep past and would move a drift freed during the turn
+    /// the wrong way. Default 0.1 (about 6°/s; the thesis robot turns in place at 0.5 rad/s). 0: given at
+    /// every step to the drift alone (the filter's process model exactly, as the NEES test draws it).
     pub imu_turn_end_rate_rps: f64,
     /// Initial variance of x and y, m². Default 1e-6 (the map origin is the start position by definition).
     pub initial_position_var_m2: f64,
