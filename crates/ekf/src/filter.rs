@@ -12,6 +12,7 @@
 //! | 5 | yaw_rate | rad/s |
 //! | 6 | gyro_bias (gyro reads yaw_rate + gyro_bias) | rad/s |
 //! | 7 | imu_yaw_drift (the IMU's absolute yaw reads map yaw + frame offset + this) | rad |
+//! | 8 | imu_yaw_drift_rate (the drift's rate: `drift += rate·dt`) | rad/s |
 //!
 //! **Motion model**: constant body velocity and yaw rate over a step, integrated exactly along the arc:
 //! with ψm = ψ + ω·dt/2 and k = sinc(ω·dt/2), `x += k·(v_f cos ψm - v_l sin ψm)·dt`,
@@ -21,7 +22,7 @@
 //!
 //! **Updates**: body velocity (2D, from the radar), absolute yaw (the first one defines the map frame, see
 //! [`Ekf::update_yaw`]; later ones measure yaw + imu_yaw_drift), gyro yaw rate (measures yaw_rate +
-//! gyro_bias), map pose (measures x, y, yaw).
+//! gyro_bias), map pose (measures x, y, yaw), map yaw (the walls' heading: measures yaw).
 //!
 //! **The IMU's heading drifts** (a BNO055's fused heading moves by up to 2°/min indoors, and its gyro's scale
 //! error adds up to 1 % of every turn), and fused at 100 Hz as white noise it outweighs everything else that
@@ -30,9 +31,12 @@
 //! updates (the scan match) take the drift out. A turn adds to it (`imu_yaw_drift_per_turn_rad2prad`, per
 //! radian turned): a gyro's scale error moves the IMU's heading by a fraction of every turn at once. That
 //! variance is held until the turn ends (`imu_turn_end_rate_rps`) and then given to the yaw and the drift,
-//! anti-correlated, so the first map pose after the turn takes the scale error out. With
-//! both noises and the initial variance at 0 the state stays 0 and the filter is the 7-state one, bit for
-//! bit. Each is gated on its Mahalanobis
+//! anti-correlated, so the first map pose after the turn takes the scale error out. The drift also has a
+//! rate (state 8: a BNO055's heading drifts steadily for minutes), learnt from the walls' heading alone
+//! ([`Ekf::update_map_yaw`]); every other update leaves it where it is. With all the drift's noises and
+//! initial variances at 0 both states stay 0 and the filter is the 7-state one, bit for bit.
+//!
+//! Each update is gated on its Mahalanobis
 //! distance against a chi-square threshold (on by default; rejections are counted); a source rejected without a
 //! break for `gate_lockout_s` is force-accepted once, with the covariance of the states it measures inflated
 //! until its innovation sits on the gate, so a filter that has drifted cannot lock itself out.
@@ -54,7 +58,7 @@ use serde::{Deserialize, Serialize};
 use crate::frames::{Pose2, wrap_angle_rad};
 
 /// Number of states.
-pub const STATE_DIM: usize = 8;
+pub const STATE_DIM: usize = 9;
 /// Index of x in the state vector.
 pub const IX: usize = 0;
 /// Index of y.
@@ -71,6 +75,8 @@ pub const IWZ: usize = 5;
 pub const IBG: usize = 6;
 /// Index of the IMU heading's drift.
 pub const IYD: usize = 7;
+/// Index of the IMU heading drift's rate.
+pub const IDR: usize = 8;
 
 type VecS = SVector<f64, STATE_DIM>;
 type MatS = SMatrix<f64, STATE_DIM, STATE_DIM>;
@@ -117,6 +123,27 @@ pub struct EkfConfig {
     /// the wrong way. Default 0.1 (about 6°/s; the thesis robot turns in place at 0.5 rad/s). 0: given at
     /// every step to the drift alone (the filter's process model exactly, as the NEES test draws it).
     pub imu_turn_end_rate_rps: f64,
+    /// Initial variance of the IMU heading drift's rate, (rad/s)². A BNO055's fused heading drifts at a
+    /// steady rate for minutes (its gyro's bias left over after its own calibration, up to 2°/min indoors),
+    /// and a random walk alone lets the drift lag that rate all the way down a long corridor. The rate is
+    /// learnt from the walls' heading only ([`Ekf::update_map_yaw`]): it is the one source that knows the
+    /// map's yaw apart from the heading the map was drawn with; the scan match, which matches against a map
+    /// drawn with the drifting heading, would teach it its own error back. Every other update leaves the
+    /// rate where it is and keeps the covariance right (its gain row is zero; the Joseph form holds for any
+    /// gain). Default 1e-7 (σ 1.1°/min; on the simulator's sensor-model ensemble it raised the mean and the
+    /// worst models over 3.4e-7, σ 2°/min, crates/daemon/NOTES.md). 0, with
+    /// `imu_yaw_drift_rate_noise_rad2ps3` 0, switches the rate off (the thesis preset).
+    pub initial_imu_yaw_drift_rate_var_rad2ps2: f64,
+    /// Process noise density on the IMU heading drift's rate (a random walk), (rad/s)²/s. Default 1e-11
+    /// (σ 0.1°/min more after 100 s: the bias a BNO055 leaves moves with its temperature, slowly).
+    pub imu_yaw_drift_rate_noise_rad2ps3: f64,
+    /// The drift's rate drives the drift only from the first walls' heading fused on. Before it the rate
+    /// cannot be learnt (nothing else may teach it), and all its prior would do is loosen the IMU's
+    /// heading by σ·t: in a run whose walls never give a fix that freedom went to the scan match, which
+    /// turned the heading (hallway_people's worst sensor model lost 0.055 of F1 with the rate live from the
+    /// start). Default true; false: live from the start (the filter's process model exactly, as the NEES
+    /// test draws it).
+    pub imu_drift_rate_waits_for_walls: bool,
     /// Initial variance of x and y, m². Default 1e-6 (the map origin is the start position by definition).
     pub initial_position_var_m2: f64,
     /// Initial variance of yaw, rad². Default 1e-4 (replaced by the first absolute yaw's variance).
@@ -193,6 +220,9 @@ impl Default for EkfConfig {
             imu_yaw_drift_noise_rad2ps: 1e-6,
             imu_yaw_drift_per_turn_rad2prad: 2e-4,
             imu_turn_end_rate_rps: 0.1,
+            initial_imu_yaw_drift_rate_var_rad2ps2: 1e-7,
+            imu_yaw_drift_rate_noise_rad2ps3: 1e-11,
+            imu_drift_rate_waits_for_walls: true,
             initial_position_var_m2: 1e-6,
             initial_yaw_var_rad2: 1e-4,
             initial_velocity_var_m2ps2: 0.25,
@@ -238,6 +268,9 @@ impl EkfConfig {
             imu_yaw_drift_noise_rad2ps: 0.0,
             imu_yaw_drift_per_turn_rad2prad: 0.0,
             imu_turn_end_rate_rps: 0.1,
+            initial_imu_yaw_drift_rate_var_rad2ps2: 0.0,
+            imu_yaw_drift_rate_noise_rad2ps3: 0.0,
+            imu_drift_rate_waits_for_walls: false,
             initial_position_var_m2: 1e-9,
             initial_yaw_var_rad2: 1e-9,
             initial_velocity_var_m2ps2: 1e-9,
@@ -275,6 +308,14 @@ impl EkfConfig {
             (
                 "imu_yaw_drift_per_turn_rad2prad",
                 self.imu_yaw_drift_per_turn_rad2prad,
+            ),
+            (
+                "initial_imu_yaw_drift_rate_var_rad2ps2",
+                self.initial_imu_yaw_drift_rate_var_rad2ps2,
+            ),
+            (
+                "imu_yaw_drift_rate_noise_rad2ps3",
+                self.imu_yaw_drift_rate_noise_rad2ps3,
             ),
             ("initial_position_var_m2", self.initial_position_var_m2),
             ("initial_yaw_var_rad2", self.initial_yaw_var_rad2),
@@ -364,6 +405,7 @@ impl EkfConfig {
             self.yaw_rate_noise_rad2ps3,
             self.gyro_bias_noise_rad2ps3,
             self.imu_yaw_drift_noise_rad2ps,
+            self.imu_yaw_drift_rate_noise_rad2ps3,
         ]
     }
 }
@@ -496,6 +538,8 @@ pub struct EkfState {
     pub gyro_bias_rps: f64,
     /// The IMU heading's drift since the map frame was defined, rad (IMU yaw = map yaw + offset + this).
     pub imu_yaw_drift_rad: f64,
+    /// The IMU heading drift's rate, rad/s.
+    pub imu_yaw_drift_rate_rps: f64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -532,6 +576,9 @@ struct Snapshot {
     reject_since_ns: [Option<u64>; 5],
     /// The drift variance of the turn under way, rad², given to P when the turn ends.
     turn_drift_var_rad2: f64,
+    /// The drift's rate drives the drift (a walls' heading has been fused, see
+    /// `EkfConfig::imu_drift_rate_waits_for_walls`).
+    drift_rate_live: bool,
 }
 
 /// The absolute yaws averaged into the map frame's offset so far, each against the state's yaw without
@@ -590,8 +637,10 @@ impl Ekf {
             cfg.initial_yaw_rate_var_rad2ps2,
             cfg.initial_gyro_bias_var_rad2ps2,
             cfg.initial_imu_yaw_drift_var_rad2,
+            cfg.initial_imu_yaw_drift_rate_var_rad2ps2,
         ]));
         let history = VecDeque::with_capacity(cfg.history_capacity.min(4096));
+        let drift_rate_live = !cfg.imu_drift_rate_waits_for_walls;
         Ok(Self {
             q: cfg.process_noise(),
             cfg,
@@ -604,6 +653,7 @@ impl Ekf {
                 counters: Counters::default(),
                 reject_since_ns: [None; 5],
                 turn_drift_var_rad2: 0.0,
+                drift_rate_live,
             },
             history,
             out_of_order: 0,
@@ -649,6 +699,7 @@ impl Ekf {
             yaw_rate_rps: x[IWZ],
             gyro_bias_rps: x[IBG],
             imu_yaw_drift_rad: x[IYD],
+            imu_yaw_drift_rate_rps: x[IDR],
         }
     }
 
@@ -1163,6 +1214,10 @@ impl Ekf {
         x[IX] += dx;
         x[IY] += dy;
         x[IYAW] = wrap_angle_rad(yaw + wz * dt);
+        let rate_live = self.s.drift_rate_live;
+        if rate_live {
+            x[IYD] += x[IDR] * dt;
+        }
 
         let mut f = MatS::identity();
         // d/dyaw
@@ -1176,6 +1231,9 @@ impl Ekf {
         f[(IX, IWZ)] = -dy * 0.5 * dt;
         f[(IY, IWZ)] = dx * 0.5 * dt;
         f[(IYAW, IWZ)] = dt;
+        if rate_live {
+            f[(IYD, IDR)] = dt;
+        }
         let mut p = f * self.s.p * f.transpose();
         for (i, q) in self.q.iter().enumerate() {
             p[(i, i)] += q * dt;
@@ -1249,12 +1307,20 @@ impl Ekf {
                 None => return self.reject(source, stamp_ns, d2),
             }
         }
-        let k = ph_t * s_inv;
+        let mut k = ph_t * s_inv;
+        if source != SRC_MAP_YAW {
+            // The drift's rate is learnt from the walls' heading alone (see
+            // `EkfConfig::initial_imu_yaw_drift_rate_var_rad2ps2`); the Joseph form below keeps P right.
+            k.row_mut(IDR).fill(0.0);
+        }
         self.s.x += k * y;
         self.s.x[IYAW] = wrap_angle_rad(self.s.x[IYAW]);
         let i_kh = MatS::identity() - k * h;
         let p_new = i_kh * p * i_kh.transpose() + k * r * k.transpose();
         self.s.p = 0.5 * (p_new + p_new.transpose());
+        if source == SRC_MAP_YAW {
+            self.s.drift_rate_live = true;
+        }
         let stats = self.source_stats(source);
         if forced {
             stats.forced += 1;

@@ -96,7 +96,7 @@ pub use ego::{
     THESIS_LATERAL_VARIANCE_M2PS2, estimate_ego_velocity,
 };
 pub use filter::{
-    Ekf, EkfConfig, EkfError, EkfState, EkfStats, IBG, IVF, IVL, IWZ, IX, IY, IYAW, IYD, STATE_DIM,
+    Ekf, EkfConfig, EkfError, EkfState, EkfStats, IBG, IDR, IVF, IVL, IWZ, IX, IY, IYAW, IYD, STATE_DIM,
     SourceStats, UpdateOutcome,
 };
 pub use frames::{BodyVelocity, Mount, Pose2, RadarPoint, radar_to_body_velocity, wrap_angle_rad};

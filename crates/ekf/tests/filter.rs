@@ -146,6 +146,8 @@ fn gyro_bias_is_learnt_from_the_absolute_yaw() {
     let mut ekf = Ekf::new(EkfConfig {
         yaw_frame_window_s: 0.0,
         imu_yaw_drift_noise_rad2ps: 0.0,
+        initial_imu_yaw_drift_rate_var_rad2ps2: 0.0,
+        imu_yaw_drift_rate_noise_rad2ps3: 0.0,
         ..EkfConfig::default()
     })
     .unwrap();
@@ -450,10 +452,13 @@ fn nees_is_within_its_95_percent_bounds() {
     // The first yaw defines the frame, so the filter's yaw variance starts at that measurement's.
     // The truth draws the turn's drift at every step, as the process model does; the filter's default gives
     // it when the turn ends (a deliberate delay, tested on its own), so here it is given at every step too.
+    // The truth's drift has a rate from the start; the default lets the rate drive the drift only from the
+    // first walls' heading on (tested on its own), and no walls' heading is fused here.
     let cfg = EkfConfig {
         nonholonomic_lateral_sigma_mps: 0.0,
         yaw_frame_window_s: 0.0,
         imu_turn_end_rate_rps: 0.0,
+        imu_drift_rate_waits_for_walls: false,
         ..EkfConfig::default()
     };
     nees_run(cfg.clone());
@@ -483,6 +488,7 @@ fn nees_run(cfg: EkfConfig) {
         cfg.yaw_rate_noise_rad2ps3,
         cfg.gyro_bias_noise_rad2ps3,
         cfg.imu_yaw_drift_noise_rad2ps,
+        cfg.imu_yaw_drift_rate_noise_rad2ps3,
     ];
     let p0 = [
         cfg.initial_position_var_m2,
@@ -493,6 +499,7 @@ fn nees_run(cfg: EkfConfig) {
         cfg.initial_yaw_rate_var_rad2ps2,
         cfg.initial_gyro_bias_var_rad2ps2,
         cfg.initial_imu_yaw_drift_var_rad2,
+        cfg.initial_imu_yaw_drift_rate_var_rad2ps2,
     ];
     for run in 0..runs {
         let mut rng = ChaCha8Rng::seed_from_u64(1000 + run);
@@ -516,6 +523,7 @@ fn nees_run(cfg: EkfConfig) {
             x[0] += sinc * (x[3] * c - x[4] * s) * dt;
             x[1] += sinc * (x[3] * s + x[4] * c) * dt;
             x[2] += x[5] * dt;
+            x[7] += x[8] * dt;
             for i in 0..STATE_DIM {
                 x[i] += (q[i] * dt).sqrt() * n.sample(&mut rng);
             }
@@ -556,6 +564,7 @@ fn nees_run(cfg: EkfConfig) {
                     x[5],
                     x[6],
                     x[7],
+                    x[8],
                 ];
                 let est = ekf.state_vector();
                 let mut e = SVector::<f64, STATE_DIM>::from_fn(|i, _| est[i] - truth[i]);
@@ -904,6 +913,8 @@ fn the_imu_heading_drift_is_taken_out_by_map_poses_and_turns_stay_with_the_imu()
     let without = run(EkfConfig {
         imu_yaw_drift_noise_rad2ps: 0.0,
         imu_yaw_drift_per_turn_rad2prad: 0.0,
+        initial_imu_yaw_drift_rate_var_rad2ps2: 0.0,
+        imu_yaw_drift_rate_noise_rad2ps3: 0.0,
         ..EkfConfig::default()
     });
     let imu_drift_rad = drift_rps * 120.0; // 4°
@@ -1124,5 +1135,133 @@ fn the_drift_noise_per_turn_must_be_finite_and_not_negative() {
         "imu_yaw_drift_per_turn_rad2prad",
         |c, v| c.imu_yaw_drift_per_turn_rad2prad = v,
         &[-1e-4, f64::NAN, f64::INFINITY],
+    );
+}
+
+/// The IMU's heading drifts steadily at 2°/min (a BNO055's left-over gyro bias) while the walls' heading
+/// (σ 0.5° every 1.5 s) sees the true heading for the first minute and then nothing for a minute, as down a
+/// corridor with no walls the map knows yet. With the drift's rate the filter has learnt the 2°/min and
+/// carries on taking it out; with the rate off the drift stands still and the IMU pulls the yaw along.
+/// Map poses (the scan match, which matches against a map drawn with the drifting heading) leave the rate
+/// alone, exactly.
+#[test]
+fn the_drift_rate_is_learnt_from_the_walls_and_carries_on_without_them() {
+    let drift_rps = (2.0f64 / 60.0).to_radians();
+    let walls_for_s = 60.0;
+    let run = |cfg: EkfConfig| {
+        drifting_imu(cfg, drift_rps, |ekf, k, t| {
+            if k % 150 == 0 && (t as f64) * 1e-9 <= walls_for_s {
+                let _ = ekf.update_map_yaw(t, 0.0, 0.5f64.to_radians().powi(2));
+            }
+        })
+    };
+    let with = run(EkfConfig::default());
+    let without = run(EkfConfig {
+        initial_imu_yaw_drift_rate_var_rad2ps2: 0.0,
+        imu_yaw_drift_rate_noise_rad2ps3: 0.0,
+        ..EkfConfig::default()
+    });
+    let (yaw_with, yaw_without) = (with.state().yaw_rad, without.state().yaw_rad);
+    eprintln!(
+        "a minute after the last wall: yaw {:.3}° with the rate ({:.2}°/min learnt), {:.3}° without; the \
+         IMU drifted {:.2}° since",
+        yaw_with.to_degrees(),
+        (with.state().imu_yaw_drift_rate_rps * 60.0).to_degrees(),
+        yaw_without.to_degrees(),
+        (drift_rps * 60.0).to_degrees()
+    );
+    assert!(
+        (with.state().imu_yaw_drift_rate_rps - drift_rps).abs() < 0.3 * drift_rps,
+        "{:?}",
+        with.state()
+    );
+    assert!(
+        yaw_with.abs() < 0.4 * yaw_without.abs(),
+        "with {:.3}°, without {:.3}°",
+        yaw_with.to_degrees(),
+        yaw_without.to_degrees()
+    );
+    // Map poses alone: the rate's gain is zero, so it stays 0 bit for bit.
+    let posed = drifting_imu(EkfConfig::default(), drift_rps, |ekf, k, t| {
+        if k % 50 == 0 {
+            let p = ekf.pose();
+            let var = 0.5f64.to_radians().powi(2);
+            let _ = ekf.update_pose(
+                t,
+                [p.x_m, p.y_m, 0.0],
+                [[1e-4, 0.0, 0.0], [0.0, 1e-4, 0.0], [0.0, 0.0, var]],
+            );
+        }
+    });
+    assert_eq!(posed.state().imu_yaw_drift_rate_rps, 0.0);
+    assert!(posed.stats().pose.applied > 0);
+}
+
+#[test]
+fn the_drift_rates_variances_must_be_finite_and_not_negative() {
+    assert_refused(
+        "initial_imu_yaw_drift_rate_var_rad2ps2",
+        |c, v| c.initial_imu_yaw_drift_rate_var_rad2ps2 = v,
+        &[-1e-7, f64::NAN, f64::INFINITY],
+    );
+    assert_refused(
+        "imu_yaw_drift_rate_noise_rad2ps3",
+        |c, v| c.imu_yaw_drift_rate_noise_rad2ps3 = v,
+        &[-1e-11, f64::NAN, f64::INFINITY],
+    );
+}
+
+/// Until a walls' heading has been fused the drift's rate is left out of the model: a run with map poses
+/// only (the scan match) gives the same state, bit for bit, as the filter without the rate. The first walls'
+/// heading makes it live; from then on a drifting IMU moves the rate.
+#[test]
+fn the_drift_rate_waits_for_the_first_walls_heading() {
+    let drift_rps = (2.0f64 / 60.0).to_radians();
+    let posed = |cfg: EkfConfig, walls_at_k: Option<u64>| {
+        drifting_imu(cfg, drift_rps, |ekf, k, t| {
+            if k % 50 == 0 {
+                let p = ekf.pose();
+                let var = 0.5f64.to_radians().powi(2);
+                let _ = ekf.update_pose(
+                    t,
+                    [p.x_m, p.y_m, 0.0],
+                    [[1e-4, 0.0, 0.0], [0.0, 1e-4, 0.0], [0.0, 0.0, var]],
+                );
+            }
+            if walls_at_k.is_some_and(|w| k >= w && k % 150 == 0) {
+                let _ = ekf.update_map_yaw(t, 0.0, 0.5f64.to_radians().powi(2));
+            }
+        })
+    };
+    let rate_off = EkfConfig {
+        initial_imu_yaw_drift_rate_var_rad2ps2: 0.0,
+        imu_yaw_drift_rate_noise_rad2ps3: 0.0,
+        ..EkfConfig::default()
+    };
+    let waiting = posed(EkfConfig::default(), None);
+    let off = posed(rate_off.clone(), None);
+    let (w, o) = (waiting.state_vector(), off.state_vector());
+    assert_eq!(w, o, "no walls' heading: the rate changes nothing");
+    let (cw, co) = (waiting.covariance(), off.covariance());
+    for i in 0..ekf::IDR {
+        for j in 0..ekf::IDR {
+            assert_eq!(cw[i][j], co[i][j], "P[{i}][{j}]");
+        }
+    }
+    // Live from the start, the rate's prior loosens the IMU's heading even without walls.
+    let live = posed(
+        EkfConfig {
+            imu_drift_rate_waits_for_walls: false,
+            ..EkfConfig::default()
+        },
+        None,
+    );
+    assert!(live.covariance()[ekf::IYD][ekf::IYD] > co[ekf::IYD][ekf::IYD]);
+    // Walls' headings from the second minute on: the rate is learnt.
+    let walled = posed(EkfConfig::default(), Some(6_000));
+    assert!(
+        walled.state().imu_yaw_drift_rate_rps > 0.3 * drift_rps,
+        "{:?}",
+        walled.state()
     );
 }
