@@ -451,9 +451,35 @@ cfarFovCfg -1 1 -2.35 2.35
 sensorStart
 ";
 
+/// Where a board without the elevation antenna (2 TX) sees a return from above or below its own height.
+///
+/// Its firmware reports `z = 0` and `y = sqrt(range² − x²)` whatever the height; the physics does not
+/// change with the antenna: the slant range is longer than the horizontal distance, and the angle FFT's
+/// `Wx` and the Doppler both carry `cos(elevation)`. Every number before issue 19's session 19 was made
+/// with [`TwoTxElevation::Flat`], which leaves that out.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TwoTxElevation {
+    /// Every return at the radar's height: slant range = horizontal distance, no `cos(elevation)`.
+    #[default]
+    Flat,
+    /// At the spot's height on the band the elevation beam sees, as with the elevation antenna (but
+    /// `z = 0`). An upper bound: it puts a whole spot's power at one height, so a spot high on a wall lands
+    /// in a range bin beyond the wall at full strength.
+    Band,
+    /// As `Band`, with the height limited to the part of the band that shares the nearest range bin with
+    /// the radar's height (`|dz| <= sqrt(2·t·Δr)` at horizontal distance `t`), where most of a wall's
+    /// echo in that direction is: closer to what peak grouping keeps of an extended wall.
+    NearestBin,
+}
+
 /// Tunable physics of the model (the table in the module docs).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RadarModel {
+    /// Where a 2-TX board sees a return off its own height (no effect with the elevation antenna, which
+    /// always has the full geometry). Default [`TwoTxElevation::Flat`].
+    #[serde(default)]
+    pub two_tx_elevation: TwoTxElevation,
     /// SNR of 1 m² at 1 m on boresight for the reference chirp, dB.
     pub k_db: f64,
     /// Ray spacing, degrees.
@@ -503,6 +529,7 @@ pub struct RadarModel {
 impl Default for RadarModel {
     fn default() -> Self {
         RadarModel {
+            two_tx_elevation: TwoTxElevation::Flat,
             k_db: 70.0,
             ray_step_deg: 0.25,
             ray_fov_deg: 75.0,
@@ -711,12 +738,16 @@ impl RadarSim {
     /// with the radar `h_r` above it, when the `.cfg` has the elevation antenna; else the 2-D model's
     /// `(0, t)` (the 2-TX firmware reports z = 0 whatever the height).
     fn elevated(&self, t: f64, h_m: f64, h_r: f64) -> (f64, f64) {
-        if self.config.elevation {
-            let dz = h_m - h_r;
-            (dz.atan2(t), t.hypot(dz))
-        } else {
-            (0.0, t)
-        }
+        let dz = h_m - h_r;
+        let dz = match (self.config.elevation, self.model.two_tx_elevation) {
+            (true, _) | (false, TwoTxElevation::Band) => dz,
+            (false, TwoTxElevation::Flat) => return (0.0, t),
+            (false, TwoTxElevation::NearestBin) => {
+                let b = (2.0 * t.max(0.0) * self.config.range_resolution_m).sqrt();
+                dz.clamp(-b, b)
+            }
+        };
+        (dz.atan2(t), t.hypot(dz))
     }
 
     /// Incidence dependence of the diffuse backscatter (`cos^n θ`).
@@ -1517,6 +1548,41 @@ mod tests {
         for d in near_boresight {
             assert!((d.y_m - 3.0).abs() < 0.1, "{d:?}");
         }
+    }
+
+    /// A 2-TX board facing a wall 3 m away: with the elevation geometry the spots high and low on the wall
+    /// come back at their slant range, so the firmware's `y = sqrt(range² − x²)` puts them beyond the wall
+    /// (and still at z = 0); the nearest-bin heights put them nearer the wall than the whole band does.
+    #[test]
+    fn a_two_tx_board_sees_the_walls_heights_beyond_the_wall() {
+        let w = wall_world(3.0, "concrete");
+        let mean_y = |e: TwoTxElevation| {
+            let mut sim = RadarSim::new(RadarConfig::thesis(), 1);
+            sim.model.two_tx_elevation = e;
+            let mut ys = Vec::new();
+            for f in 0..20 {
+                for d in sim.frame(&w, &moving(0.157), f) {
+                    if d.azimuth_rad.abs() < 0.5 && d.source == Source::Surface {
+                        assert_eq!(d.z_m, 0.0, "{d:?}");
+                        ys.push(d.y_m);
+                    }
+                }
+            }
+            assert!(ys.len() >= 10, "{e:?}: {} points", ys.len());
+            ys.iter().sum::<f64>() / ys.len() as f64
+        };
+        let (flat, band, near) = (
+            mean_y(TwoTxElevation::Flat),
+            mean_y(TwoTxElevation::Band),
+            mean_y(TwoTxElevation::NearestBin),
+        );
+        eprintln!("mean y of the wall's spots: flat {flat:.3} m, nearest bin {near:.3} m, band {band:.3} m");
+        assert!((flat - 3.0).abs() < 0.05, "flat {flat}");
+        assert!(band > flat + 0.03, "band {band}, flat {flat}");
+        assert!(
+            near > flat && near < band,
+            "nearest bin {near}, band {band}, flat {flat}"
+        );
     }
 
     #[test]
