@@ -868,6 +868,18 @@ fn a_map_pose_inside_the_frame_window_does_not_move_the_frame() {
     assert!(ekf.state().yaw_rad.abs() < 1e-3, "{:?}", ekf.state());
 }
 
+/// Fuses a map pose (a scan match) at the filter's position and `yaw_rad`, σ 1 cm and 0.5°: the answer is
+/// the filter's to gate.
+fn map_pose_at_yaw(ekf: &mut Ekf, t: u64, yaw_rad: f64) -> Result<UpdateOutcome, EkfError> {
+    let p = ekf.pose();
+    let var = 0.5f64.to_radians().powi(2);
+    ekf.update_pose(
+        t,
+        [p.x_m, p.y_m, yaw_rad],
+        [[1e-4, 0.0, 0.0], [0.0, 1e-4, 0.0], [0.0, 0.0, var]],
+    )
+}
+
 /// Two minutes at the IMU rate (100 Hz) of a robot standing still whose IMU heading drifts by `drift_rps`
 /// (its yaw and its gyro both), with `each(ekf, k, t)` after every sample.
 fn drifting_imu(cfg: EkfConfig, drift_rps: f64, mut each: impl FnMut(&mut Ekf, u64, u64)) -> Ekf {
@@ -898,14 +910,7 @@ fn the_imu_heading_drift_is_taken_out_by_map_poses_and_turns_stay_with_the_imu()
     let run = |cfg: EkfConfig| {
         drifting_imu(cfg, drift_rps, |ekf, k, t| {
             if k % 50 == 0 {
-                let p = ekf.pose();
-                let var = 0.5f64.to_radians().powi(2);
-                ekf.update_pose(
-                    t,
-                    [p.x_m, p.y_m, 0.0],
-                    [[1e-4, 0.0, 0.0], [0.0, 1e-4, 0.0], [0.0, 0.0, var]],
-                )
-                .unwrap();
+                map_pose_at_yaw(ekf, t, 0.0).unwrap();
             }
         })
     };
@@ -1017,14 +1022,7 @@ fn a_gyro_scale_error_in_a_turn_goes_into_the_drift_and_map_poses_take_it_out() 
             ekf.update_yaw_rate(t, 0.0, 1e-4).unwrap();
             ekf.update_yaw(t, target * (1.0 + scale_error), 3e-4).unwrap();
             if k % 50 == 0 {
-                let p = ekf.pose();
-                let var = 0.5f64.to_radians().powi(2);
-                // (gated or not: a measurement the filter refuses is still an answer)
-                let _ = ekf.update_pose(
-                    t,
-                    [p.x_m, p.y_m, target],
-                    [[1e-4, 0.0, 0.0], [0.0, 1e-4, 0.0], [0.0, 0.0, var]],
-                );
+                let _ = map_pose_at_yaw(&mut ekf, t, target);
             }
         }
         wrap_angle_rad(ekf.state().yaw_rad - target)
@@ -1081,13 +1079,7 @@ fn the_turns_drift_variance_is_given_when_the_turn_ends() {
             ekf.update_yaw_rate(t, rate, 1e-4).unwrap();
             ekf.update_yaw(t, turned, 3e-4).unwrap();
             if k % 50 == 0 {
-                let p = ekf.pose();
-                let var = 0.5f64.to_radians().powi(2);
-                let _ = ekf.update_pose(
-                    t,
-                    [p.x_m, p.y_m, turned + 0.5f64.to_radians()],
-                    [[1e-4, 0.0, 0.0], [0.0, 1e-4, 0.0], [0.0, 0.0, var]],
-                );
+                let _ = map_pose_at_yaw(&mut ekf, t, turned + 0.5f64.to_radians());
             }
             if k == 290 {
                 drift_var_mid_turn = ekf.covariance()[7][7];
@@ -1126,15 +1118,6 @@ fn the_turn_end_rate_must_be_finite_and_not_negative() {
         "imu_turn_end_rate_rps",
         |c, v| c.imu_turn_end_rate_rps = v,
         &[-0.1, f64::NAN, f64::INFINITY],
-    );
-}
-
-#[test]
-fn the_drift_noise_per_turn_must_be_finite_and_not_negative() {
-    assert_refused(
-        "imu_yaw_drift_per_turn_rad2prad",
-        |c, v| c.imu_yaw_drift_per_turn_rad2prad = v,
-        &[-1e-4, f64::NAN, f64::INFINITY],
     );
 }
 
@@ -1184,13 +1167,7 @@ fn the_drift_rate_is_learnt_from_the_walls_and_carries_on_without_them() {
     // Map poses alone: the rate's gain is zero, so it stays 0 bit for bit.
     let posed = drifting_imu(EkfConfig::default(), drift_rps, |ekf, k, t| {
         if k % 50 == 0 {
-            let p = ekf.pose();
-            let var = 0.5f64.to_radians().powi(2);
-            let _ = ekf.update_pose(
-                t,
-                [p.x_m, p.y_m, 0.0],
-                [[1e-4, 0.0, 0.0], [0.0, 1e-4, 0.0], [0.0, 0.0, var]],
-            );
+            let _ = map_pose_at_yaw(ekf, t, 0.0);
         }
     });
     assert_eq!(posed.state().imu_yaw_drift_rate_rps, 0.0);
@@ -1198,17 +1175,22 @@ fn the_drift_rate_is_learnt_from_the_walls_and_carries_on_without_them() {
 }
 
 #[test]
-fn the_drift_rates_variances_must_be_finite_and_not_negative() {
-    assert_refused(
-        "initial_imu_yaw_drift_rate_var_rad2ps2",
-        |c, v| c.initial_imu_yaw_drift_rate_var_rad2ps2 = v,
-        &[-1e-7, f64::NAN, f64::INFINITY],
-    );
-    assert_refused(
-        "imu_yaw_drift_rate_noise_rad2ps3",
-        |c, v| c.imu_yaw_drift_rate_noise_rad2ps3 = v,
-        &[-1e-11, f64::NAN, f64::INFINITY],
-    );
+fn the_drifts_noises_must_be_finite_and_not_negative() {
+    type Set = fn(&mut EkfConfig, f64);
+    let fields: [(&str, Set); 3] = [
+        ("imu_yaw_drift_per_turn_rad2prad", |c, v| {
+            c.imu_yaw_drift_per_turn_rad2prad = v
+        }),
+        ("initial_imu_yaw_drift_rate_var_rad2ps2", |c, v| {
+            c.initial_imu_yaw_drift_rate_var_rad2ps2 = v
+        }),
+        ("imu_yaw_drift_rate_noise_rad2ps3", |c, v| {
+            c.imu_yaw_drift_rate_noise_rad2ps3 = v
+        }),
+    ];
+    for (field, set) in fields {
+        assert_refused(field, set, &[-1e-4, f64::NAN, f64::INFINITY]);
+    }
 }
 
 /// Until a walls' heading has been fused the drift's rate is left out of the model: a run with map poses
@@ -1220,13 +1202,7 @@ fn the_drift_rate_waits_for_the_first_walls_heading() {
     let posed = |cfg: EkfConfig, walls_at_k: Option<u64>| {
         drifting_imu(cfg, drift_rps, |ekf, k, t| {
             if k % 50 == 0 {
-                let p = ekf.pose();
-                let var = 0.5f64.to_radians().powi(2);
-                let _ = ekf.update_pose(
-                    t,
-                    [p.x_m, p.y_m, 0.0],
-                    [[1e-4, 0.0, 0.0], [0.0, 1e-4, 0.0], [0.0, 0.0, var]],
-                );
+                let _ = map_pose_at_yaw(ekf, t, 0.0);
             }
             if walls_at_k.is_some_and(|w| k >= w && k % 150 == 0) {
                 let _ = ekf.update_map_yaw(t, 0.0, 0.5f64.to_radians().powi(2));
