@@ -130,8 +130,10 @@ pub struct EkfConfig {
     /// map's yaw apart from the heading the map was drawn with; the scan match, which matches against a map
     /// drawn with the drifting heading, would teach it its own error back. Every other update leaves the
     /// rate where it is and keeps the covariance right (its gain row is zero; the Joseph form holds for any
-    /// gain). Default 1e-7 (σ 1.1°/min; on the simulator's sensor-model ensemble it raised the mean and the
-    /// worst models over 3.4e-7, σ 2°/min, crates/daemon/NOTES.md). 0, with
+    /// gain). Default 1e-7 (σ 1.1°/min; on the simulator's sensor-model ensemble the one setting that raised
+    /// both the mean and the worst models from nothing and from a saved calibration; 3.4e-7, σ 2°/min, had
+    /// the higher mean but lost the worst models from a saved calibration and raised the box's ghosts to
+    /// 4.8 %, crates/daemon/NOTES.md). 0, with
     /// `imu_yaw_drift_rate_noise_rad2ps3` 0, switches the rate off (the thesis preset).
     pub initial_imu_yaw_drift_rate_var_rad2ps2: f64,
     /// Process noise density on the IMU heading drift's rate (a random walk), (rad/s)²/s. Default 1e-11
