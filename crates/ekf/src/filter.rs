@@ -578,9 +578,6 @@ struct Snapshot {
     reject_since_ns: [Option<u64>; 5],
     /// The drift variance of the turn under way, rad², given to P when the turn ends.
     turn_drift_var_rad2: f64,
-    /// The drift's rate drives the drift (a walls' heading has been fused, see
-    /// `EkfConfig::imu_drift_rate_waits_for_walls`).
-    drift_rate_live: bool,
 }
 
 /// The absolute yaws averaged into the map frame's offset so far, each against the state's yaw without
@@ -642,7 +639,6 @@ impl Ekf {
             cfg.initial_imu_yaw_drift_rate_var_rad2ps2,
         ]));
         let history = VecDeque::with_capacity(cfg.history_capacity.min(4096));
-        let drift_rate_live = !cfg.imu_drift_rate_waits_for_walls;
         Ok(Self {
             q: cfg.process_noise(),
             cfg,
@@ -655,7 +651,6 @@ impl Ekf {
                 counters: Counters::default(),
                 reject_since_ns: [None; 5],
                 turn_drift_var_rad2: 0.0,
-                drift_rate_live,
             },
             history,
             out_of_order: 0,
@@ -1216,7 +1211,10 @@ impl Ekf {
         x[IX] += dx;
         x[IY] += dy;
         x[IYAW] = wrap_angle_rad(yaw + wz * dt);
-        let rate_live = self.s.drift_rate_live;
+        // The rate drives the drift once a walls' heading has been fused (or from the start, see
+        // `EkfConfig::imu_drift_rate_waits_for_walls`).
+        let walls = self.s.counters.map_yaw;
+        let rate_live = !self.cfg.imu_drift_rate_waits_for_walls || walls.applied + walls.forced > 0;
         if rate_live {
             x[IYD] += x[IDR] * dt;
         }
@@ -1320,9 +1318,6 @@ impl Ekf {
         let i_kh = MatS::identity() - k * h;
         let p_new = i_kh * p * i_kh.transpose() + k * r * k.transpose();
         self.s.p = 0.5 * (p_new + p_new.transpose());
-        if source == SRC_MAP_YAW {
-            self.s.drift_rate_live = true;
-        }
         let stats = self.source_stats(source);
         if forced {
             stats.forced += 1;

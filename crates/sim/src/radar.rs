@@ -41,8 +41,9 @@
 //! With the elevation TX (3 TX) the returns have the heights of their surfaces: a wall's or a box's spot is
 //! somewhere on the height band the elevation beam sees on it (fixed per world position), the floor's
 //! clutter lies the mounting height below the radar, a person's torso at 1.1 m and limbs at 0.6 m; their
-//! slant range and their Doppler (`v·cos el`) follow. With 2 TX the 2-D model (all at the radar's height,
-//! z = 0 on the wire) is unchanged.
+//! slant range and their Doppler (`v·cos el`) follow. With 2 TX the firmware still reports z = 0, and by
+//! default the 2-D model puts every return at the radar's height; [`RadarModel::two_tx_elevation`] gives
+//! them their heights too ([`TwoTxElevation`]).
 //!
 //! # Parameters and why
 //!
@@ -735,8 +736,8 @@ impl RadarSim {
     }
 
     /// Elevation and slant range of a return at horizontal distance `t` and height `h_m` above the floor,
-    /// with the radar `h_r` above it, when the `.cfg` has the elevation antenna; else the 2-D model's
-    /// `(0, t)` (the 2-TX firmware reports z = 0 whatever the height).
+    /// with the radar `h_r` above it: with the elevation antenna always, with 2 TX as
+    /// [`RadarModel::two_tx_elevation`] says (`Flat`: the 2-D model's `(0, t)`).
     fn elevated(&self, t: f64, h_m: f64, h_r: f64) -> (f64, f64) {
         let dz = h_m - h_r;
         let dz = match (self.config.elevation, self.model.two_tx_elevation) {
