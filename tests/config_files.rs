@@ -139,6 +139,31 @@ fn check_config_says_what_the_saved_angle_calibration_holds() {
     );
 }
 
+/// `radar.two_tx_range_excess_bins` beyond what a height in the nearest range bin can give is refused with
+/// file, key and line.
+#[test]
+fn check_config_refuses_a_range_excess_no_height_gives() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    std::fs::copy(config_dir().join("radar.cfg"), dir.path().join("radar.cfg")).expect("copy cfg");
+    for (value, ok) in [("0.25", true), ("-0.1", false), ("3.0", false), ("nan", false)] {
+        let path = dir.path().join("excess.toml");
+        std::fs::write(&path, format!("[radar]\ntwo_tx_range_excess_bins = {value}\n")).expect("write");
+        let out = Command::new(radarmap_tests::radarmap_bin())
+            .arg("check-config")
+            .arg(&path)
+            .output()
+            .expect("run");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.success(), ok, "{value}: {stderr}");
+        if !ok {
+            assert!(
+                stderr.contains("excess.toml:2") && stderr.contains("radar.two_tx_range_excess_bins"),
+                "{value}: {stderr}"
+            );
+        }
+    }
+}
+
 /// `[live]`: a map rate above 2 Hz is refused with file, key and line; an enabled live view on a LAN address
 /// is checked and check-config says it is reachable from the network.
 #[test]

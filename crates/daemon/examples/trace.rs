@@ -2,7 +2,7 @@
 //!
 //! Maps the world's run under sensor-model member MEMBER (family 1, noise seed 1; 0 = nominal) with the default
 //! preset plus the JSON override (`TUNE_ABLATE` as in `tune`; `TRACE_BIAS_DEG`, `TRACE_PHASE_DEG` turn the
-//! board), and prints every STEP_S (default 2 s) the true pose and the estimate's error:
+//! board; `TUNE_2TX_ELEVATION=flat|nearest_bin` as in `tune`), and prints every STEP_S (default 2 s) the true pose and the estimate's error:
 //! along and across the true heading, and in heading.
 use radarmap::config::{Config, Preset};
 use radarmap::demo::{DEMO_RADAR_CFG, demo_config};
@@ -28,6 +28,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     {
         gen_opts.model.channel_phase_error_deg = (0..8).map(|n| p * f64::from(n)).collect();
     }
+    match std::env::var("TUNE_2TX_ELEVATION").as_deref() {
+        Ok("flat") => gen_opts.model.two_tx_elevation = sim::radar::TwoTxElevation::Flat,
+        Ok("nearest_bin") => gen_opts.model.two_tx_bin_share = 1.0,
+        _ => {}
+    }
     if let Ok(list) = std::env::var("TUNE_ABLATE") {
         for what in list.split(',') {
             gen_opts.remove_error_source(what)?;
@@ -39,7 +44,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let config: Config = serde_json::from_value(v)?;
     let r = map_run_with(&run, config, DEMO_RADAR_CFG)?;
     println!(
-        "member {k}: angle σ {:.2}° bias {:.2}° gyro scale {:+.2} % drift {:+.2}°/min; boresight correction {:+.2}°",
+        "member {k}: 2-TX heights {:?} ({:.2} of a bin) angle σ {:.2}° bias {:.2}° gyro scale {:+.2} % drift {:+.2}°/min; boresight correction {:+.2}°",
+        gen_opts.model.two_tx_elevation,
+        gen_opts.model.two_tx_bin_share,
         m.radar.angle_noise_deg,
         m.radar.azimuth_bias_deg,
         100.0 * m.imu.gyro_scale_error,

@@ -8,8 +8,9 @@
 //! printed beside the mean. `TUNE_ABLATE=mirror,second_trip,floor,false_alarm,angle,range,bias,imu,imu_drift,
 //! imu_scale` removes
 //! those error sources from every member before generating (which one makes a world's failure).
-//! `TUNE_2TX_ELEVATION=band|nearest_bin` gives the 2-TX radar the elevation geometry it leaves out by default
-//! (`sim::radar::TwoTxElevation`).
+//! `TUNE_2TX_ELEVATION=flat|band|nearest_bin` gives every member's 2-TX radar that elevation geometry instead
+//! of the one it drew (`sim::radar::TwoTxElevation`; the members draw `nearest_bin` with a share of the
+//! bin, and `nearest_bin` here is the whole bin; `flat` is the ensemble before issue 19's session 20).
 //! `TUNE_TRUTH_POSE=1` maps every frame from the true pose (what the mapper alone loses).
 //! `TUNE_ORACLE_AZ=1` gives each member's run its perfect angle calibration (`radar.azimuth_table` from
 //! `sim::radar::RadarSim::azimuth_bin_truth`); `TUNE_AZ_PRINT=1` prints, per run, the true and the online
@@ -21,13 +22,17 @@ use radarmap::demo::{DEMO_RADAR_CFG, demo_config};
 use radarmap::eval::{generate_with_cfg, map_run_with};
 
 /// Removes the error sources named in `TUNE_ABLATE` from a member's generation options.
-/// `TUNE_2TX_ELEVATION=band|nearest_bin` gives every member's 2-TX radar the elevation geometry
-/// (`sim::radar::TwoTxElevation`).
+/// `TUNE_2TX_ELEVATION=flat|band|nearest_bin` gives every member's 2-TX radar that elevation geometry
+/// (`sim::radar::TwoTxElevation`, `nearest_bin` with the whole bin).
 fn ablate(o: &mut sim::offline::OfflineOptions) {
     match std::env::var("TUNE_2TX_ELEVATION").as_deref() {
         Ok("band") => o.model.two_tx_elevation = sim::radar::TwoTxElevation::Band,
-        Ok("nearest_bin") => o.model.two_tx_elevation = sim::radar::TwoTxElevation::NearestBin,
-        Ok(other) => eprintln!("TUNE_2TX_ELEVATION: `{other}` is not band or nearest_bin"),
+        Ok("nearest_bin") => {
+            o.model.two_tx_elevation = sim::radar::TwoTxElevation::NearestBin;
+            o.model.two_tx_bin_share = 1.0;
+        }
+        Ok("flat") => o.model.two_tx_elevation = sim::radar::TwoTxElevation::Flat,
+        Ok(other) => eprintln!("TUNE_2TX_ELEVATION: `{other}` is not flat, band or nearest_bin"),
         Err(_) => {}
     }
     let Ok(list) = std::env::var("TUNE_ABLATE") else {

@@ -162,6 +162,27 @@ pub struct CoreConfig {
     /// first, linearly interpolated between them and held beyond them. Each detection is turned about the
     /// radar (range and height kept) before anything reads it. Empty (default): as reported.
     pub azimuth_table: Vec<[f64; 2]>,
+    /// Without the elevation antenna (2 TX): how far a return's slant range reads beyond its horizontal
+    /// distance, in range bins of the `.cfg`.
+    ///
+    /// The firmware reports `z = 0` and `y = sqrt(range² − x²)` whatever a return's height (the AoA DPU's
+    /// `AoAProcHWA_XYZestimation`), while the angle FFT's `x = range·Wx` is the horizontal one. A spot `dz`
+    /// above or below the radar comes back at its slant range `sqrt(t² + dz²)`, so its `y` reads long by
+    /// about `dz² / (2·y)`: most where the angle is wide and the wall close (a corridor's side walls, a
+    /// door's edge), and a static point's Doppler, which carries `cos(elevation)`, then reads slower than
+    /// the direction it is given says. An extended surface's echo in one direction comes mostly from the
+    /// heights whose slant range shares the nearest range bin with the radar's own height (the stationary
+    /// point of the slant range), so the range reads long by up to one bin (`crates/daemon/NOTES.md`, issue
+    /// 19, session 20). Each detection's horizontal range is taken as its range less this many bins: `x`
+    /// kept, `y = sqrt((range − excess)² − x²)`, and the ego-velocity reads its direction with the slant
+    /// range (the height that makes up the difference). A point whose `|x|` is beyond the reduced range is
+    /// left as reported. Nothing with the elevation antenna, whose firmware measures z and takes it out of
+    /// y. Default 0 (as reported). On the sensor family, whose members draw how much of the nearest bin a
+    /// wall's heights span (`sim::ensemble`), 0.25 bins made the maps drawn from the true pose better (ten
+    /// worlds, mean F1 / mean of the worst members 0.867 / 0.821 -> 0.873 / 0.824) but not the maps drawn
+    /// from the estimate (0.819 / 0.701 -> 0.810 / 0.711, within the members' spread), and cost the
+    /// flat-wall family 0.847 / 0.776 -> 0.837 / 0.758; a whole bin cost 0.035 of the mean.
+    pub two_tx_range_excess_bins: f64,
     /// The online estimate of the array's angle error by angle, from the Doppler of static points.
     pub azimuth: ekf::AzimuthCalibrationConfig,
     /// The angle estimate to start from: the last run's, saved in `radar.calibration_file` (set by the
@@ -186,6 +207,7 @@ impl Default for CoreConfig {
             mapping: MappingConfig::default(),
             check_integrity: true,
             azimuth_table: Vec::new(),
+            two_tx_range_excess_bins: 0.0,
             azimuth: ekf::AzimuthCalibrationConfig::default(),
             azimuth_start: None,
             quantisation: None,
@@ -321,6 +343,33 @@ fn turn_detection(d: &mut Detection, true_wx: impl Fn(f64) -> f64) {
     d.x_m = x as f32;
     d.y_m = y as f32;
     d.azimuth_rad = x.atan2(y) as f32;
+}
+
+/// A 2-TX detection's horizontal range taken as its (slant) range less `excess_m`
+/// ([`CoreConfig::two_tx_range_excess_bins`]): `x` and the range kept, `y = sqrt((range − excess)² − x²)`.
+/// Returns whether it was changed (not when `|x|` is beyond the reduced range, or with a height).
+fn level_detection(d: &mut Detection, excess_m: f64) -> bool {
+    let range = f64::from(d.range_m);
+    let x = f64::from(d.x_m);
+    let t = range - excess_m;
+    let y2 = t * t - x * x;
+    if !(d.z_m == 0.0 && range.is_finite() && t > 0.0 && y2 > 0.0) {
+        return false;
+    }
+    let y = y2.sqrt();
+    d.y_m = y as f32;
+    d.azimuth_rad = x.atan2(y) as f32;
+    true
+}
+
+/// [`radar_point`] of a detection [`level_detection`] changed: its height is what makes up its slant
+/// range, so that the ego-velocity reads its direction (and its Doppler's `cos(elevation)`) with it.
+fn levelled_point(d: &Detection) -> RadarPoint {
+    let (r, x, y) = (f64::from(d.range_m), f64::from(d.x_m), f64::from(d.y_m));
+    RadarPoint {
+        z_m: (r * r - x * x - y * y).max(0.0).sqrt() as f32,
+        ..radar_point(d)
+    }
 }
 
 /// What one radar frame did.
@@ -1131,9 +1180,26 @@ impl Core {
                 turn_detection(d, |w| self.azimuth.correct(w));
             }
         }
-        let t = stamp_ns.saturating_sub(self.cfg.radar_latency_ns);
+        // Without the elevation antenna: the heights that make the slant range long (after the angle's
+        // corrections, which keep the range).
+        let excess_m = match self.cfg.quantisation {
+            Some(q) if !q.elevation => self.cfg.two_tx_range_excess_bins * q.range_step_m,
+            _ => 0.0,
+        };
         self.points.clear();
-        self.points.extend(detections.iter().map(radar_point));
+        if excess_m > 0.0 {
+            for d in &mut detections {
+                let p = if level_detection(d, excess_m) {
+                    levelled_point(d)
+                } else {
+                    radar_point(d)
+                };
+                self.points.push(p);
+            }
+        } else {
+            self.points.extend(detections.iter().map(radar_point));
+        }
+        let t = stamp_ns.saturating_sub(self.cfg.radar_latency_ns);
         let ego = self.ego.estimate(&self.points, u64::from(frame.frame_number()));
         let mut report = RadarReport {
             stamp_ns,
@@ -1391,5 +1457,70 @@ impl Core {
         report.detections = detections;
         report.ego = ego;
         StepReport::Radar(Box::new(report))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn detection(x_m: f32, y_m: f32) -> Detection {
+        let range_m = x_m.hypot(y_m);
+        Detection {
+            x_m,
+            y_m,
+            z_m: 0.0,
+            doppler_mps: -0.1,
+            snr_db: 20.0,
+            noise_db: 60.0,
+            range_m,
+            azimuth_rad: x_m.atan2(y_m),
+            elevation_rad: 0.0,
+        }
+    }
+
+    /// A spot 0.3 m above a radar, on a side wall 0.8 m to its right and 0.5 m ahead: the 2-TX firmware's
+    /// `y` puts it 8 cm further ahead; taking out its range excess brings it back, keeps `x` and the
+    /// range, and gives the ego-velocity the height that makes up the slant range.
+    #[test]
+    fn levelling_takes_a_heights_range_excess_out_of_y_only() {
+        let (x, y_true, dz) = (0.8f64, 0.5f64, 0.3f64);
+        let slant = (x * x + y_true * y_true + dz * dz).sqrt();
+        let y_reported = (slant * slant - x * x).sqrt();
+        assert!(y_reported - y_true > 0.07, "{y_reported}");
+        let mut d = detection(x as f32, y_reported as f32);
+        let excess = slant - x.hypot(y_true);
+        assert!(level_detection(&mut d, excess));
+        assert!((f64::from(d.y_m) - y_true).abs() < 1e-5, "{d:?}");
+        assert_eq!(d.x_m, x as f32);
+        assert_eq!(d.z_m, 0.0);
+        assert!((f64::from(d.range_m) - slant).abs() < 1e-5);
+        assert!((f64::from(d.azimuth_rad) - x.atan2(y_true)).abs() < 1e-5);
+        let p = levelled_point(&d);
+        assert!((f64::from(p.z_m) - dz).abs() < 1e-3, "{p:?}");
+        // The ego-velocity's direction: the horizontal components over the slant range, so a static
+        // point's Doppler, which carries cos(elevation), is what the direction predicts.
+        let [ahead_m, left_m, up_m] = p.position_radar_m();
+        let r = (ahead_m * ahead_m + left_m * left_m + up_m * up_m).sqrt();
+        assert!((r - slant).abs() < 1e-5);
+        assert!((ahead_m / r - y_true / slant).abs() < 1e-5);
+    }
+
+    /// What no height can explain is left as reported: a point at the edge of the field of view whose
+    /// `|x|` is beyond the reduced range, a point with a measured height, and no excess at all.
+    #[test]
+    fn levelling_leaves_what_it_cannot_explain() {
+        let mut edge = detection(0.99, 0.05);
+        let before = edge;
+        assert!(!level_detection(&mut edge, 0.02));
+        assert_eq!(edge, before);
+        let mut high = detection(0.5, 1.0);
+        high.z_m = 0.2;
+        let before = high;
+        assert!(!level_detection(&mut high, 0.02));
+        assert_eq!(high, before);
+        let mut ahead = detection(0.0, 2.0);
+        assert!(level_detection(&mut ahead, 0.02));
+        assert!((ahead.y_m - 1.98).abs() < 1e-6);
     }
 }

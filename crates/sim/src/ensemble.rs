@@ -42,6 +42,7 @@
 //! | glint gain | 5–15 (nominal 10) | plate flatness |
 //! | floor clutter | σ⁰ −45…−30 dB, out to 1.2–2.5 m | smooth tile or linoleum (−45) to rough concrete or carpet (−30), with the radar 0.15 m high |
 //! | false alarms | ×0.5–3 | noise statistics differ from the exponential law (interference, spurs) |
+//! | 2-TX heights (`two_tx_bin_share`) | the nearest range bin's heights, 0–1 of the bin | a 2-TX board's firmware reports `y = sqrt(range² − x²)` whatever a return's height, so a spot above or below the radar reads beyond where it is; an extended wall's echo in one direction comes mostly from the heights that share the nearest range bin with the radar's (the stationary point of the slant range): a smooth wall's from the radar's height alone (0), a rough wall's from the whole bin (1). Member 0 keeps the nominal flat model (every number before issue 19's session 20) |
 //! | IMU heading drift | ±2°/min | BNO055 IMU-mode fusion: bias left after its own calibration (0.5°/min nominal) |
 //! | IMU bias instability | 0–2e-5 rad/s per √s | the drift rate wanders with temperature |
 //! | IMU heading random walk | 2e-4–2e-3 rad/√s | angle random walk of the fused heading |
@@ -54,7 +55,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::offline::OfflineOptions;
-use crate::radar::{RadarModel, mix64};
+use crate::radar::{RadarModel, TwoTxElevation, mix64};
 use crate::robot::ImuErrors;
 use crate::world::World;
 
@@ -222,9 +223,13 @@ impl SensorFamily {
             gyro_noise_rps: u(0.1, 0.4).to_radians(),
             ..ImuErrors::default()
         };
+        // Drawn last, so that every other parameter is the one the members had before it was drawn.
+        let two_tx_bin_share = u(0.0, 1.0);
         SensorModel {
             index,
             radar: RadarModel {
+                two_tx_elevation: TwoTxElevation::NearestBin,
+                two_tx_bin_share,
                 k_db,
                 cfar_offset_db,
                 max_points,
@@ -284,6 +289,8 @@ mod tests {
                     .all(|e| e.abs() <= 10.0 * 3f64.sqrt() + 1e-9)
             );
             assert!((0.0..=1.0).contains(&r.grazing_reflection));
+            assert_eq!(r.two_tx_elevation, TwoTxElevation::NearestBin);
+            assert!((0.0..=1.0).contains(&r.two_tx_bin_share));
             assert!(m.imu.gyro_scale_error.abs() <= 0.01);
             assert!(m.imu.drift_rps.abs() <= (2.0f64 / 60.0).to_radians() + 1e-12);
             assert_eq!(m.materials.len(), VARIED_MATERIALS.len());

@@ -469,9 +469,14 @@ pub enum TwoTxElevation {
     /// in a range bin beyond the wall at full strength.
     Band,
     /// As `Band`, with the height limited to the part of the band that shares the nearest range bin with
-    /// the radar's height (`|dz| <= sqrt(2·t·Δr)` at horizontal distance `t`), where most of a wall's
-    /// echo in that direction is: closer to what peak grouping keeps of an extended wall.
+    /// the radar's height (`|dz| <= sqrt(2·t·s·Δr)` at horizontal distance `t`, `s` =
+    /// [`RadarModel::two_tx_bin_share`]), where most of a wall's echo in that direction is: closer to what
+    /// peak grouping keeps of an extended wall.
     NearestBin,
+}
+
+fn one() -> f64 {
+    1.0
 }
 
 /// Tunable physics of the model (the table in the module docs).
@@ -481,6 +486,11 @@ pub struct RadarModel {
     /// always has the full geometry). Default [`TwoTxElevation::Flat`].
     #[serde(default)]
     pub two_tx_elevation: TwoTxElevation,
+    /// With [`TwoTxElevation::NearestBin`], the share of the nearest range bin the heights span, 0..1: the
+    /// slant range reads long by at most this many bins (0 = a smooth wall whose echo comes from the radar's
+    /// height alone, as `Flat`; 1 = a rough wall's whole first bin). Default 1.
+    #[serde(default = "one")]
+    pub two_tx_bin_share: f64,
     /// SNR of 1 m² at 1 m on boresight for the reference chirp, dB.
     pub k_db: f64,
     /// Ray spacing, degrees.
@@ -531,6 +541,7 @@ impl Default for RadarModel {
     fn default() -> Self {
         RadarModel {
             two_tx_elevation: TwoTxElevation::Flat,
+            two_tx_bin_share: 1.0,
             k_db: 70.0,
             ray_step_deg: 0.25,
             ray_fov_deg: 75.0,
@@ -744,7 +755,8 @@ impl RadarSim {
             (true, _) | (false, TwoTxElevation::Band) => dz,
             (false, TwoTxElevation::Flat) => return (0.0, t),
             (false, TwoTxElevation::NearestBin) => {
-                let b = (2.0 * t.max(0.0) * self.config.range_resolution_m).sqrt();
+                let share = self.model.two_tx_bin_share.clamp(0.0, 1.0);
+                let b = (2.0 * t.max(0.0) * share * self.config.range_resolution_m).sqrt();
                 dz.clamp(-b, b)
             }
         };
@@ -1584,6 +1596,37 @@ mod tests {
             near > flat && near < band,
             "nearest bin {near}, band {band}, flat {flat}"
         );
+    }
+
+    /// The share of the nearest bin spans the two: none of it is the flat model, frame for frame; the whole
+    /// bin is `NearestBin` as it was before the share was drawn; half of it lies between.
+    #[test]
+    fn the_nearest_bins_share_runs_from_the_flat_wall_to_the_whole_bin() {
+        let w = wall_world(3.0, "concrete");
+        let frames = |e: TwoTxElevation, share: f64| {
+            let mut sim = RadarSim::new(RadarConfig::thesis(), 1);
+            sim.model.two_tx_elevation = e;
+            sim.model.two_tx_bin_share = share;
+            (0..10)
+                .map(|f| sim.frame(&w, &moving(0.157), f))
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(
+            frames(TwoTxElevation::NearestBin, 0.0),
+            frames(TwoTxElevation::Flat, 1.0)
+        );
+        let mean_y = |share: f64| {
+            let ys: Vec<f64> = frames(TwoTxElevation::NearestBin, share)
+                .iter()
+                .flatten()
+                .filter(|d| d.azimuth_rad.abs() < 0.5 && d.source == Source::Surface)
+                .map(|d| d.y_m)
+                .collect();
+            assert!(ys.len() >= 10, "share {share}: {} points", ys.len());
+            ys.iter().sum::<f64>() / ys.len() as f64
+        };
+        let (none, half, whole) = (mean_y(0.0), mean_y(0.5), mean_y(1.0));
+        assert!(none < half && half < whole, "{none} {half} {whole}");
     }
 
     #[test]

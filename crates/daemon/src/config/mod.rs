@@ -74,6 +74,12 @@ pub struct RadarSection {
     /// The array's angle calibration, `[reported sin(azimuth), true sin(azimuth)]` pairs ascending in the
     /// first (see [`CoreConfig::azimuth_table`]). Default empty: the angles as the board reports them.
     pub azimuth_table: Vec<[f64; 2]>,
+    /// Without the elevation antenna (2 TX), how far a return's slant range reads beyond its horizontal
+    /// distance, in range bins; each point's horizontal range is taken as its range less this (see
+    /// [`CoreConfig::two_tx_range_excess_bins`]). Default 0: as the board reports them (0.25 made the
+    /// maps from the true pose better and the maps from the estimate no better, see there). No effect with
+    /// the elevation antenna (3 TX), whose firmware measures the height.
+    pub two_tx_range_excess_bins: f64,
     /// Where the online angle calibration (`[azimuth_calibration]`) is kept between runs: read at the start
     /// (the run goes on from it), written every `calibration_save_s` and at the stop. The board's angle
     /// error does not change between runs; the first seconds of a run read the scene as much as the board.
@@ -102,6 +108,7 @@ impl Default for RadarSection {
             check_integrity: true,
             mount: MountConfig::default(),
             azimuth_table: Vec::new(),
+            two_tx_range_excess_bins: 0.0,
             calibration_file: Some("/var/lib/radarmap/radar_angle.toml".into()),
             calibration_save_s: 60.0,
         }
@@ -420,6 +427,7 @@ impl Config {
             mapping: self.mapping.clone(),
             check_integrity: self.radar.check_integrity,
             azimuth_table: self.radar.azimuth_table.clone(),
+            two_tx_range_excess_bins: self.radar.two_tx_range_excess_bins,
             azimuth_start: None,
             quantisation: None,
         }
@@ -720,6 +728,9 @@ pub fn preset_defining_keys(preset: Preset) -> Vec<String> {
     out
 }
 
+/// The largest `radar.two_tx_range_excess_bins` accepted.
+pub const MAX_TWO_TX_RANGE_EXCESS_BINS: f64 = 2.0;
+
 fn positive(key: &str, v: f64) -> Result<(), (String, String)> {
     if v.is_finite() && v > 0.0 {
         Ok(())
@@ -807,6 +818,16 @@ fn validate(c: &Config) -> Result<(), (String, String)> {
             ));
         }
         previous = reported;
+    }
+    let excess = r.two_tx_range_excess_bins;
+    if !(excess.is_finite() && (0.0..=MAX_TWO_TX_RANGE_EXCESS_BINS).contains(&excess)) {
+        return Err((
+            "radar.two_tx_range_excess_bins".into(),
+            format!(
+                "{excess} is not within 0..={MAX_TWO_TX_RANGE_EXCESS_BINS} range bins (a return off the \
+                 radar's height in the nearest range bin reads at most one bin long)"
+            ),
+        ));
     }
     c.ekf.validate().map_err(|e| prefixed("ekf", &e.to_string()))?;
     c.mapping
