@@ -43,7 +43,8 @@
 //! clutter lies the mounting height below the radar, a person's torso at 1.1 m and limbs at 0.6 m; their
 //! slant range and their Doppler (`v·cos el`) follow. With 2 TX the firmware still reports z = 0, and by
 //! default the 2-D model puts every return at the radar's height; [`RadarModel::two_tx_elevation`] gives
-//! them their heights too ([`TwoTxElevation`]).
+//! them their heights too ([`TwoTxElevation`]), as every member of `sim::ensemble`'s family but the nominal
+//! one does (with a drawn [`RadarModel::two_tx_bin_share`]).
 //!
 //! # Parameters and why
 //!
