@@ -66,19 +66,28 @@ fn both_presets_of_the_shipped_config_check() {
     assert!(stdout.contains("azimuth resolution 14."), "{stdout}");
 }
 
+/// `radarmap check-config PATH`: whether it succeeded, its stdout and its stderr.
+fn check_config(path: &Path) -> (bool, String, String) {
+    let out = Command::new(radarmap_tests::radarmap_bin())
+        .arg("check-config")
+        .arg(path)
+        .output()
+        .expect("run radarmap check-config");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
 #[test]
 fn check_config_names_file_key_and_line_of_a_bad_value() {
     let dir = tempfile::tempdir().expect("tempdir");
     std::fs::copy(config_dir().join("radar.cfg"), dir.path().join("radar.cfg")).expect("copy cfg");
     let bad = dir.path().join("bad.toml");
     std::fs::write(&bad, "preset = \"default\"\n\n[imu]\nrate_hz = -5.0\n").expect("write");
-    let out = Command::new(radarmap_tests::radarmap_bin())
-        .arg("check-config")
-        .arg(&bad)
-        .output()
-        .expect("run");
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success());
+    let (ok, _, stderr) = check_config(&bad);
+    assert!(!ok);
     assert!(stderr.contains("bad.toml:4"), "{stderr}");
     assert!(stderr.contains("imu.rate_hz"), "{stderr}");
 }
@@ -97,19 +106,7 @@ fn check_config_says_what_the_saved_angle_calibration_holds() {
         format!("[radar]\ncalibration_file = \"{}\"\n", cal.display()),
     )
     .expect("write");
-    let check = |path: &std::path::Path| {
-        let out = Command::new(radarmap_tests::radarmap_bin())
-            .arg("check-config")
-            .arg(path)
-            .output()
-            .expect("run");
-        (
-            out.status.success(),
-            String::from_utf8_lossy(&out.stdout).into_owned(),
-            String::from_utf8_lossy(&out.stderr).into_owned(),
-        )
-    };
-    let (ok, stdout, stderr) = check(&cfg);
+    let (ok, stdout, stderr) = check_config(&cfg);
     assert!(ok, "{stderr}");
     assert!(
         stdout.contains("no file yet: the next run starts from nothing"),
@@ -117,13 +114,13 @@ fn check_config_says_what_the_saved_angle_calibration_holds() {
     );
     let state = radarmap_tests::saved_calibration(0.0151, 0.002, 1200);
     radarmap::calibration::save(&cal, &state).expect("save");
-    let (_, stdout, _) = check(&cfg);
+    let (_, stdout, _) = check_config(&cfg);
     assert!(
         stdout.contains("holds -0.87 deg at the boresight from 1200 frames; the next run starts from it"),
         "{stdout}"
     );
     std::fs::write(&cal, "not = [toml").expect("write");
-    let (ok, stdout, _) = check(&cfg);
+    let (ok, stdout, _) = check_config(&cfg);
     assert!(ok, "a bad calibration file does not make the config bad");
     assert!(
         stdout.contains("not a saved angle calibration") && stdout.contains("replaces it"),
@@ -131,7 +128,7 @@ fn check_config_says_what_the_saved_angle_calibration_holds() {
     );
     let bad = dir.path().join("bad.toml");
     std::fs::write(&bad, "[radar]\ncalibration_save_s = 0.1\n").expect("write");
-    let (ok, _, stderr) = check(&bad);
+    let (ok, _, stderr) = check_config(&bad);
     assert!(!ok);
     assert!(
         stderr.contains("bad.toml:2") && stderr.contains("radar.calibration_save_s"),
@@ -140,21 +137,22 @@ fn check_config_says_what_the_saved_angle_calibration_holds() {
 }
 
 /// `radar.two_tx_range_excess_bins` beyond what a height in the nearest range bin can give is refused with
-/// file, key and line.
+/// file, key and line; so is a nan (which the merge with the preset once turned into a null without a key).
 #[test]
 fn check_config_refuses_a_range_excess_no_height_gives() {
     let dir = tempfile::tempdir().expect("tempdir");
     std::fs::copy(config_dir().join("radar.cfg"), dir.path().join("radar.cfg")).expect("copy cfg");
-    for (value, ok) in [("0.25", true), ("-0.1", false), ("3.0", false), ("nan", false)] {
+    for (value, ok) in [
+        ("0.25", true),
+        ("1.0", true),
+        ("-0.1", false),
+        ("1.5", false),
+        ("nan", false),
+    ] {
         let path = dir.path().join("excess.toml");
         std::fs::write(&path, format!("[radar]\ntwo_tx_range_excess_bins = {value}\n")).expect("write");
-        let out = Command::new(radarmap_tests::radarmap_bin())
-            .arg("check-config")
-            .arg(&path)
-            .output()
-            .expect("run");
-        let stderr = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.success(), ok, "{value}: {stderr}");
+        let (success, _, stderr) = check_config(&path);
+        assert_eq!(success, ok, "{value}: {stderr}");
         if !ok {
             assert!(
                 stderr.contains("excess.toml:2") && stderr.contains("radar.two_tx_range_excess_bins"),

@@ -2,8 +2,8 @@
 //!
 //! Maps the world's run under sensor-model member MEMBER (family 1, noise seed 1; 0 = nominal) with the default
 //! preset plus the JSON override (`TUNE_ABLATE` as in `tune`; `TRACE_BIAS_DEG`, `TRACE_PHASE_DEG` turn the
-//! board; `TUNE_2TX_ELEVATION=flat|nearest_bin` as in `tune`), and prints every STEP_S (default 2 s) the true pose and the estimate's error:
-//! along and across the true heading, and in heading.
+//! board; `TUNE_2TX_ELEVATION=flat|nearest_bin` as in `tune`), and prints every STEP_S (default 2 s) the
+//! true pose and the estimate's error: along and across the true heading, and in heading.
 use radarmap::config::{Config, Preset};
 use radarmap::demo::{DEMO_RADAR_CFG, demo_config};
 use radarmap::eval::map_run_with;

@@ -1507,7 +1507,8 @@ mod tests {
     }
 
     /// What no height can explain is left as reported: a point at the edge of the field of view whose
-    /// `|x|` is beyond the reduced range, a point with a measured height, and no excess at all.
+    /// `|x|` is beyond the reduced range, and a point with a measured height; a point on the boresight
+    /// loses exactly the excess.
     #[test]
     fn levelling_leaves_what_it_cannot_explain() {
         let mut edge = detection(0.99, 0.05);

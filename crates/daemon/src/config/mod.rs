@@ -604,6 +604,15 @@ pub fn parse(file: &Path, source: &str, preset: Option<Preset>) -> Result<Config
     // null: a preset's `None` (a gate switched off) must survive keys the file leaves out.
     let preset = preset.unwrap_or(from_file.preset);
     let file_table: toml::Table = toml::from_str(source).map_err(parse_err)?;
+    // JSON has no nan or inf: the merge would turn them into null and lose the key's name and line.
+    if let Some(key) = non_finite_key(&file_table, "") {
+        return Err(ConfigError::Invalid {
+            file: file.into(),
+            line: locate::place_of_key(source, &key).map_or(0, |p| p.line),
+            key,
+            message: "nan and inf are not values any key takes".into(),
+        });
+    }
     let internal = |e: serde_json::Error| ConfigError::Serialize(e.to_string());
     let mut merged = serde_json::to_value(Config::preset(preset)).map_err(internal)?;
     let over = serde_json::to_value(file_table).map_err(internal)?;
@@ -644,6 +653,35 @@ pub fn parse(file: &Path, source: &str, preset: Option<Preset>) -> Result<Config
         },
     })?;
     Ok(config)
+}
+
+/// The dotted key of the first nan or inf float in `table` (an array's, the array's key).
+fn non_finite_key(table: &toml::Table, prefix: &str) -> Option<String> {
+    fn bad(v: &toml::Value) -> bool {
+        match v {
+            toml::Value::Float(f) => !f.is_finite(),
+            toml::Value::Array(a) => a.iter().any(bad),
+            toml::Value::Table(t) => t.values().any(bad),
+            _ => false,
+        }
+    }
+    for (k, v) in table {
+        let key = if prefix.is_empty() {
+            k.clone()
+        } else {
+            format!("{prefix}.{k}")
+        };
+        match v {
+            toml::Value::Table(t) => {
+                if let Some(found) = non_finite_key(t, &key) {
+                    return Some(found);
+                }
+            }
+            v if bad(v) => return Some(key),
+            _ => {}
+        }
+    }
+    None
 }
 
 /// Lays `over` onto `base`, object by object; other values (arrays included) replace. How a file is laid
@@ -729,7 +767,7 @@ pub fn preset_defining_keys(preset: Preset) -> Vec<String> {
 }
 
 /// The largest `radar.two_tx_range_excess_bins` accepted.
-pub const MAX_TWO_TX_RANGE_EXCESS_BINS: f64 = 2.0;
+pub const MAX_TWO_TX_RANGE_EXCESS_BINS: f64 = 1.0;
 
 fn positive(key: &str, v: f64) -> Result<(), (String, String)> {
     if v.is_finite() && v > 0.0 {
