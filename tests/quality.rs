@@ -136,7 +136,13 @@ fn ensemble_reports_mean_worst_and_spread_over_sensor_models() {
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("ensemble.json")).unwrap()).unwrap();
     assert_eq!(json["members"].as_array().map(Vec::len), Some(2));
-    assert_eq!(json["ensemble"][0]["f1"]["worst"], serde_json::json!(e.f1.worst));
+    // serde_json without `float_roundtrip` parses a float to within one unit in the last place.
+    let worst_read = json["ensemble"][0]["f1"]["worst"].as_f64().unwrap_or(f64::NAN);
+    assert!(
+        (worst_read - e.f1.worst).abs() <= 4.0 * f64::EPSILON,
+        "{worst_read} {}",
+        e.f1.worst
+    );
     for f in ["ensemble.png", "thesis_box_ensemble.png"] {
         let decoder = png::Decoder::new(std::io::BufReader::new(
             std::fs::File::open(dir.path().join(f)).unwrap(),
