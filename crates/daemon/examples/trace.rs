@@ -2,7 +2,7 @@
 //!
 //! Maps the world's run under sensor-model member MEMBER (family 1, noise seed 1; 0 = nominal) with the default
 //! preset plus the JSON override (`TUNE_ABLATE` as in `tune`; `TRACE_BIAS_DEG`, `TRACE_PHASE_DEG` turn the
-//! board; `TUNE_2TX_ELEVATION=flat|nearest_bin` as in `tune`), and prints every STEP_S (default 2 s) the
+//! board; `TUNE_2TX_ELEVATION=flat|band|nearest_bin` as in `tune`), and prints every STEP_S (default 2 s) the
 //! true pose and the estimate's error: along and across the true heading, and in heading.
 use radarmap::config::{Config, Preset};
 use radarmap::demo::{DEMO_RADAR_CFG, demo_config};
@@ -28,10 +28,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     {
         gen_opts.model.channel_phase_error_deg = (0..8).map(|n| p * f64::from(n)).collect();
     }
-    match std::env::var("TUNE_2TX_ELEVATION").as_deref() {
-        Ok("flat") => gen_opts.model.two_tx_elevation = sim::radar::TwoTxElevation::Flat,
-        Ok("nearest_bin") => gen_opts.model.two_tx_bin_share = 1.0,
-        _ => {}
+    if let Ok(name) = std::env::var("TUNE_2TX_ELEVATION") {
+        gen_opts.set_two_tx_elevation(&name)?;
     }
     if let Ok(list) = std::env::var("TUNE_ABLATE") {
         for what in list.split(',') {

@@ -25,15 +25,10 @@ use radarmap::eval::{generate_with_cfg, map_run_with};
 /// `TUNE_2TX_ELEVATION=flat|band|nearest_bin` gives every member's 2-TX radar that elevation geometry
 /// (`sim::radar::TwoTxElevation`, `nearest_bin` with the whole bin).
 fn ablate(o: &mut sim::offline::OfflineOptions) {
-    match std::env::var("TUNE_2TX_ELEVATION").as_deref() {
-        Ok("band") => o.model.two_tx_elevation = sim::radar::TwoTxElevation::Band,
-        Ok("nearest_bin") => {
-            o.model.two_tx_elevation = sim::radar::TwoTxElevation::NearestBin;
-            o.model.two_tx_bin_share = 1.0;
-        }
-        Ok("flat") => o.model.two_tx_elevation = sim::radar::TwoTxElevation::Flat,
-        Ok(other) => eprintln!("TUNE_2TX_ELEVATION: `{other}` is not flat, band or nearest_bin"),
-        Err(_) => {}
+    if let Ok(name) = std::env::var("TUNE_2TX_ELEVATION")
+        && let Err(e) = o.set_two_tx_elevation(&name)
+    {
+        eprintln!("TUNE_2TX_ELEVATION: {e}");
     }
     let Ok(list) = std::env::var("TUNE_ABLATE") else {
         return;

@@ -19,7 +19,7 @@ use awr1843::{Frame, Point, SideInfo, Stats, Temperature, TlvRepr};
 use bno055::emulator::{Emulator, EmulatorConfig, Loopback, Truth};
 use bno055::{Bno055, Clock, ManualClock, Sample};
 
-use crate::radar::{RadarConfig, RadarModel, RadarSim, SimDetection, THESIS_CFG};
+use crate::radar::{RadarConfig, RadarModel, RadarSim, SimDetection, THESIS_CFG, TwoTxElevation};
 use crate::robot::{BodyState, ImuErrors, ImuTruth, ScriptOptions, interpolate, scripted_trajectory};
 use crate::truth::{TimedPose, trajectory_in_map};
 use crate::world::World;
@@ -50,7 +50,28 @@ pub struct OfflineOptions {
 )]
 pub struct UnknownErrorSource(pub String);
 
+/// A 2-TX elevation geometry [`OfflineOptions::set_two_tx_elevation`] does not know.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown 2-TX elevation geometry {0:?} (flat, band, nearest_bin)")]
+pub struct UnknownTwoTxElevation(pub String);
+
 impl OfflineOptions {
+    /// Gives the 2-TX radar one named elevation geometry instead of its own (developer tools):
+    /// `flat` (every return at the radar's height), `band` (the whole band the beam sees) or
+    /// `nearest_bin` (the whole nearest range bin, `two_tx_bin_share` 1); an unknown name is refused.
+    pub fn set_two_tx_elevation(&mut self, name: &str) -> Result<(), UnknownTwoTxElevation> {
+        self.model.two_tx_elevation = match name {
+            "flat" => TwoTxElevation::Flat,
+            "band" => TwoTxElevation::Band,
+            "nearest_bin" => {
+                self.model.two_tx_bin_share = 1.0;
+                TwoTxElevation::NearestBin
+            }
+            other => return Err(UnknownTwoTxElevation(other.to_string())),
+        };
+        Ok(())
+    }
+
     /// Removes one named error source from the radar model or the IMU (developer tools' ablations:
     /// `mirror`, `second_trip`, `floor`, `false_alarm`, `angle`, `range`, `bias`, `imu`, `imu_drift`,
     /// `imu_scale`); an unknown name is refused.
@@ -375,6 +396,25 @@ pub fn imu_samples(body: &[BodyState], opts: &OfflineOptions) -> Result<Vec<Samp
 mod tests {
     use super::*;
     use awr1843::{DecoderConfig, FrameDecoder};
+
+    /// The developer tools' geometry names: each sets its geometry (the whole bin for `nearest_bin`), and
+    /// an unknown one is refused and changes nothing.
+    #[test]
+    fn two_tx_elevation_names_set_the_geometry_or_are_refused() {
+        let mut o = OfflineOptions::default();
+        o.model.two_tx_bin_share = 0.3;
+        o.set_two_tx_elevation("band").unwrap();
+        assert_eq!(o.model.two_tx_elevation, TwoTxElevation::Band);
+        assert_eq!(o.model.two_tx_bin_share, 0.3);
+        o.set_two_tx_elevation("nearest_bin").unwrap();
+        assert_eq!(o.model.two_tx_elevation, TwoTxElevation::NearestBin);
+        assert_eq!(o.model.two_tx_bin_share, 1.0);
+        let before = o.model.clone();
+        assert!(o.set_two_tx_elevation("tilted").is_err());
+        assert_eq!(o.model, before);
+        o.set_two_tx_elevation("flat").unwrap();
+        assert_eq!(o.model.two_tx_elevation, TwoTxElevation::Flat);
+    }
 
     fn short_world() -> World {
         let text = "[world]\nname = \"w\"\n[start]\nx_m = 0.0\ny_m = 0.0\n[[walls]]\nfrom = [3.0, -2.0]\nto = [3.0, 2.0]\nmaterial = \"concrete\"\n[plan]\nmode = \"sequence\"\n[[plan.steps]]\nkind = \"straight\"\nduration_s = 1.5\nspeed = 1.0\n";
