@@ -1187,17 +1187,13 @@ impl Core {
             _ => 0.0,
         };
         self.points.clear();
-        if excess_m > 0.0 {
-            for d in &mut detections {
-                let p = if level_detection(d, excess_m) {
-                    levelled_point(d)
-                } else {
-                    radar_point(d)
-                };
-                self.points.push(p);
-            }
-        } else {
-            self.points.extend(detections.iter().map(radar_point));
+        for d in &mut detections {
+            let p = if excess_m > 0.0 && level_detection(d, excess_m) {
+                levelled_point(d)
+            } else {
+                radar_point(d)
+            };
+            self.points.push(p);
         }
         let t = stamp_ns.saturating_sub(self.cfg.radar_latency_ns);
         let ego = self.ego.estimate(&self.points, u64::from(frame.frame_number()));
