@@ -86,6 +86,7 @@ fn side_by_side_picture_is_written_for_each_world() {
         ensemble: 0,
         family_seed: 1,
         calibrated_on: None,
+        from_true_pose: false,
     };
     let report = eval::run(&opts).unwrap();
     assert_eq!(report.rows.len(), 1);
@@ -119,6 +120,7 @@ fn ensemble_reports_mean_worst_and_spread_over_sensor_models() {
         family_seed: 1,
         radar_cfg_text: None,
         calibrated_on: None,
+        from_true_pose: false,
     };
     let report = eval::run(&opts).unwrap();
     assert_eq!(report.ensemble.len(), 1);
@@ -783,6 +785,46 @@ fn the_true_pose_map_separates_the_mappers_errors_from_the_poses() {
         t.f1,
         e.f1
     );
+}
+
+/// `radarmap eval --from-true-pose`: every map of the report is the one `eval::map_run_from_truth` draws from
+/// the same generated run (bit for bit), and the table says the pose was the truth.
+#[test]
+fn eval_from_the_true_pose_maps_what_map_run_from_truth_maps() {
+    let dir = tempfile::tempdir().unwrap();
+    let opts = eval::EvalOptions {
+        worlds: vec!["l_corridor".into()],
+        presets: vec![Preset::Default],
+        resolutions_m: vec![0.1],
+        seeds: 1,
+        out: Some(dir.path().to_path_buf()),
+        radar_cfg_text: None,
+        ensemble: 0,
+        family_seed: 1,
+        calibrated_on: None,
+        from_true_pose: true,
+    };
+    let report = eval::run(&opts).unwrap();
+    assert!(report.from_true_pose);
+    let world = sim::world::World::builtin("l_corridor").unwrap();
+    let run = eval::generate(&world, 1).unwrap();
+    let config = || radarmap::demo::demo_config(&world, Preset::Default, 0.1);
+    let score = |m: &eval::MapRun| {
+        sim::score::score_run(&m.map, &world, &run.truth, Some(&m.estimate), &Default::default()).unwrap()
+    };
+    let truth = score(&eval::map_run_from_truth(&run, config(), radarmap::demo::DEMO_RADAR_CFG).unwrap());
+    let estimate = score(&eval::map_run_with(&run, config(), radarmap::demo::DEMO_RADAR_CFG).unwrap());
+    eprintln!(
+        "from the true pose {:.4}, from the estimate {:.4}, the report {:.4}",
+        truth.f1, estimate.f1, report.rows[0].f1
+    );
+    assert_eq!(report.rows[0].f1, truth.f1);
+    assert_ne!(report.rows[0].f1, estimate.f1, "the option changed nothing");
+    let md = std::fs::read_to_string(dir.path().join("eval.md")).unwrap();
+    assert!(md.starts_with("Every map was drawn from the true pose"), "{md}");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("eval.json")).unwrap()).unwrap();
+    assert_eq!(json["from_true_pose"], true);
 }
 
 /// A real capture (`dynmer1`: a static AWR1843, SDK 3.6, a person walking in front of it): the radar does not

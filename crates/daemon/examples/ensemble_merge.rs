@@ -20,6 +20,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 if !same {
                     return Err(format!("{path}: other sensor models than {}", inputs[0]).into());
                 }
+                if m.calibrated_on != r.calibrated_on || m.from_true_pose != r.from_true_pose {
+                    return Err(format!(
+                        "{path}: another calibration start or pose source than {}",
+                        inputs[0]
+                    )
+                    .into());
+                }
                 m.rows.extend(r.rows);
                 m.pictures.extend(r.pictures);
                 m.ensemble.extend(r.ensemble);

@@ -1,4 +1,5 @@
-//! What the detections themselves allow (developer tool): `recall_ceiling WORLD [MEMBERS] [MIN_HITS]`.
+//! What the detections themselves allow (developer tool): `recall_ceiling WORLD [MEMBERS] [MIN_HITS] [CELL_M]`
+//! (cells of 5 cm unless CELL_M is given; MEMBERS `0` is the nominal model).
 //!
 //! For each sensor-model member (family 1, noise seed 1) every direct detection (`Source::Surface`) is placed
 //! with the true radar pose, and three things are printed:
@@ -28,8 +29,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let family = sim::ensemble::SensorFamily::new(1);
     let opts = sim::score::ScoreOptions::default();
     let (lo, hi) = world.bounds();
-    let res = 0.05;
-    let (mut sf, mut sp, mut sr) = (0.0, 0.0, 0.0);
+    let res: f64 = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(0.05);
+    let (mut sf, mut sp, mut sr, mut sd) = (0.0, 0.0, 0.0, 0.0);
     for &k in &members {
         let m = family.member(k);
         let varied = m.world(&world);
@@ -46,6 +47,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let mut hits = vec![0u32; (w * h) as usize];
         // effective rotation of the points about the radar: e = g·δ, least squares
         let (mut seg_sum, mut gg_sum) = (0.0, 0.0);
+        // how far behind the wall the direct detections lie (the sum, its square, the count)
+        let (mut depth_sum, mut depth_sq, mut depth_n) = (0.0, 0.0, 0usize);
         // the same by measured azimuth, 10° bins from -70°
         let mut bins = [(0.0f64, 0.0f64, 0usize); 14];
         let period_s = run.radar.frame_period_s.max(1e-3);
@@ -110,7 +113,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     st.pose.x_m + d.y_m * c + d.x_m * s,
                     st.pose.y_m + d.y_m * s - d.x_m * c,
                 ];
-                if let Some((e, g)) = offset_and_gain(&world.segments, p, [st.pose.x_m, st.pose.y_m]) {
+                if let Some((e, g, depth)) = offset_and_gain(&world.segments, p, [st.pose.x_m, st.pose.y_m]) {
+                    depth_sum += depth;
+                    depth_sq += depth * depth;
+                    depth_n += 1;
                     seg_sum += e * g;
                     gg_sum += g * g;
                     let b = ((d.azimuth_rad.to_degrees() + 70.0) / 10.0).floor();
@@ -165,24 +171,35 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             (dir_sum_balanced / dir_n.max(1) as f64).to_degrees()
         );
         println!("    by azimuth -70..70 in 10°: {}", per_bin.join(" "));
+        let dn = depth_n.max(1) as f64;
+        let depth_mean = depth_sum / dn;
+        println!(
+            "    direct detections lie {:+.3} m behind their wall (σ {:.3} m, {depth_n} within 0.15 m)",
+            depth_mean,
+            (depth_sq / dn - depth_mean * depth_mean).max(0.0).sqrt()
+        );
+        sd += depth_mean.abs();
         sf += sc.f1;
         sp += sc.precision;
         sr += sc.recall;
     }
     let n = members.len().max(1) as f64;
     println!(
-        "{name} mean: F1 {:.3} P {:.3} R {:.3} (min hits {min_hits})",
+        "{name} mean: F1 {:.3} P {:.3} R {:.3} (min hits {min_hits}, {res} m cells); |depth| {:.3} m",
         sf / n,
         sp / n,
-        sr / n
+        sr / n,
+        sd / n
     );
     Ok(())
 }
 
 /// The signed offset of `p` from the nearest wall (interior of the segment, within 0.15 m) and how much a CCW
 /// rotation of `p` about `o` moves it along that wall's normal per radian.
-fn offset_and_gain(segs: &[sim::world::Segment], p: [f64; 2], o: [f64; 2]) -> Option<(f64, f64)> {
-    let mut best: Option<(f64, f64)> = None;
+/// A point's offset from the wall interior it lies on (within 0.15 m), the gain of a rotation about the
+/// observer `o` on that offset, and the offset's depth: positive behind the wall as `o` sees it.
+fn offset_and_gain(segs: &[sim::world::Segment], p: [f64; 2], o: [f64; 2]) -> Option<(f64, f64, f64)> {
+    let mut best: Option<(f64, f64, f64)> = None;
     for s in segs {
         let e = [s.b_m[0] - s.a_m[0], s.b_m[1] - s.a_m[1]];
         let l = e[0].hypot(e[1]);
@@ -200,8 +217,10 @@ fn offset_and_gain(segs: &[sim::world::Segment], p: [f64; 2], o: [f64; 2]) -> Op
         }
         let dp = [-(p[1] - o[1]), p[0] - o[0]];
         let g = n[0] * dp[0] + n[1] * dp[1];
+        let observer_side = (o[0] - s.a_m[0]) * n[0] + (o[1] - s.a_m[1]) * n[1];
+        let depth = if observer_side >= 0.0 { -off } else { off };
         if best.is_none_or(|b| off.abs() < b.0.abs()) {
-            best = Some((off, g));
+            best = Some((off, g, depth));
         }
     }
     best

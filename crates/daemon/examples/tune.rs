@@ -6,7 +6,7 @@
 //! With `TUNE_ENSEMBLE=N` in the environment, every seed is run under sensor models 1..=N of
 //! `sim::ensemble::SensorFamily::new(1)` (`TUNE_MEMBERS=a,b` picks members), and the worst member's F1 is
 //! printed beside the mean. `TUNE_ABLATE=mirror,second_trip,floor,false_alarm,angle,range,bias,imu,imu_drift,
-//! imu_scale` removes
+//! imu_scale,detector,surface,materials` removes
 //! those error sources from every member before generating (which one makes a world's failure).
 //! `TUNE_2TX_ELEVATION=flat|band|nearest_bin` gives every member's 2-TX radar that elevation geometry instead
 //! of the one it drew (`sim::radar::TwoTxElevation`; the members draw `nearest_bin` with a share of the
@@ -15,6 +15,8 @@
 //! `TUNE_ORACLE_AZ=1` gives each member's run its perfect angle calibration (`radar.azimuth_table` from
 //! `sim::radar::RadarSim::azimuth_bin_truth`); `TUNE_AZ_PRINT=1` prints, per run, the true and the online
 //! calibration's correction at -60°..60° (true/estimated, degrees).
+//! `TUNE_DEPTH=1` prints, per run, where the map's occupied cells lie across the true walls they are on
+//! (within 0.15 m of a wall's middle 80 %, in cells, positive behind the wall as the robot saw it).
 //! `TUNE_PNG=DIR` writes each run's map to `DIR/WORLD_mK.png` and what the scorer counted in it to
 //! `DIR/WORLD_mK.score.png` (`sim::score::score_picture`'s colours).
 use radarmap::config::{Config, Preset};
@@ -33,7 +35,7 @@ fn ablate(o: &mut sim::offline::OfflineOptions) {
     let Ok(list) = std::env::var("TUNE_ABLATE") else {
         return;
     };
-    for what in list.split(',') {
+    for what in list.split(',').filter(|w| *w != "materials") {
         if let Err(e) = o.remove_error_source(what) {
             eprintln!("TUNE_ABLATE: {e}");
         }
@@ -85,7 +87,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         } else {
             for &k in &member_ids {
                 let m = family.member(k);
-                let varied = m.world(&world);
+                // `TUNE_ABLATE=materials`: the world's materials as written (not the member's variation).
+                let varied =
+                    if std::env::var("TUNE_ABLATE").is_ok_and(|v| v.split(',').any(|w| w == "materials")) {
+                        world.clone()
+                    } else {
+                        m.world(&world)
+                    };
                 for s in 1..=seeds {
                     let mut o = m.offline_options(s, &cfg_text);
                     ablate(&mut o);
@@ -182,6 +190,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     eprintln!("{line}");
                 }
                 let sc = sim::score::score_run(&m.map, &world, &run.truth, Some(&m.estimate), &opts)?;
+                if std::env::var_os("TUNE_DEPTH").is_some() {
+                    eprintln!("{world_name} m{k}: {}", wall_depth(&m.map, &world, &run.truth));
+                }
                 if let Ok(dir) = std::env::var("TUNE_PNG") {
                     let path = std::path::Path::new(&dir).join(format!("{world_name}_m{k}.png"));
                     radarmap::eval::write_side_by_side(&[&m.map], &path)?;
@@ -235,4 +246,72 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     Ok(())
+}
+
+/// The depth histogram of `TUNE_DEPTH`: the map's occupied cells (value >= 65) within 0.15 m of a true wall's
+/// middle 80 %, by their signed distance from it in cells (positive: behind the wall, seen from the nearest
+/// true pose), -3..=3, and their mean depth in metres.
+fn wall_depth(
+    map: &ogm::OccupancyArray,
+    world: &sim::world::World,
+    truth: &[sim::truth::TimedPose],
+) -> String {
+    let segs = world.segments_in_map();
+    let res = map.resolution_m;
+    let mut hist = [0usize; 7];
+    let (mut sum, mut n) = (0.0, 0usize);
+    for (i, v) in map.data.iter().enumerate() {
+        if *v < 65 {
+            continue;
+        }
+        let (cx, cy) = (i % map.width as usize, i / map.width as usize);
+        let p = [
+            map.origin_x_m + (cx as f64 + 0.5) * res,
+            map.origin_y_m + (cy as f64 + 0.5) * res,
+        ];
+        let Some(o) = truth.iter().map(|t| [t.x_m, t.y_m]).min_by(|a, b| {
+            let da = (a[0] - p[0]).hypot(a[1] - p[1]);
+            let db = (b[0] - p[0]).hypot(b[1] - p[1]);
+            da.total_cmp(&db)
+        }) else {
+            continue;
+        };
+        let mut best: Option<f64> = None;
+        for s in &segs {
+            let e = [s.b_m[0] - s.a_m[0], s.b_m[1] - s.a_m[1]];
+            let l = e[0].hypot(e[1]);
+            if l < 0.5 {
+                continue;
+            }
+            let t = ((p[0] - s.a_m[0]) * e[0] + (p[1] - s.a_m[1]) * e[1]) / (l * l);
+            if !(0.1..=0.9).contains(&t) {
+                continue;
+            }
+            let nrm = [-e[1] / l, e[0] / l];
+            let off = (p[0] - s.a_m[0]) * nrm[0] + (p[1] - s.a_m[1]) * nrm[1];
+            if off.abs() > 0.15 {
+                continue;
+            }
+            let side = (o[0] - s.a_m[0]) * nrm[0] + (o[1] - s.a_m[1]) * nrm[1];
+            let depth = if side >= 0.0 { -off } else { off };
+            if best.is_none_or(|b: f64| depth.abs() < b.abs()) {
+                best = Some(depth);
+            }
+        }
+        if let Some(d) = best {
+            sum += d;
+            n += 1;
+            let k = (d / res).round().clamp(-3.0, 3.0) as i64 + 3;
+            if let Some(h) = hist.get_mut(k as usize) {
+                *h += 1;
+            }
+        }
+    }
+    let total = n.max(1) as f64;
+    let shares: Vec<String> = hist.iter().map(|h| format!("{:.2}", *h as f64 / total)).collect();
+    format!(
+        "occupied cells on walls by depth -3..3 cells: [{}], mean {:+.3} m ({n} cells)",
+        shares.join(" "),
+        sum / total
+    )
 }

@@ -47,6 +47,10 @@ pub struct EvalOptions {
     /// `radar.calibration_file` on every run after a board's first. None: every run starts from nothing
     /// (a board's first run).
     pub calibrated_on: Option<String>,
+    /// Map every frame from the true robot pose instead of the estimate (`--from-true-pose`): the same
+    /// detections, the same mapper, a perfect pose. What is left is what the mapper and the radar lose,
+    /// the ceiling a better pose could reach; the ATE columns still score the filter's estimate.
+    pub from_true_pose: bool,
 }
 
 impl EvalOptions {
@@ -62,6 +66,7 @@ impl EvalOptions {
             ensemble: 0,
             family_seed: 1,
             calibrated_on: None,
+            from_true_pose: false,
         }
     }
 }
@@ -151,6 +156,9 @@ pub struct EvalReport {
     /// ([`EvalOptions::calibrated_on`]); none: every run started from nothing.
     #[serde(default)]
     pub calibrated_on: Option<String>,
+    /// The maps were drawn from the true pose ([`EvalOptions::from_true_pose`]), not the estimate.
+    #[serde(default)]
+    pub from_true_pose: bool,
 }
 
 /// One score over the members of an ensemble (each member's value is its mean over the seeds).
@@ -510,7 +518,13 @@ fn run_ensemble(opts: &EvalOptions) -> Result<EvalReport, EvalError> {
                 })?;
             for (ip, &preset) in opts.presets.iter().enumerate() {
                 for (ir, &res) in opts.resolutions_m.iter().enumerate() {
-                    let first = map_run_cfg(&world, &run, preset, res, cfg_text)?;
+                    let first = map_run_inner(
+                        &run,
+                        demo_config(&world, preset, res),
+                        cfg_text,
+                        None,
+                        opts.from_true_pose,
+                    )?;
                     if let Some(slot) = starts
                         .get_mut(im)
                         .and_then(|v| v.get_mut(ip * opts.resolutions_m.len() + ir))
@@ -548,8 +562,13 @@ fn run_ensemble(opts: &EvalOptions) -> Result<EvalReport, EvalError> {
                             .get(im)
                             .and_then(|v| v.get(ip * opts.resolutions_m.len() + ir))
                             .and_then(Option::as_ref);
-                        let m =
-                            map_run_inner(&run, demo_config(&world, preset, res), cfg_text, start, false)?;
+                        let m = map_run_inner(
+                            &run,
+                            demo_config(&world, preset, res),
+                            cfg_text,
+                            start,
+                            opts.from_true_pose,
+                        )?;
                         let sc =
                             sim::score::score_run(&m.map, &world, &run.truth, Some(&m.estimate), &score_opts)
                                 .map_err(|source| EvalError::Score {
@@ -649,6 +668,7 @@ fn run_ensemble(opts: &EvalOptions) -> Result<EvalReport, EvalError> {
         ensemble,
         members,
         calibrated_on: opts.calibrated_on.clone(),
+        from_true_pose: opts.from_true_pose,
     };
     if let Some(out) = &opts.out {
         write_json_and_markdown(out, "ensemble", &report, &ensemble_markdown(&report))?;
@@ -672,6 +692,16 @@ pub fn write_json_and_markdown(
     std::fs::write(&path, markdown).map_err(|e| write_err(&path)(e.to_string()))
 }
 
+/// The line that says a report's maps were drawn from the true pose (empty when they were not).
+fn true_pose_line(r: &EvalReport) -> &'static str {
+    if r.from_true_pose {
+        "Every map was drawn from the true pose (`--from-true-pose`): the mapper's and the radar's losses \
+         alone; the ATE columns score the filter's estimate, which drew nothing.\n\n"
+    } else {
+        ""
+    }
+}
+
 /// The ensemble table (markdown): per (world, preset, cell) the mean, worst and spread (σ over members).
 pub fn ensemble_markdown(r: &EvalReport) -> String {
     let mut s = match &r.calibrated_on {
@@ -681,6 +711,7 @@ pub fn ensemble_markdown(r: &EvalReport) -> String {
         ),
         None => String::new(),
     };
+    s += true_pose_line(r);
     s += "| world | preset | cell (cm) | members x seeds | F1 mean | F1 worst | F1 σ | ghosts mean | ghosts worst | free on wall mean | free on wall worst | ATE mean (m) | ATE worst (m) | worst member |\n";
     s += "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
     for e in &r.ensemble {
@@ -812,7 +843,13 @@ pub fn run(opts: &EvalOptions) -> Result<EvalReport, EvalError> {
             frame_period_ms = run.radar.frame_period_s * 1e3;
             for (ip, &preset) in opts.presets.iter().enumerate() {
                 for (ir, &res) in opts.resolutions_m.iter().enumerate() {
-                    let m = map_run_cfg(&world, &run, preset, res, cfg_text)?;
+                    let m = map_run_inner(
+                        &run,
+                        demo_config(&world, preset, res),
+                        cfg_text,
+                        None,
+                        opts.from_true_pose,
+                    )?;
                     let sc =
                         sim::score::score_run(&m.map, &world, &run.truth, Some(&m.estimate), &score_opts)
                             .map_err(|source| EvalError::Score {
@@ -864,6 +901,7 @@ pub fn run(opts: &EvalOptions) -> Result<EvalReport, EvalError> {
         ensemble: Vec::new(),
         members: Vec::new(),
         calibrated_on: None,
+        from_true_pose: opts.from_true_pose,
     };
     if let Some(out) = &opts.out {
         write_json_and_markdown(out, "eval", &report, &table_markdown(&report))?;
@@ -873,7 +911,8 @@ pub fn run(opts: &EvalOptions) -> Result<EvalReport, EvalError> {
 
 /// The report as a markdown table.
 pub fn table_markdown(r: &EvalReport) -> String {
-    let mut s = String::from(
+    let mut s = String::from(true_pose_line(r));
+    s.push_str(
         "| world | preset | cell (cm) | seeds | F1 | precision | recall | ghost ratio | free on wall | ATE (m) | ATE / distance | CPU / frame (µs) | frames rejected |\n",
     );
     s += "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";

@@ -40,6 +40,11 @@ pub struct EvalArgs {
     /// first). Default: every run starts from nothing.
     #[arg(long, value_name = "WORLD")]
     pub calibrated_on: Option<String>,
+    /// Map every frame from the true robot pose instead of the filter's estimate: what is lost then is
+    /// the mapper's and the radar's alone, the ceiling a perfect pose would reach (the ATE columns still
+    /// score the estimate).
+    #[arg(long)]
+    pub from_true_pose: bool,
 }
 
 /// Runs `radarmap eval`.
@@ -62,6 +67,7 @@ pub fn run(args: &EvalArgs) -> Result<(), eval::EvalError> {
     opts.ensemble = args.ensemble;
     opts.family_seed = args.family_seed;
     opts.calibrated_on = args.calibrated_on.clone();
+    opts.from_true_pose = args.from_true_pose;
     eprintln!(
         "radarmap eval: {} world(s) x {} sensor model(s) x {} seed(s) x {} preset(s) x {} resolution(s)...",
         opts.worlds.len(),

@@ -74,7 +74,9 @@ impl OfflineOptions {
 
     /// Removes one named error source from the radar model or the IMU (developer tools' ablations:
     /// `mirror`, `second_trip`, `floor`, `false_alarm`, `angle`, `range`, `bias`, `imu`, `imu_drift`,
-    /// `imu_scale`); an unknown name is refused.
+    /// `imu_scale`, `detector` (sensitivity, CFAR offset and point cap back to nominal), `surface` (the
+    /// diffuse exponent, the grazing reflection and the glint gain back to nominal)); an unknown name is
+    /// refused.
     pub fn remove_error_source(&mut self, what: &str) -> Result<(), UnknownErrorSource> {
         match what {
             "mirror" => self.model.min_mirror_db = 1e9,
@@ -93,6 +95,18 @@ impl OfflineOptions {
                 self.imu_errors.drift_walk_rps_per_sqrt_s = 0.0;
             }
             "imu_scale" => self.imu_errors.gyro_scale_error = 0.0,
+            "detector" => {
+                let nominal = crate::radar::RadarModel::default();
+                self.model.k_db = nominal.k_db;
+                self.model.cfar_offset_db = nominal.cfar_offset_db;
+                self.model.max_points = nominal.max_points;
+            }
+            "surface" => {
+                let nominal = crate::radar::RadarModel::default();
+                self.model.diffuse_cos_exponent = nominal.diffuse_cos_exponent;
+                self.model.grazing_reflection = nominal.grazing_reflection;
+                self.model.glint_gain = nominal.glint_gain;
+            }
             other => return Err(UnknownErrorSource(other.to_string())),
         }
         Ok(())
@@ -414,6 +428,53 @@ mod tests {
         assert_eq!(o.model, before);
         o.set_two_tx_elevation("flat").unwrap();
         assert_eq!(o.model.two_tx_elevation, TwoTxElevation::Flat);
+    }
+
+    /// The ablations `detector` and `surface` put a member's drawn parameters back to nominal and touch
+    /// nothing else; every name the tools document is known, and an unknown one is refused unchanged.
+    #[test]
+    fn error_sources_are_removed_by_name() {
+        let member = crate::ensemble::SensorFamily::new(1).member(3);
+        let mut o = member.offline_options(1, "");
+        let nominal = crate::radar::RadarModel::default();
+        assert_ne!(o.model.k_db, nominal.k_db);
+        o.remove_error_source("detector").unwrap();
+        assert_eq!(
+            (o.model.k_db, o.model.cfar_offset_db, o.model.max_points),
+            (nominal.k_db, nominal.cfar_offset_db, nominal.max_points)
+        );
+        assert_eq!(o.model.glint_gain, member.radar.glint_gain);
+        o.remove_error_source("surface").unwrap();
+        assert_eq!(
+            (
+                o.model.diffuse_cos_exponent,
+                o.model.grazing_reflection,
+                o.model.glint_gain
+            ),
+            (
+                nominal.diffuse_cos_exponent,
+                nominal.grazing_reflection,
+                nominal.glint_gain
+            )
+        );
+        assert_eq!(o.model.angle_noise_deg, member.radar.angle_noise_deg);
+        for name in [
+            "mirror",
+            "second_trip",
+            "floor",
+            "false_alarm",
+            "angle",
+            "range",
+            "bias",
+            "imu",
+            "imu_drift",
+            "imu_scale",
+        ] {
+            o.remove_error_source(name).unwrap();
+        }
+        let before = o.model.clone();
+        assert!(o.remove_error_source("weather").is_err());
+        assert_eq!(o.model, before);
     }
 
     fn short_world() -> World {
