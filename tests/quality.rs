@@ -792,19 +792,15 @@ fn the_true_pose_map_separates_the_mappers_errors_from_the_poses() {
 #[test]
 fn eval_from_the_true_pose_maps_what_map_run_from_truth_maps() {
     let dir = tempfile::tempdir().unwrap();
-    let opts = eval::EvalOptions {
+    let report = eval::run(&eval::EvalOptions {
         worlds: vec!["l_corridor".into()],
         presets: vec![Preset::Default],
         resolutions_m: vec![0.1],
         seeds: 1,
-        out: Some(dir.path().to_path_buf()),
-        radar_cfg_text: None,
-        ensemble: 0,
-        family_seed: 1,
-        calibrated_on: None,
         from_true_pose: true,
-    };
-    let report = eval::run(&opts).unwrap();
+        ..eval::EvalOptions::new(dir.path())
+    })
+    .unwrap();
     assert!(report.from_true_pose);
     let world = sim::world::World::builtin("l_corridor").unwrap();
     let run = eval::generate(&world, 1).unwrap();

@@ -199,29 +199,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 /// A point's offset from the wall interior it lies on (within 0.15 m), the gain of a rotation about the
 /// observer `o` on that offset, and the offset's depth: positive behind the wall as `o` sees it.
 fn offset_and_gain(segs: &[sim::world::Segment], p: [f64; 2], o: [f64; 2]) -> Option<(f64, f64, f64)> {
-    let mut best: Option<(f64, f64, f64)> = None;
-    for s in segs {
-        let e = [s.b_m[0] - s.a_m[0], s.b_m[1] - s.a_m[1]];
-        let l = e[0].hypot(e[1]);
-        if l < 0.5 {
-            continue;
-        }
-        let t = ((p[0] - s.a_m[0]) * e[0] + (p[1] - s.a_m[1]) * e[1]) / (l * l);
-        if !(0.1..=0.9).contains(&t) {
-            continue;
-        }
-        let n = [-e[1] / l, e[0] / l];
-        let off = (p[0] - s.a_m[0]) * n[0] + (p[1] - s.a_m[1]) * n[1];
-        if off.abs() > 0.15 {
-            continue;
-        }
-        let dp = [-(p[1] - o[1]), p[0] - o[0]];
-        let g = n[0] * dp[0] + n[1] * dp[1];
-        let observer_side = (o[0] - s.a_m[0]) * n[0] + (o[1] - s.a_m[1]) * n[1];
-        let depth = if observer_side >= 0.0 { -off } else { off };
-        if best.is_none_or(|b| off.abs() < b.0.abs()) {
-            best = Some((off, g, depth));
-        }
-    }
-    best
+    let w = sim::truth::offset_from_wall(segs, p, o, 0.15)?;
+    let dp = [-(p[1] - o[1]), p[0] - o[0]];
+    Some((w.offset_m, w.normal[0] * dp[0] + w.normal[1] * dp[1], w.depth_m))
 }

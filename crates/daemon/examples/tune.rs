@@ -276,28 +276,7 @@ fn wall_depth(
         }) else {
             continue;
         };
-        let mut best: Option<f64> = None;
-        for s in &segs {
-            let e = [s.b_m[0] - s.a_m[0], s.b_m[1] - s.a_m[1]];
-            let l = e[0].hypot(e[1]);
-            if l < 0.5 {
-                continue;
-            }
-            let t = ((p[0] - s.a_m[0]) * e[0] + (p[1] - s.a_m[1]) * e[1]) / (l * l);
-            if !(0.1..=0.9).contains(&t) {
-                continue;
-            }
-            let nrm = [-e[1] / l, e[0] / l];
-            let off = (p[0] - s.a_m[0]) * nrm[0] + (p[1] - s.a_m[1]) * nrm[1];
-            if off.abs() > 0.15 {
-                continue;
-            }
-            let side = (o[0] - s.a_m[0]) * nrm[0] + (o[1] - s.a_m[1]) * nrm[1];
-            let depth = if side >= 0.0 { -off } else { off };
-            if best.is_none_or(|b: f64| depth.abs() < b.abs()) {
-                best = Some(depth);
-            }
-        }
+        let best = sim::truth::offset_from_wall(&segs, p, o, 0.15).map(|w| w.depth_m);
         if let Some(d) = best {
             sum += d;
             n += 1;

@@ -315,6 +315,26 @@ pub fn map_run_from_truth(
     map_run_inner(run, config, radar_cfg_text, None, true)
 }
 
+/// `run` mapped for `world` with `preset` at `resolution_m` as `opts` asks: from the estimate or, with
+/// [`EvalOptions::from_true_pose`], the true pose; from `start`'s angle calibration when one is given.
+fn map_as_asked(
+    opts: &EvalOptions,
+    world: &World,
+    run: &sim::offline::OfflineRun,
+    preset: Preset,
+    resolution_m: f64,
+    start: Option<&ekf::AzimuthCalibrationState>,
+) -> Result<MapRun, EvalError> {
+    let cfg_text = opts.radar_cfg_text.as_deref().unwrap_or(DEMO_RADAR_CFG);
+    map_run_inner(
+        run,
+        demo_config(world, preset, resolution_m),
+        cfg_text,
+        start,
+        opts.from_true_pose,
+    )
+}
+
 fn map_run_inner(
     run: &sim::offline::OfflineRun,
     config: crate::config::Config,
@@ -518,13 +538,7 @@ fn run_ensemble(opts: &EvalOptions) -> Result<EvalReport, EvalError> {
                 })?;
             for (ip, &preset) in opts.presets.iter().enumerate() {
                 for (ir, &res) in opts.resolutions_m.iter().enumerate() {
-                    let first = map_run_inner(
-                        &run,
-                        demo_config(&world, preset, res),
-                        cfg_text,
-                        None,
-                        opts.from_true_pose,
-                    )?;
+                    let first = map_as_asked(opts, &world, &run, preset, res, None)?;
                     if let Some(slot) = starts
                         .get_mut(im)
                         .and_then(|v| v.get_mut(ip * opts.resolutions_m.len() + ir))
@@ -562,13 +576,7 @@ fn run_ensemble(opts: &EvalOptions) -> Result<EvalReport, EvalError> {
                             .get(im)
                             .and_then(|v| v.get(ip * opts.resolutions_m.len() + ir))
                             .and_then(Option::as_ref);
-                        let m = map_run_inner(
-                            &run,
-                            demo_config(&world, preset, res),
-                            cfg_text,
-                            start,
-                            opts.from_true_pose,
-                        )?;
+                        let m = map_as_asked(opts, &world, &run, preset, res, start)?;
                         let sc =
                             sim::score::score_run(&m.map, &world, &run.truth, Some(&m.estimate), &score_opts)
                                 .map_err(|source| EvalError::Score {
@@ -843,13 +851,7 @@ pub fn run(opts: &EvalOptions) -> Result<EvalReport, EvalError> {
             frame_period_ms = run.radar.frame_period_s * 1e3;
             for (ip, &preset) in opts.presets.iter().enumerate() {
                 for (ir, &res) in opts.resolutions_m.iter().enumerate() {
-                    let m = map_run_inner(
-                        &run,
-                        demo_config(&world, preset, res),
-                        cfg_text,
-                        None,
-                        opts.from_true_pose,
-                    )?;
+                    let m = map_as_asked(opts, &world, &run, preset, res, None)?;
                     let sc =
                         sim::score::score_run(&m.map, &world, &run.truth, Some(&m.estimate), &score_opts)
                             .map_err(|source| EvalError::Score {

@@ -380,10 +380,79 @@ pub fn distance_to_walls(segs_map: &[Segment], p: [f64; 2]) -> f64 {
         .fold(f64::INFINITY, f64::min)
 }
 
+/// Where a point lies across the true wall it is on ([`offset_from_wall`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WallOffset {
+    /// Signed distance from the wall's line along `normal`, m.
+    pub offset_m: f64,
+    /// The wall's unit normal (its direction turned left).
+    pub normal: [f64; 2],
+    /// How far behind the wall the point lies as the observer sees it (negative: in front), m.
+    pub depth_m: f64,
+}
+
+/// The wall of `segs` (at least 0.5 m long) that `p` lies on: the nearest whose middle 80 % it projects onto
+/// within `max_off_m`, with the point's offset across it and its depth as seen from `observer` (developer
+/// tools: how far from their walls detections or map cells lie).
+pub fn offset_from_wall(
+    segs: &[Segment],
+    p: [f64; 2],
+    observer: [f64; 2],
+    max_off_m: f64,
+) -> Option<WallOffset> {
+    let mut best: Option<WallOffset> = None;
+    for s in segs {
+        let e = [s.b_m[0] - s.a_m[0], s.b_m[1] - s.a_m[1]];
+        let l = e[0].hypot(e[1]);
+        if l < 0.5 {
+            continue;
+        }
+        let t = ((p[0] - s.a_m[0]) * e[0] + (p[1] - s.a_m[1]) * e[1]) / (l * l);
+        if !(0.1..=0.9).contains(&t) {
+            continue;
+        }
+        let normal = [-e[1] / l, e[0] / l];
+        let offset_m = (p[0] - s.a_m[0]) * normal[0] + (p[1] - s.a_m[1]) * normal[1];
+        if offset_m.abs() > max_off_m || best.is_some_and(|b| b.offset_m.abs() <= offset_m.abs()) {
+            continue;
+        }
+        let observer_side = (observer[0] - s.a_m[0]) * normal[0] + (observer[1] - s.a_m[1]) * normal[1];
+        let depth_m = if observer_side >= 0.0 { -offset_m } else { offset_m };
+        best = Some(WallOffset {
+            offset_m,
+            normal,
+            depth_m,
+        });
+    }
+    best
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::robot::{ScriptOptions, scripted_trajectory};
+
+    /// A point 3 cm beyond a wall 2 m ahead of the observer is 3 cm deep; one in front of it is negative;
+    /// one past the wall's middle 80 % or too far off belongs to no wall.
+    #[test]
+    fn offset_from_wall_measures_depth_from_the_observer() {
+        let wall = Segment {
+            a_m: [2.0, -1.0],
+            b_m: [2.0, 1.0],
+            material: 0,
+            height_m: 2.0,
+        };
+        let segs = [wall];
+        let behind = offset_from_wall(&segs, [2.03, 0.0], [0.0, 0.0], 0.15).unwrap();
+        assert!((behind.depth_m - 0.03).abs() < 1e-12, "{behind:?}");
+        let front = offset_from_wall(&segs, [1.96, 0.5], [0.0, 0.0], 0.15).unwrap();
+        assert!((front.depth_m + 0.04).abs() < 1e-12, "{front:?}");
+        // seen from the other side, the same point is in front
+        let other = offset_from_wall(&segs, [2.03, 0.0], [4.0, 0.0], 0.15).unwrap();
+        assert!((other.depth_m + 0.03).abs() < 1e-12, "{other:?}");
+        assert!(offset_from_wall(&segs, [2.0, 0.95], [0.0, 0.0], 0.15).is_none());
+        assert!(offset_from_wall(&segs, [2.2, 0.0], [0.0, 0.0], 0.15).is_none());
+    }
 
     #[test]
     fn truth_grid_has_the_walls_in_the_map_frame() {
