@@ -194,10 +194,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     Ok(())
 }
 
-/// The signed offset of `p` from the nearest wall (interior of the segment, within 0.15 m) and how much a CCW
-/// rotation of `p` about `o` moves it along that wall's normal per radian.
-/// A point's offset from the wall interior it lies on (within 0.15 m), the gain of a rotation about the
-/// observer `o` on that offset, and the offset's depth: positive behind the wall as `o` sees it.
+/// The signed offset of `p` from the nearest wall (interior of the segment, within 0.15 m), how much a CCW
+/// rotation of `p` about `o` moves it along that wall's normal per radian, and the offset's depth: positive
+/// behind the wall as `o` sees it.
 fn offset_and_gain(segs: &[sim::world::Segment], p: [f64; 2], o: [f64; 2]) -> Option<(f64, f64, f64)> {
     let w = sim::truth::offset_from_wall(segs, p, o, 0.15)?;
     let dp = [-(p[1] - o[1]), p[0] - o[0]];

@@ -15,7 +15,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let over: serde_json::Value = serde_json::from_str(args.get(2).map(String::as_str).unwrap_or("{}"))?;
     let step_s: f64 = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(2.0);
     let world = sim::world::World::load_named(name)?;
-    let m = sim::ensemble::SensorFamily::new(1).member(k);
+    let mut m = sim::ensemble::SensorFamily::new(1).member(k);
+    if let Ok(list) = std::env::var("TUNE_ABLATE") {
+        for what in list.split(',') {
+            m.remove_error_source(what)?;
+        }
+    }
     let mut gen_opts = m.offline_options(1, DEMO_RADAR_CFG);
     // A board turned by TRACE_BIAS_DEG with TRACE_PHASE_DEG of phase error per channel (quality.rs's
     // turned board is 1 and 3).
@@ -30,11 +35,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     if let Ok(name) = std::env::var("TUNE_2TX_ELEVATION") {
         gen_opts.set_two_tx_elevation(&name)?;
-    }
-    if let Ok(list) = std::env::var("TUNE_ABLATE") {
-        for what in list.split(',') {
-            gen_opts.remove_error_source(what)?;
-        }
     }
     let run = sim::offline::generate(&m.world(&world), &gen_opts)?;
     let mut v = serde_json::to_value(demo_config(&world, Preset::Default, 0.05))?;

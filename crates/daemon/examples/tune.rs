@@ -23,22 +23,26 @@ use radarmap::config::{Config, Preset};
 use radarmap::demo::{DEMO_RADAR_CFG, demo_config};
 use radarmap::eval::{generate_with_cfg, map_run_with};
 
-/// Removes the error sources named in `TUNE_ABLATE` from a member's generation options.
+/// Member `k` of the family with the error sources named in `TUNE_ABLATE` removed.
+fn member(family: &sim::ensemble::SensorFamily, k: u64) -> sim::ensemble::SensorModel {
+    let mut m = family.member(k);
+    if let Ok(list) = std::env::var("TUNE_ABLATE") {
+        for what in list.split(',') {
+            if let Err(e) = m.remove_error_source(what) {
+                eprintln!("TUNE_ABLATE: {e}");
+            }
+        }
+    }
+    m
+}
+
 /// `TUNE_2TX_ELEVATION=flat|band|nearest_bin` gives every member's 2-TX radar that elevation geometry
 /// (`sim::radar::TwoTxElevation`, `nearest_bin` with the whole bin).
-fn ablate(o: &mut sim::offline::OfflineOptions) {
+fn elevation(o: &mut sim::offline::OfflineOptions) {
     if let Ok(name) = std::env::var("TUNE_2TX_ELEVATION")
         && let Err(e) = o.set_two_tx_elevation(&name)
     {
         eprintln!("TUNE_2TX_ELEVATION: {e}");
-    }
-    let Ok(list) = std::env::var("TUNE_ABLATE") else {
-        return;
-    };
-    for what in list.split(',').filter(|w| *w != "materials") {
-        if let Err(e) = o.remove_error_source(what) {
-            eprintln!("TUNE_ABLATE: {e}");
-        }
     }
 }
 
@@ -86,17 +90,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             }
         } else {
             for &k in &member_ids {
-                let m = family.member(k);
-                // `TUNE_ABLATE=materials`: the world's materials as written (not the member's variation).
-                let varied =
-                    if std::env::var("TUNE_ABLATE").is_ok_and(|v| v.split(',').any(|w| w == "materials")) {
-                        world.clone()
-                    } else {
-                        m.world(&world)
-                    };
+                let m = member(&family, k);
+                let varied = m.world(&world);
                 for s in 1..=seeds {
                     let mut o = m.offline_options(s, &cfg_text);
-                    ablate(&mut o);
+                    elevation(&mut o);
                     runs.push(sim::offline::generate(&varied, &o)?);
                     run_member.push(k);
                 }
@@ -115,8 +113,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 radarmap::config::merge_json(&mut v, over.clone());
                 let mut config: Config = serde_json::from_value(v)?;
                 if std::env::var_os("TUNE_ORACLE_AZ").is_some() && *k != 0 {
-                    let mut o = family.member(*k).offline_options(1, &cfg_text);
-                    ablate(&mut o);
+                    let mut o = member(&family, *k).offline_options(1, &cfg_text);
+                    elevation(&mut o);
                     let mut radar =
                         sim::radar::RadarSim::new(sim::radar::RadarConfig::from_cfg_str(&cfg_text)?, 1);
                     radar.model = o.model;
@@ -146,9 +144,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                         let warm_run = if *k == 0 {
                             generate_with_cfg(&warm_world, 1, &cfg_text)?
                         } else {
-                            let mm = family.member(*k);
+                            let mm = member(&family, *k);
                             let mut o = mm.offline_options(1, &cfg_text);
-                            ablate(&mut o);
+                            elevation(&mut o);
                             sim::offline::generate(&mm.world(&warm_world), &o)?
                         };
                         let mut wv = serde_json::to_value(demo_config(&warm_world, preset, res))?;
@@ -163,8 +161,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 };
                 if std::env::var_os("TUNE_AZ_PRINT").is_some() {
                     // the estimate against a perfect calibration, degrees, at reported azimuths
-                    let mut o = family.member(*k).offline_options(1, &cfg_text);
-                    ablate(&mut o);
+                    let mut o = member(&family, *k).offline_options(1, &cfg_text);
+                    elevation(&mut o);
                     let mut radar =
                         sim::radar::RadarSim::new(sim::radar::RadarConfig::from_cfg_str(&cfg_text)?, 1);
                     radar.model = o.model;
@@ -199,12 +197,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     let pic = sim::score::score_picture(&m.map, &world, &run.truth, &opts, 6)?;
                     std::fs::write(path.with_extension("score.png"), pic)?;
                 }
-                let bias_ablated =
-                    std::env::var("TUNE_ABLATE").is_ok_and(|v| v.split(',').any(|w| w == "bias"));
-                let bias_rad = if *k == 0 || bias_ablated {
+                let bias_rad = if *k == 0 {
                     0.0
                 } else {
-                    family.member(*k).radar.azimuth_bias_deg.to_radians()
+                    member(&family, *k).radar.azimuth_bias_deg.to_radians()
                 };
                 bore_err_sq += (m.boresight_correction_rad - bias_rad).powi(2);
                 f1 += sc.f1;

@@ -132,6 +132,17 @@ impl SensorModel {
         w
     }
 
+    /// Removes one named error source from this member (developer tools' ablations): the names of
+    /// [`OfflineOptions::remove_error_source`], and `materials` (the world's materials as written: no
+    /// variation); an unknown name is refused.
+    pub fn remove_error_source(&mut self, what: &str) -> Result<(), crate::offline::UnknownErrorSource> {
+        if what == "materials" {
+            self.materials.clear();
+            return Ok(());
+        }
+        crate::offline::remove_error_source(&mut self.radar, &mut self.imu, what)
+    }
+
     /// Offline generation options for this member with noise seed `seed` and the radar `.cfg` text.
     pub fn offline_options(&self, seed: u64, cfg_text: &str) -> OfflineOptions {
         OfflineOptions {

@@ -76,41 +76,50 @@ impl OfflineOptions {
     /// `mirror`, `second_trip`, `floor`, `false_alarm`, `angle`, `range`, `bias`, `imu`, `imu_drift`,
     /// `imu_scale`, `detector` (sensitivity, CFAR offset and point cap back to nominal), `surface` (the
     /// diffuse exponent, the grazing reflection and the glint gain back to nominal)); an unknown name is
-    /// refused.
+    /// refused. A sensor-model member also takes `materials`
+    /// ([`crate::ensemble::SensorModel::remove_error_source`]).
     pub fn remove_error_source(&mut self, what: &str) -> Result<(), UnknownErrorSource> {
-        match what {
-            "mirror" => self.model.min_mirror_db = 1e9,
-            "second_trip" => self.model.second_trip_db = None,
-            "floor" => self.model.floor_sigma0_db = None,
-            "false_alarm" => self.model.false_alarm_scale = 0.0,
-            "angle" => self.model.angle_noise_deg = 0.0,
-            "range" => self.model.range_noise_m = 0.0,
-            "bias" => {
-                self.model.azimuth_bias_deg = 0.0;
-                self.model.channel_phase_error_deg.clear();
-            }
-            "imu" => self.imu_errors = ImuErrors::default(),
-            "imu_drift" => {
-                self.imu_errors.drift_rps = 0.0;
-                self.imu_errors.drift_walk_rps_per_sqrt_s = 0.0;
-            }
-            "imu_scale" => self.imu_errors.gyro_scale_error = 0.0,
-            "detector" => {
-                let nominal = crate::radar::RadarModel::default();
-                self.model.k_db = nominal.k_db;
-                self.model.cfar_offset_db = nominal.cfar_offset_db;
-                self.model.max_points = nominal.max_points;
-            }
-            "surface" => {
-                let nominal = crate::radar::RadarModel::default();
-                self.model.diffuse_cos_exponent = nominal.diffuse_cos_exponent;
-                self.model.grazing_reflection = nominal.grazing_reflection;
-                self.model.glint_gain = nominal.glint_gain;
-            }
-            other => return Err(UnknownErrorSource(other.to_string())),
-        }
-        Ok(())
+        remove_error_source(&mut self.model, &mut self.imu_errors, what)
     }
+}
+
+/// [`OfflineOptions::remove_error_source`] on a radar model and IMU errors.
+pub(crate) fn remove_error_source(
+    model: &mut RadarModel,
+    imu_errors: &mut ImuErrors,
+    what: &str,
+) -> Result<(), UnknownErrorSource> {
+    let nominal = RadarModel::default();
+    match what {
+        "mirror" => model.min_mirror_db = 1e9,
+        "second_trip" => model.second_trip_db = None,
+        "floor" => model.floor_sigma0_db = None,
+        "false_alarm" => model.false_alarm_scale = 0.0,
+        "angle" => model.angle_noise_deg = 0.0,
+        "range" => model.range_noise_m = 0.0,
+        "bias" => {
+            model.azimuth_bias_deg = 0.0;
+            model.channel_phase_error_deg.clear();
+        }
+        "imu" => *imu_errors = ImuErrors::default(),
+        "imu_drift" => {
+            imu_errors.drift_rps = 0.0;
+            imu_errors.drift_walk_rps_per_sqrt_s = 0.0;
+        }
+        "imu_scale" => imu_errors.gyro_scale_error = 0.0,
+        "detector" => {
+            model.k_db = nominal.k_db;
+            model.cfar_offset_db = nominal.cfar_offset_db;
+            model.max_points = nominal.max_points;
+        }
+        "surface" => {
+            model.diffuse_cos_exponent = nominal.diffuse_cos_exponent;
+            model.grazing_reflection = nominal.grazing_reflection;
+            model.glint_gain = nominal.glint_gain;
+        }
+        other => return Err(UnknownErrorSource(other.to_string())),
+    }
+    Ok(())
 }
 
 impl Default for OfflineOptions {
@@ -475,6 +484,15 @@ mod tests {
         let before = o.model.clone();
         assert!(o.remove_error_source("weather").is_err());
         assert_eq!(o.model, before);
+        // A member also drops its materials' variation: its world is the world as written.
+        let world = World::builtin("thesis_hallway").unwrap();
+        let mut m = member.clone();
+        assert_ne!(m.world(&world).materials, world.materials);
+        m.remove_error_source("materials").unwrap();
+        assert_eq!(m.world(&world).materials, world.materials);
+        m.remove_error_source("detector").unwrap();
+        assert_eq!(m.radar.k_db, nominal.k_db);
+        assert!(m.remove_error_source("weather").is_err());
     }
 
     fn short_world() -> World {
